@@ -1,0 +1,20 @@
+//! Exact top-25 retrieval throughput at 10k queries × 100k references × 256 dims.
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use lifelong_bench::retrieval::{bench::random_unit_rows, top_k_inner_product};
+use std::hint::black_box;
+
+fn retrieval(c: &mut Criterion) {
+    let (nq, nr, dim, k) = (10_000, 100_000, 256, 25);
+    let q = random_unit_rows(nq, dim, 1);
+    let r = random_unit_rows(nr, dim, 2);
+    let mut g = c.benchmark_group("retrieval");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements(nq as u64));
+    g.bench_function("top25_10k_x_100k_x_256", |b| b.iter(|| black_box(top_k_inner_product(&q, &r, k).unwrap())));
+    g.finish();
+    let flops = 2.0 * nq as f64 * nr as f64 * dim as f64;
+    println!("(1 iteration = {:.0} GFLOP; GFLOP/s = 512 / seconds per iteration)", flops / 1e9);
+}
+
+criterion_group!(benches, retrieval);
+criterion_main!(benches);

@@ -1,0 +1,115 @@
+//! `datasets.toml`: named dataset entries, and opening an entry as a [`Dataset`].
+//!
+//! Each top-level table is one dataset: `kind` selects the implementation, the other keys
+//! are that kind's configuration (unknown keys are errors). Relative paths are resolved
+//! against the directory of `datasets.toml`.
+pub mod toy;
+
+use crate::data::Dataset;
+use crate::error::{Error, Result};
+use std::path::{Path, PathBuf};
+
+/// Kinds of dataset this build can open, with a one-line description.
+pub const KINDS: &[(&str, &str)] =
+    &[("toy", "tiny analytic pillar world, built in code (tests, smoke runs; not a benchmark)")];
+
+/// Kinds that are designed (SPEC.md) but not implemented in this build yet.
+const PLANNED_KINDS: &[&str] =
+    &["synthetic-city", "synthetic-campus", "alita-urban", "alita-campus", "gpr", "kitti", "image-pairs"];
+
+/// A parsed `datasets.toml`.
+#[derive(Debug, Clone)]
+pub struct DatasetsFile {
+    path: PathBuf,
+    source: String,
+    entries: toml::Table,
+}
+
+/// 1-based line of the `[name]` header of an entry, for error messages.
+fn header_line(source: &str, name: &str) -> Option<usize> {
+    let plain = format!("[{name}]");
+    let quoted = format!("[\"{name}\"]");
+    source
+        .lines()
+        .position(|l| {
+            let l = l.trim();
+            l == plain || l == quoted
+        })
+        .map(|i| i + 1)
+}
+
+impl DatasetsFile {
+    /// Reads and parses a datasets file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let source = std::fs::read_to_string(path).map_err(|e| Error::DatasetsFile {
+            path: path.to_path_buf(),
+            message: format!("cannot read it ({e}); point the protocol's `datasets_file` at an existing datasets.toml"),
+        })?;
+        let entries: toml::Table = toml::from_str(&source)
+            .map_err(|e| Error::DatasetsFile { path: path.to_path_buf(), message: e.to_string() })?;
+        for (name, v) in &entries {
+            if !v.is_table() {
+                return Err(Error::DatasetsFile {
+                    path: path.to_path_buf(),
+                    message: format!("`{name}` must be a table `[{name}]` with a `kind` key"),
+                });
+            }
+        }
+        Ok(DatasetsFile { path: path.to_path_buf(), source, entries })
+    }
+
+    /// Path of the file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Names of all entries, in file order.
+    pub fn names(&self) -> Vec<&str> {
+        self.entries.keys().map(|s| s.as_str()).collect()
+    }
+
+    /// The resolved configuration of entry `name` (as written; kinds fill defaults on open).
+    pub fn entry(&self, name: &str) -> Option<&toml::Table> {
+        self.entries.get(name).and_then(|v| v.as_table())
+    }
+
+    fn error(&self, name: &str, message: String) -> Error {
+        let at = header_line(&self.source, name).map(|l| format!(" (line {l})")).unwrap_or_default();
+        Error::DatasetsFile { path: self.path.clone(), message: format!("entry `{name}`{at}: {message}") }
+    }
+
+    /// Opens entry `name`.
+    pub fn open(&self, name: &str) -> Result<Box<dyn Dataset>> {
+        let entry = self.entry(name).ok_or_else(|| {
+            self.error(name, format!("no such dataset; entries in this file: {}", self.names().join(", ")))
+        })?;
+        let mut config = entry.clone();
+        let kind = match config.remove("kind") {
+            Some(toml::Value::String(k)) => k,
+            Some(_) => return Err(self.error(name, "`kind` must be a string".into())),
+            None => return Err(self.error(name, "missing `kind` (e.g. kind = \"toy\")".into())),
+        };
+        match kind.as_str() {
+            "toy" => {
+                let cfg: toy::ToyConfig =
+                    config.try_into().map_err(|e: toml::de::Error| self.error(name, e.message().to_string()))?;
+                let ds = toy::ToyDataset::new(name, cfg).map_err(|e| self.error(name, e.to_string()))?;
+                Ok(Box::new(ds))
+            }
+            k if PLANNED_KINDS.contains(&k) => Err(self.error(
+                name,
+                format!("dataset kind `{k}` is not implemented in this build yet; available kinds: {}", kind_names()),
+            )),
+            k => Err(self.error(name, format!("unknown dataset kind `{k}`; available kinds: {}", kind_names()))),
+        }
+    }
+
+    /// Directory that relative paths of entries are resolved against.
+    pub fn base_dir(&self) -> &Path {
+        self.path.parent().unwrap_or(Path::new("."))
+    }
+}
+
+fn kind_names() -> String {
+    KINDS.iter().map(|(k, _)| *k).collect::<Vec<_>>().join(", ")
+}

@@ -1,0 +1,159 @@
+//! Evaluation of one domain and split: describe references and queries, retrieve exactly,
+//! score recall@k and weighted recall. The harness scores; learners only describe.
+use crate::data::{Dataset, FrameId, Split, VisitRole};
+use crate::error::{Error, Result};
+use crate::learner::{Descriptors, Learner, Similarity};
+use crate::metrics::{queries_with_positives, recall_at_k, weighted_recall};
+use crate::retrieval::{top_k_inner_product, top_k_pairwise, TopK};
+use serde::{Deserialize, Serialize};
+use std::time::{Duration, Instant};
+
+/// Frames described per call of `Learner::describe` (bounds memory during evaluation).
+pub const DESCRIBE_CHUNK: usize = 256;
+
+/// The two evaluation splits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EvalSplit {
+    /// Train trajectories of the domain already streamed: retention.
+    Seen,
+    /// Held-out trajectories of the domain: generalization.
+    Test,
+}
+
+impl EvalSplit {
+    /// Name used in CSVs.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            EvalSplit::Seen => "seen",
+            EvalSplit::Test => "test",
+        }
+    }
+}
+
+/// References, queries and ground truth of one domain and split.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalSet {
+    pub domain: String,
+    pub split: EvalSplit,
+    pub trajectories: Vec<String>,
+    pub references: Vec<FrameId>,
+    pub queries: Vec<FrameId>,
+    /// Positives of each query, as indices into `references`.
+    pub positives: Vec<Vec<u32>>,
+}
+
+impl EvalSet {
+    /// The set over the named trajectories of `domain`: reference visits are the map,
+    /// query visits the queries; positives from the dataset's ground truth.
+    pub fn build(
+        dataset: &dyn Dataset,
+        domain: &str,
+        split: EvalSplit,
+        trajectories: &[String],
+        radius_m: f64,
+    ) -> Self {
+        let mut references = Vec::new();
+        let mut queries = Vec::new();
+        for t in dataset.trajectories().iter().filter(|t| t.domain == domain && trajectories.contains(&t.name)) {
+            references.extend(t.frames_with_role(VisitRole::Reference));
+            queries.extend(t.frames_with_role(VisitRole::Query));
+        }
+        let positives = dataset.positives(&queries, &references, radius_m);
+        EvalSet {
+            domain: domain.to_string(),
+            split,
+            trajectories: trajectories.to_vec(),
+            references,
+            queries,
+            positives,
+        }
+    }
+
+    /// Test set of a domain: all its held-out trajectories.
+    pub fn test(dataset: &dyn Dataset, domain: &str, radius_m: f64) -> Self {
+        let names: Vec<String> = dataset
+            .trajectories()
+            .iter()
+            .filter(|t| t.domain == domain && t.split == Split::Test)
+            .map(|t| t.name.clone())
+            .collect();
+        Self::build(dataset, domain, EvalSplit::Test, &names, radius_m)
+    }
+
+    /// Number of queries that have at least one positive.
+    pub fn scored_queries(&self) -> usize {
+        queries_with_positives(&self.positives)
+    }
+}
+
+/// Result of evaluating one set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalOutcome {
+    /// recall@1..k (None when no query has a positive).
+    pub recall: Option<Vec<f64>>,
+    /// Weighted recall (None with `recall`).
+    pub wr: Option<f64>,
+    pub scored_queries: usize,
+    pub top_k: TopK,
+    pub inference: Duration,
+    pub retrieval: Duration,
+}
+
+/// Describes `ids` in chunks and checks the learner's contract on every chunk.
+pub fn describe_frames(learner: &dyn Learner, dataset: &dyn Dataset, ids: &[FrameId]) -> Result<Descriptors> {
+    let dim = learner.descriptor_dim();
+    let mut out = Descriptors::zeros(0, dim);
+    for chunk in ids.chunks(DESCRIBE_CHUNK) {
+        let frames = dataset.load_frames(chunk)?;
+        let d = learner.describe(&frames)?;
+        check_descriptors(learner, &d, frames.len())?;
+        out.append(&d)?;
+    }
+    Ok(out)
+}
+
+/// The descriptor contract: one row per frame, declared dimension, finite values and,
+/// for inner-product methods, unit L2 norm.
+pub fn check_descriptors(learner: &dyn Learner, d: &Descriptors, frames: usize) -> Result<()> {
+    let fail = |m: String| Err(Error::learner(learner.name(), "describe", m));
+    if d.rows != frames {
+        return fail(format!("returned {} descriptor rows for {frames} frames", d.rows));
+    }
+    if d.dim != learner.descriptor_dim() || d.data.len() != d.rows * d.dim {
+        return fail(format!("returned {}-dim rows, declared dimension {}", d.dim, learner.descriptor_dim()));
+    }
+    if let Some(i) = d.data.iter().position(|v| !v.is_finite()) {
+        return fail(format!("descriptor row {} has a non-finite value ({})", i / d.dim.max(1), d.data[i]));
+    }
+    if learner.similarity() == Similarity::InnerProduct {
+        for r in 0..d.rows {
+            let n: f64 = d.row(r).iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt();
+            if (n - 1.0).abs() > 1e-3 {
+                return fail(format!("descriptor row {r} has L2 norm {n:.6}, expected 1 (inner-product methods return L2-normalized rows)"));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Retrieval with the learner's similarity.
+pub fn retrieve(learner: &dyn Learner, queries: &Descriptors, refs: &Descriptors, k: usize) -> Result<TopK> {
+    match learner.similarity() {
+        Similarity::InnerProduct => top_k_inner_product(queries, refs, k),
+        Similarity::Pairwise => top_k_pairwise(queries, refs, k, &|q, r| learner.score_pair(q, r)),
+    }
+}
+
+/// Evaluates one set: describe, retrieve the top `k`, score.
+pub fn evaluate(learner: &dyn Learner, dataset: &dyn Dataset, set: &EvalSet, k: usize) -> Result<EvalOutcome> {
+    let t = Instant::now();
+    let refs = describe_frames(learner, dataset, &set.references)?;
+    let queries = describe_frames(learner, dataset, &set.queries)?;
+    let inference = t.elapsed();
+    let t = Instant::now();
+    let top_k = retrieve(learner, &queries, &refs, k)?;
+    let recall = recall_at_k(&top_k.rankings(set.queries.len()), &set.positives, k);
+    let wr = recall.as_deref().map(weighted_recall);
+    Ok(EvalOutcome { recall, wr, scored_queries: set.scored_queries(), top_k, inference, retrieval: t.elapsed() })
+}

@@ -1,0 +1,30 @@
+//! Benchmark and evaluation harness for lifelong place recognition.
+//!
+//! Data flows one way: dataset → protocol (stream of segments) → runner → learner →
+//! descriptors → retrieval → metrics → CSV → report. See `ARCHITECTURE.md`.
+pub mod conformance;
+pub mod data;
+pub mod datasets;
+pub mod error;
+pub mod evaluation;
+pub mod learner;
+pub mod methods;
+pub mod metrics;
+pub mod output;
+pub mod protocol;
+pub mod resample;
+pub mod resources;
+pub mod retrieval;
+pub mod runner;
+
+/// The re-implemented baselines (the `baselines/` folder of the repository).
+#[path = "../baselines/mod.rs"]
+pub mod baselines;
+
+/// What a method implementation needs, in one import.
+pub mod prelude {
+    pub use crate::data::{DomainInfo, Frame, FrameMeta, FrameShape, Segment};
+    pub use crate::error::{Error, Result};
+    pub use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, MemoryShare, Similarity, TrainCtx};
+    pub use crate::methods::{BuildCtx, Method, MethodParams, Registry};
+}

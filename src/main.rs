@@ -1,0 +1,173 @@
+//! `bench`: the command-line interface of the harness.
+use anyhow::{bail, Context};
+use clap::{Parser, Subcommand};
+use lifelong_bench::methods::Registry;
+use lifelong_bench::runner::{self, RunOptions, RunStop};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "bench", version, about = "Benchmark harness for lifelong place recognition")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train and evaluate every method of a protocol; write reports/<run-id>/.
+    Run {
+        /// Protocol file (TOML).
+        protocol: PathBuf,
+        /// Run directory (default: <output_dir>/<name>-<UTC time>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Continue an interrupted run (in --out, or the newest unfinished run of the protocol).
+        #[arg(long)]
+        resume: bool,
+        /// Only these methods (label or label/variant), comma-separated.
+        #[arg(long, value_delimiter = ',')]
+        methods: Option<Vec<String>>,
+        /// Only these seeds, comma-separated.
+        #[arg(long, value_delimiter = ',')]
+        seeds: Option<Vec<u64>>,
+        /// Cells (method variant × seed) run at the same time.
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+        /// Print the time spent per phase when the run ends.
+        #[arg(long)]
+        timings: bool,
+        /// Test hook: stop every cell after N segments (after its checkpoint).
+        #[arg(long, hide = true)]
+        halt_after_segments: Option<usize>,
+    },
+    /// Check a protocol (dataset, domains, methods, parameters, output dir) without running it.
+    Validate { protocol: PathBuf },
+    /// List every method with its parameters and defaults.
+    Methods,
+    /// Time exact top-k retrieval on random descriptors and report peak memory.
+    BenchRetrieval {
+        #[arg(long, default_value_t = 10_000)]
+        queries: usize,
+        #[arg(long, default_value_t = 100_000)]
+        refs: usize,
+        #[arg(long, default_value_t = 256)]
+        dim: usize,
+        #[arg(long, default_value_t = 25)]
+        k: usize,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match dispatch(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
+    let registry = Registry::builtin();
+    match cli.command {
+        Command::Run { protocol, out, resume, methods, seeds, jobs, quiet, timings, halt_after_segments } => {
+            if jobs == Some(0) {
+                bail!("--jobs must be at least 1");
+            }
+            let options = RunOptions {
+                out_dir: out,
+                resume,
+                quiet,
+                jobs,
+                halt_after_segments,
+                command_line: std::env::args().collect::<Vec<_>>().join(" "),
+            };
+            let mut ctx = runner::prepare(&protocol, registry, options)?;
+            ctx.protocol.narrow(methods.as_deref(), seeds.as_deref(), &protocol)?;
+            if ctx.protocol.methods.is_empty() {
+                bail!("no method left to run after --methods");
+            }
+            match runner::run(ctx) {
+                Ok(summary) => {
+                    println!("run complete: {} cells → {}", summary.cells, summary.dir.display());
+                    for f in &summary.files {
+                        println!("  {}", f.display());
+                    }
+                    if timings {
+                        print_timings(&summary.dir.join("timings.csv"))?;
+                    }
+                    Ok(ExitCode::SUCCESS)
+                }
+                Err(RunStop::Halted { dir, segments }) => {
+                    eprintln!(
+                        "halted after {segments} segment(s) per cell; resume with: bench run {} --resume --out {}",
+                        protocol.display(),
+                        dir.display()
+                    );
+                    Ok(ExitCode::from(3))
+                }
+                Err(RunStop::Failed(e)) => Err(e.into()),
+            }
+        }
+        Command::Validate { protocol } => {
+            let ctx = runner::prepare(&protocol, registry, RunOptions::default())?;
+            let out = &ctx.protocol.output_dir;
+            runner::check_writable(out)?;
+            let p = &ctx.protocol;
+            println!("protocol `{}` is valid", p.name);
+            println!(
+                "  dataset `{}` ({} frames of {}), manifest {}",
+                p.dataset,
+                ctx.dataset.metas().len(),
+                ctx.dataset.frame_shape(),
+                &ctx.dataset.manifest_hash()[..16]
+            );
+            println!(
+                "  stream: {} → {} segments × {} epochs, evaluation every {} epochs",
+                p.domains.join(" → "),
+                ctx.stream.len(),
+                p.epochs_per_segment,
+                p.eval_every
+            );
+            println!("  {} method variants × {} seeds:", p.methods.len(), p.seeds.len());
+            for m in &p.methods {
+                println!("    {}/{} ({})", m.label, m.variant, m.kind);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Methods => {
+            for spec in registry.specs() {
+                println!("{} — {}", spec.name, spec.summary);
+                for p in spec.params() {
+                    println!("    {:<12} = {:<10} {}", p.name, p.default, p.doc);
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::BenchRetrieval { queries, refs, dim, k } => {
+            let r = lifelong_bench::retrieval::bench::run(queries, refs, dim, k).context("retrieval benchmark")?;
+            println!("{r}");
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn print_timings(path: &std::path::Path) -> anyhow::Result<()> {
+    let mut rdr = csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut totals: std::collections::BTreeMap<(String, String, String), f64> = Default::default();
+    for rec in rdr.records() {
+        let rec = rec?;
+        let key = (rec[0].to_string(), rec[1].to_string(), rec[4].to_string());
+        *totals.entry(key).or_default() += rec[5].parse::<f64>().unwrap_or(0.0);
+    }
+    println!("time per phase (seconds, summed over seeds and segments):");
+    for ((m, v, phase), s) in totals {
+        println!("  {m}/{v:<12} {phase:<14} {s:>10.3}");
+    }
+    Ok(())
+}

@@ -1,0 +1,157 @@
+//! The method registry: name → constructor from the method's TOML section.
+//!
+//! Each method has a parameter struct (serde, `deny_unknown_fields`, documented defaults,
+//! a `check()` run before any training, as linfa's `ParamGuard`). Registering a method is
+//! one line in [`Registry::builtin`] (or `Registry::builtin().with::<M>()` from outside).
+use crate::data::FrameShape;
+use crate::error::{Error, Result};
+use crate::learner::Learner;
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+
+/// Parameters of a method: a serde struct with defaults and a validity check.
+pub trait MethodParams: Serialize + DeserializeOwned + Default + Clone {
+    /// One line of documentation per field: (name, doc).
+    const DOCS: &'static [(&'static str, &'static str)];
+
+    /// Turns a bad value into a clear message before training starts.
+    fn check(&self) -> std::result::Result<(), String> {
+        Ok(())
+    }
+}
+
+/// What a constructor knows about the run it is built for.
+#[derive(Debug, Clone)]
+pub struct BuildCtx {
+    /// Seed of the run cell.
+    pub seed: u64,
+    /// Frame shape of the dataset.
+    pub shape: FrameShape,
+}
+
+/// A method the registry can build.
+pub trait Method: Learner + Sized + 'static {
+    /// Its parameter struct.
+    type Params: MethodParams;
+    /// Registry name, as written in protocol files (`kind = "..."`).
+    const NAME: &'static str;
+    /// One-line summary for `bench methods`.
+    const SUMMARY: &'static str;
+    /// Builds the learner from checked parameters.
+    fn build(params: Self::Params, ctx: &BuildCtx) -> Result<Self>;
+}
+
+/// A documented parameter with its default value (TOML syntax).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamDoc {
+    pub name: String,
+    pub default: String,
+    pub doc: String,
+}
+
+/// A registry entry: name, docs and type-erased constructors.
+#[derive(Clone)]
+pub struct MethodSpec {
+    pub name: &'static str,
+    pub summary: &'static str,
+    docs: fn() -> Vec<ParamDoc>,
+    resolve: fn(&toml::Table) -> std::result::Result<toml::Table, String>,
+    build: fn(&toml::Table, &BuildCtx) -> Result<Box<dyn Learner>>,
+}
+
+fn parse_params<P: MethodParams>(table: &toml::Table) -> std::result::Result<P, String> {
+    let p: P = table.clone().try_into().map_err(|e: toml::de::Error| e.message().to_string())?;
+    p.check()?;
+    Ok(p)
+}
+
+impl MethodSpec {
+    /// The entry of method `M`.
+    pub fn of<M: Method>() -> Self {
+        MethodSpec {
+            name: M::NAME,
+            summary: M::SUMMARY,
+            docs: || {
+                let defaults = toml::Table::try_from(M::Params::default()).unwrap_or_default();
+                M::Params::DOCS
+                    .iter()
+                    .map(|(name, doc)| ParamDoc {
+                        name: name.to_string(),
+                        default: defaults.get(*name).map(|v| v.to_string()).unwrap_or_else(|| "(none)".into()),
+                        doc: doc.to_string(),
+                    })
+                    .collect()
+            },
+            resolve: |t| {
+                let p: M::Params = parse_params(t)?;
+                toml::Table::try_from(p).map_err(|e| e.to_string())
+            },
+            build: |t, ctx| {
+                let p: M::Params =
+                    parse_params(t).map_err(|message| Error::Method { method: M::NAME.into(), message })?;
+                Ok(Box::new(M::build(p, ctx)?))
+            },
+        }
+    }
+
+    /// Documented parameters with defaults.
+    pub fn params(&self) -> Vec<ParamDoc> {
+        (self.docs)()
+    }
+
+    /// Checks parameters and fills in defaults (the resolved section written to `run.toml`).
+    pub fn resolve(&self, params: &toml::Table) -> std::result::Result<toml::Table, String> {
+        (self.resolve)(params)
+    }
+
+    /// Builds a learner.
+    pub fn build(&self, params: &toml::Table, ctx: &BuildCtx) -> Result<Box<dyn Learner>> {
+        (self.build)(params, ctx)
+    }
+}
+
+/// The set of methods a run can use.
+#[derive(Clone)]
+pub struct Registry {
+    specs: Vec<MethodSpec>,
+}
+
+impl Registry {
+    /// Every method shipped with the harness.
+    pub fn builtin() -> Self {
+        use crate::baselines;
+        Registry {
+            specs: vec![MethodSpec::of::<baselines::raw::Raw>(), MethodSpec::of::<baselines::row_fft::RowFft>()],
+        }
+    }
+
+    /// Adds (or replaces) method `M`.
+    pub fn with<M: Method>(mut self) -> Self {
+        self.specs.retain(|s| s.name != M::NAME);
+        self.specs.push(MethodSpec::of::<M>());
+        self
+    }
+
+    /// The entry named `name`.
+    pub fn get(&self, name: &str) -> Option<&MethodSpec> {
+        self.specs.iter().find(|s| s.name == name)
+    }
+
+    /// The entry named `name`, or an error listing the known names.
+    pub fn require(&self, name: &str) -> Result<&MethodSpec> {
+        self.get(name).ok_or_else(|| Error::Method {
+            method: name.to_string(),
+            message: format!("unknown method; known methods: {} (see `bench methods`)", self.names().join(", ")),
+        })
+    }
+
+    /// Names of all entries, in registration order.
+    pub fn names(&self) -> Vec<&'static str> {
+        self.specs.iter().map(|s| s.name).collect()
+    }
+
+    /// All entries.
+    pub fn specs(&self) -> &[MethodSpec] {
+        &self.specs
+    }
+}

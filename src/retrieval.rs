@@ -1,0 +1,246 @@
+//! Exact top-k retrieval.
+//!
+//! Inner product over L2-normalized rows by blocked matrix products (faer), chunked over
+//! queries and references so memory stays bounded (≈ `QUERY_BLOCK × REF_BLOCK` floats per
+//! worker) for 100k × 100k searches. A method with its own pairwise scorer goes through
+//! [`top_k_pairwise`] instead. Order: score descending, ties broken by the lower reference
+//! index, so results do not depend on the number of threads.
+use crate::error::{Error, Result};
+use crate::learner::Descriptors;
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+use rayon::prelude::*;
+
+/// Queries per block (one rayon task each).
+pub const QUERY_BLOCK: usize = 256;
+/// References per block of one matrix product.
+pub const REF_BLOCK: usize = 4096;
+
+/// The top k references of every query: indices and scores, best first.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TopK {
+    /// k actually kept: min(k, number of references).
+    pub k: usize,
+    /// `queries × k` reference indices, row-major.
+    pub indices: Vec<u32>,
+    /// `queries × k` scores, row-major.
+    pub scores: Vec<f32>,
+}
+
+impl TopK {
+    /// Number of queries.
+    pub fn queries(&self) -> usize {
+        if self.k == 0 {
+            0
+        } else {
+            self.indices.len() / self.k
+        }
+    }
+
+    /// Ranked reference indices of query `q`.
+    pub fn ranking(&self, q: usize) -> &[u32] {
+        &self.indices[q * self.k..(q + 1) * self.k]
+    }
+
+    /// Ranked scores of query `q`.
+    pub fn ranked_scores(&self, q: usize) -> &[f32] {
+        &self.scores[q * self.k..(q + 1) * self.k]
+    }
+
+    /// Rankings as owned vectors (the input of `metrics::recall_at_k`).
+    pub fn rankings(&self, queries: usize) -> Vec<Vec<u32>> {
+        if self.k == 0 {
+            return vec![Vec::new(); queries];
+        }
+        (0..queries).map(|q| self.ranking(q).to_vec()).collect()
+    }
+}
+
+/// A fixed-size list of the best (score, index) pairs seen so far, best first.
+struct Best {
+    k: usize,
+    items: Vec<(f32, u32)>,
+}
+
+impl Best {
+    fn new(k: usize) -> Self {
+        Best { k, items: Vec::with_capacity(k + 1) }
+    }
+
+    /// Offers a candidate; candidates must arrive in increasing index order, so an equal
+    /// score never displaces an earlier (lower) index.
+    #[inline]
+    fn offer(&mut self, score: f32, index: u32) {
+        if self.k == 0 {
+            return;
+        }
+        let score = if score.is_nan() { f32::NEG_INFINITY } else { score };
+        if self.items.len() == self.k && score <= self.items[self.k - 1].0 {
+            return;
+        }
+        let pos = self.items.partition_point(|&(s, _)| s >= score);
+        self.items.insert(pos, (score, index));
+        self.items.truncate(self.k);
+    }
+}
+
+fn check_dims(queries: &Descriptors, refs: &Descriptors) -> Result<()> {
+    if queries.dim != refs.dim {
+        return Err(Error::Invalid(format!(
+            "query descriptors have dimension {}, references {}",
+            queries.dim, refs.dim
+        )));
+    }
+    Ok(())
+}
+
+fn collect(k: usize, per_query: Vec<Best>) -> TopK {
+    let mut indices = Vec::with_capacity(per_query.len() * k);
+    let mut scores = Vec::with_capacity(per_query.len() * k);
+    for b in per_query {
+        debug_assert_eq!(b.items.len(), k);
+        for (s, i) in b.items {
+            scores.push(s);
+            indices.push(i);
+        }
+    }
+    TopK { k, indices, scores }
+}
+
+/// Exact top-k by inner product (cosine for L2-normalized rows).
+pub fn top_k_inner_product(queries: &Descriptors, refs: &Descriptors, k: usize) -> Result<TopK> {
+    check_dims(queries, refs)?;
+    let k = k.min(refs.rows);
+    let d = queries.dim;
+    let blocks: Vec<Vec<Best>> = (0..queries.rows.div_ceil(QUERY_BLOCK))
+        .into_par_iter()
+        .map(|b| {
+            let q0 = b * QUERY_BLOCK;
+            let nq = QUERY_BLOCK.min(queries.rows - q0);
+            let qmat = MatRef::from_row_major_slice(&queries.data[q0 * d..(q0 + nq) * d], nq, d);
+            let mut best: Vec<Best> = (0..nq).map(|_| Best::new(k)).collect();
+            let mut sim = vec![0.0f32; nq * REF_BLOCK.min(refs.rows.max(1))];
+            for r0 in (0..refs.rows).step_by(REF_BLOCK) {
+                let nr = REF_BLOCK.min(refs.rows - r0);
+                let rmat = MatRef::from_row_major_slice(&refs.data[r0 * d..(r0 + nr) * d], nr, d);
+                let out = MatMut::from_row_major_slice_mut(&mut sim[..nq * nr], nq, nr);
+                matmul(out, Accum::Replace, qmat, rmat.transpose(), 1.0f32, Par::Seq);
+                for (qi, bq) in best.iter_mut().enumerate() {
+                    for (ri, &s) in sim[qi * nr..(qi + 1) * nr].iter().enumerate() {
+                        bq.offer(s, (r0 + ri) as u32);
+                    }
+                }
+            }
+            best
+        })
+        .collect();
+    Ok(collect(k, blocks.into_iter().flatten().collect()))
+}
+
+/// Exact top-k under a pairwise score function (higher = more similar).
+pub fn top_k_pairwise(
+    queries: &Descriptors,
+    refs: &Descriptors,
+    k: usize,
+    score: &(dyn Fn(&[f32], &[f32]) -> f32 + Sync),
+) -> Result<TopK> {
+    check_dims(queries, refs)?;
+    let k = k.min(refs.rows);
+    let best: Vec<Best> = (0..queries.rows)
+        .into_par_iter()
+        .map(|q| {
+            let mut b = Best::new(k);
+            for r in 0..refs.rows {
+                b.offer(score(queries.row(q), refs.row(r)), r as u32);
+            }
+            b
+        })
+        .collect();
+    Ok(collect(k, best))
+}
+
+/// The retrieval benchmark behind `bench bench-retrieval` (throughput and peak memory).
+pub mod bench {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use std::time::Instant;
+
+    /// Random L2-normalized rows (deterministic for `seed`).
+    pub fn random_unit_rows(rows: usize, dim: usize, seed: u64) -> Descriptors {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut d = Descriptors::zeros(rows, dim);
+        d.data.iter_mut().for_each(|v| *v = rng.random_range(-1.0f32..1.0));
+        d.normalize_rows();
+        d
+    }
+
+    /// Measured figures of one search.
+    #[derive(Debug, Clone)]
+    pub struct BenchResult {
+        pub queries: usize,
+        pub refs: usize,
+        pub dim: usize,
+        pub k: usize,
+        pub seconds: f64,
+        pub peak_rss_bytes: Option<u64>,
+    }
+
+    impl std::fmt::Display for BenchResult {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            let flops = 2.0 * self.queries as f64 * self.refs as f64 * self.dim as f64;
+            write!(
+                f,
+                "exact top-{} over {} queries x {} references x {} dims on {} threads: {:.2} s, {:.0} queries/s, {:.1} GFLOP/s, process peak RSS {}",
+                self.k,
+                self.queries,
+                self.refs,
+                self.dim,
+                rayon::current_num_threads(),
+                self.seconds,
+                self.queries as f64 / self.seconds,
+                flops / self.seconds / 1e9,
+                self.peak_rss_bytes.map(|b| format!("{:.0} MiB", b as f64 / (1024.0 * 1024.0))).unwrap_or_else(|| "unknown".into())
+            )
+        }
+    }
+
+    /// Builds random descriptors and times one exact search.
+    pub fn run(queries: usize, refs: usize, dim: usize, k: usize) -> Result<BenchResult> {
+        if queries == 0 || refs == 0 || dim == 0 || k == 0 {
+            return Err(Error::Invalid("queries, refs, dim and k must all be ≥ 1".into()));
+        }
+        let q = random_unit_rows(queries, dim, 1);
+        let r = random_unit_rows(refs, dim, 2);
+        let t = Instant::now();
+        let top = top_k_inner_product(&q, &r, k)?;
+        let seconds = t.elapsed().as_secs_f64();
+        std::hint::black_box(&top);
+        Ok(BenchResult { queries, refs, dim, k, seconds, peak_rss_bytes: crate::resources::peak_rss_bytes() })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hand_example_with_ties() {
+        // Query (1, 0); references: (0,1) → 0, (1,0) → 1, (0.6,0.8) → 0.6, (1,0) → 1 again.
+        // Ranking: index 1 then 3 (tie, lower index first), then 2, then 0.
+        let q = Descriptors::from_vec(1, 2, vec![1.0, 0.0]).unwrap();
+        let r = Descriptors::from_vec(4, 2, vec![0.0, 1.0, 1.0, 0.0, 0.6, 0.8, 1.0, 0.0]).unwrap();
+        let t = top_k_inner_product(&q, &r, 3).unwrap();
+        assert_eq!(t.ranking(0), &[1, 3, 2]);
+        assert_eq!(t.ranked_scores(0), &[1.0, 1.0, 0.6]);
+        let p = top_k_pairwise(&q, &r, 10, &|a, b| a.iter().zip(b).map(|(x, y)| x * y).sum()).unwrap();
+        assert_eq!(p.k, 4);
+        assert_eq!(p.ranking(0), &[1, 3, 2, 0]);
+    }
+
+    #[test]
+    fn dimension_mismatch_is_an_error() {
+        let q = Descriptors::zeros(1, 2);
+        let r = Descriptors::zeros(1, 3);
+        assert!(top_k_inner_product(&q, &r, 1).is_err());
+    }
+}

@@ -1,0 +1,347 @@
+//! One cell of a run: one method variant with one seed, through the whole stream.
+use super::stream::StreamSegment;
+use super::{EvalCache, RunCtx};
+use crate::data::{DomainInfo, Segment};
+use crate::error::{Error, Result};
+use crate::evaluation::{evaluate, EvalSplit};
+use crate::learner::{Learner, TrainCtx};
+use crate::methods::BuildCtx;
+use crate::protocol::MethodRun;
+use serde::{Deserialize, Serialize};
+use std::time::{Duration, Instant};
+
+/// Identity of a cell.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct CellId {
+    /// Index of the method variant in the protocol.
+    pub method_index: usize,
+    pub label: String,
+    pub variant: String,
+    pub seed: u64,
+}
+
+impl CellId {
+    /// Directory name of the cell's checkpoints.
+    pub fn dir_name(&self) -> String {
+        let clean = |s: &str| {
+            s.chars()
+                .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' })
+                .collect::<String>()
+        };
+        format!("{}__{}__seed{}", clean(&self.label), clean(&self.variant), self.seed)
+    }
+}
+
+/// One evaluation: a point of the curves.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CurveRow {
+    pub epoch: u64,
+    /// Stream index of the segment trained last (−1: untrained model).
+    pub segment: i64,
+    /// Domain trained last (`none` for the untrained model).
+    pub train_domain: String,
+    pub eval_domain: String,
+    pub split: EvalSplit,
+    /// Queries with at least one positive (the recall denominator).
+    pub queries: usize,
+    /// recall@1..k.
+    pub recall: Vec<f64>,
+    pub wr: f64,
+}
+
+/// Loss and sample count of one training epoch.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainRow {
+    pub epoch: u64,
+    pub segment: i64,
+    pub train_domain: String,
+    pub loss: Option<f64>,
+    pub samples: usize,
+}
+
+/// One quantity of a learner's memory report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MemoryRow {
+    pub epoch: u64,
+    pub segment: i64,
+    /// `epoch` (after a training epoch) or `consolidated` (after `end_segment`).
+    pub stage: String,
+    pub quantity: String,
+    pub group_kind: String,
+    pub group: String,
+    pub value: f64,
+}
+
+/// Wall time of one phase in one segment (segment −1: the untrained evaluation).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TimingRow {
+    pub segment: i64,
+    pub phase: String,
+    pub seconds: f64,
+}
+
+/// R[after][eval] for one split.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RCell {
+    pub split: EvalSplit,
+    pub after_domain: usize,
+    pub eval_domain: usize,
+    pub wr: f64,
+}
+
+/// Everything a cell measured.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CellResults {
+    pub curves: Vec<CurveRow>,
+    pub train: Vec<TrainRow>,
+    pub memory: Vec<MemoryRow>,
+    pub timings: Vec<TimingRow>,
+    pub r_cells: Vec<RCell>,
+    pub parameters: usize,
+    pub memory_store_bytes: u64,
+    pub keeps_raw_frames: bool,
+    pub descriptor_dim: usize,
+}
+
+/// Where a cell is in the stream, with what it measured so far (checkpointed).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CellProgress {
+    pub segments_done: usize,
+    pub global_epoch: u64,
+    /// Names of the train trajectories streamed so far, per protocol domain.
+    pub streamed: Vec<Vec<String>>,
+    pub results: CellResults,
+}
+
+/// Why a cell stopped early.
+#[derive(Debug)]
+pub enum CellStop {
+    /// The test hook `--halt-after-segments` stopped it after a checkpoint.
+    Halted,
+    Failed(Error),
+}
+
+impl From<Error> for CellStop {
+    fn from(e: Error) -> Self {
+        CellStop::Failed(e)
+    }
+}
+
+struct SegmentClock {
+    phases: Vec<(String, Duration)>,
+}
+
+impl SegmentClock {
+    fn add(&mut self, phase: &str, d: Duration) {
+        match self.phases.iter_mut().find(|(p, _)| p == phase) {
+            Some((_, t)) => *t += d,
+            None => self.phases.push((phase.to_string(), d)),
+        }
+    }
+
+    fn flush(&mut self, segment: i64, out: &mut Vec<TimingRow>) {
+        for (phase, d) in self.phases.drain(..) {
+            out.push(TimingRow { segment, phase, seconds: d.as_secs_f64() });
+        }
+    }
+}
+
+/// Builds the learner of a cell.
+pub fn build_learner(ctx: &RunCtx, method: &MethodRun, seed: u64) -> Result<Box<dyn Learner>> {
+    let spec = ctx.registry.require(&method.kind)?;
+    spec.build(&method.params, &BuildCtx { seed, shape: ctx.dataset.frame_shape() })
+}
+
+/// Evaluates every domain of the protocol on both splits.
+#[allow(clippy::too_many_arguments)]
+fn evaluate_all(
+    ctx: &RunCtx,
+    cache: &EvalCache,
+    learner: &dyn Learner,
+    progress: &mut CellProgress,
+    segment: i64,
+    train_domain: &str,
+    r_row: Option<usize>,
+    clock: &mut SegmentClock,
+) -> Result<()> {
+    let p = &ctx.protocol;
+    for (j, domain) in p.domains.iter().enumerate() {
+        for split in [EvalSplit::Seen, EvalSplit::Test] {
+            let set = match split {
+                EvalSplit::Test => cache.test(j),
+                EvalSplit::Seen => {
+                    if progress.streamed[j].is_empty() {
+                        continue;
+                    }
+                    cache.seen(ctx.dataset.as_ref(), domain, &progress.streamed[j], p.positive_radius_m)
+                }
+            };
+            if set.scored_queries() == 0 {
+                continue;
+            }
+            let out = evaluate(learner, ctx.dataset.as_ref(), &set, p.recall_k)?;
+            clock.add("inference", out.inference);
+            clock.add("evaluation", out.retrieval);
+            let (Some(recall), Some(wr)) = (out.recall, out.wr) else { continue };
+            progress.results.curves.push(CurveRow {
+                epoch: progress.global_epoch,
+                segment,
+                train_domain: train_domain.to_string(),
+                eval_domain: domain.clone(),
+                split,
+                queries: out.scored_queries,
+                recall,
+                wr,
+            });
+            if let Some(i) = r_row {
+                progress.results.r_cells.push(RCell { split, after_domain: i, eval_domain: j, wr });
+            }
+        }
+    }
+    Ok(())
+}
+
+fn memory_rows(learner: &dyn Learner, progress: &mut CellProgress, segment: i64, stage: &str) -> Result<()> {
+    let Some(m) = learner.memory() else { return Ok(()) };
+    m.check().map_err(|e| Error::learner(learner.name(), "memory", e))?;
+    let epoch = progress.global_epoch;
+    let row = |quantity: &str, group_kind: &str, group: &str, value: f64| MemoryRow {
+        epoch,
+        segment,
+        stage: stage.to_string(),
+        quantity: quantity.to_string(),
+        group_kind: group_kind.to_string(),
+        group: group.to_string(),
+        value,
+    };
+    let rows = &mut progress.results.memory;
+    rows.push(row("store_bytes", "", "", m.store_bytes as f64));
+    rows.push(row("static_traces", "", "", m.static_traces as f64));
+    rows.push(row("clusters", "", "", m.clusters as f64));
+    rows.push(row("dynamic_traces", "", "", m.dynamic_traces as f64));
+    rows.push(row("replays", "", "", m.replays as f64));
+    for s in &m.shares {
+        rows.push(row("share", &s.kind, &s.group, s.share));
+        if let Some(r) = s.reward_ratio {
+            rows.push(row("reward_ratio", &s.kind, &s.group, r));
+        }
+    }
+    progress.results.memory_store_bytes = m.store_bytes;
+    Ok(())
+}
+
+/// Runs a cell from `progress` (fresh or restored) to the end of the stream.
+pub fn run_cell(
+    ctx: &RunCtx,
+    cache: &EvalCache,
+    id: &CellId,
+    learner: &mut dyn Learner,
+    mut progress: CellProgress,
+    on_epoch: &(dyn Fn() + Sync),
+    checkpoint: &mut dyn FnMut(&CellProgress, &dyn Learner) -> Result<()>,
+) -> Result<CellResults, CellStop> {
+    let p = &ctx.protocol;
+    let stream: &[StreamSegment] = &ctx.stream;
+    let mut clock = SegmentClock { phases: Vec::new() };
+    if progress.streamed.len() != p.domains.len() {
+        progress.streamed = vec![Vec::new(); p.domains.len()];
+    }
+    if progress.segments_done == 0 && progress.results.curves.is_empty() {
+        // The untrained model (epoch 0): the FWT baseline b_j.
+        evaluate_all(ctx, cache, learner, &mut progress, -1, "none", None, &mut clock)?;
+        clock.flush(-1, &mut progress.results.timings);
+    }
+    let domains = ctx.dataset.domains();
+    for seg in &stream[progress.segments_done..] {
+        let first_of_domain = seg.index == 0 || stream[seg.index - 1].domain_index != seg.domain_index;
+        if first_of_domain {
+            let mut info: DomainInfo = domains.iter().find(|d| d.name == seg.domain).cloned().unwrap_or(DomainInfo {
+                name: seg.domain.clone(),
+                modality: String::new(),
+                stream_index: 0,
+            });
+            info.stream_index = seg.domain_index;
+            learner.begin_domain(&info)?;
+        }
+        let t = Instant::now();
+        let frames = ctx.dataset.load_frames(&seg.frames)?;
+        clock.add("loading", t.elapsed());
+        let segment = Segment {
+            index: seg.index,
+            index_in_trajectory: seg.index_in_trajectory,
+            domain: seg.domain.clone(),
+            trajectory: seg.trajectory.clone(),
+            frames,
+            positive_radius_m: p.positive_radius_m,
+            negative_radius_m: p.negative_radius_m,
+        };
+        if !progress.streamed[seg.domain_index].contains(&seg.trajectory) {
+            progress.streamed[seg.domain_index].push(seg.trajectory.clone());
+        }
+        let sidx = seg.index as i64;
+        for e in 1..=p.epochs_per_segment {
+            let mut tctx = TrainCtx::new(
+                id.seed,
+                seg.index,
+                progress.global_epoch + 1,
+                e,
+                p.positive_radius_m,
+                p.negative_radius_m,
+            );
+            let t = Instant::now();
+            let stats = learner.train_epoch(&segment, &mut tctx)?;
+            clock.add("training", t.elapsed());
+            for (phase, d) in tctx.phases() {
+                clock.add(phase, *d);
+            }
+            progress.global_epoch += 1;
+            if let Some(l) = stats.loss {
+                if !l.is_finite() {
+                    return Err(CellStop::Failed(Error::learner(
+                        learner.name(),
+                        "train_epoch",
+                        format!("training loss is {l} at epoch {} (segment {}, domain `{}`): lower the learning rate or check the inputs", progress.global_epoch, seg.index, seg.domain),
+                    )));
+                }
+            }
+            progress.results.train.push(TrainRow {
+                epoch: progress.global_epoch,
+                segment: sidx,
+                train_domain: seg.domain.clone(),
+                loss: stats.loss,
+                samples: stats.samples,
+            });
+            memory_rows(learner, &mut progress, sidx, "epoch")?;
+            if e < p.epochs_per_segment && progress.global_epoch % p.eval_every as u64 == 0 {
+                evaluate_all(ctx, cache, learner, &mut progress, sidx, &seg.domain, None, &mut clock)?;
+            }
+            on_epoch();
+        }
+        let mut tctx =
+            TrainCtx::new(id.seed, seg.index, progress.global_epoch, 0, p.positive_radius_m, p.negative_radius_m);
+        let t = Instant::now();
+        learner.end_segment(&segment, &mut tctx)?;
+        clock.add("consolidation", t.elapsed());
+        for (phase, d) in tctx.phases() {
+            clock.add(phase, *d);
+        }
+        memory_rows(learner, &mut progress, sidx, "consolidated")?;
+        if seg.last_of_domain || progress.global_epoch % p.eval_every as u64 == 0 {
+            let r_row = seg.last_of_domain.then_some(seg.domain_index);
+            evaluate_all(ctx, cache, learner, &mut progress, sidx, &seg.domain, r_row, &mut clock)?;
+        }
+        clock.flush(sidx, &mut progress.results.timings);
+        progress.segments_done += 1;
+        progress.results.parameters = learner.parameter_count();
+        progress.results.keeps_raw_frames = learner.keeps_raw_frames();
+        progress.results.descriptor_dim = learner.descriptor_dim();
+        checkpoint(&progress, learner)?;
+        if ctx.options.halt_after_segments == Some(progress.segments_done) && progress.segments_done < stream.len() {
+            return Err(CellStop::Halted);
+        }
+    }
+    progress.results.parameters = learner.parameter_count();
+    progress.results.keeps_raw_frames = learner.keeps_raw_frames();
+    progress.results.descriptor_dim = learner.descriptor_dim();
+    Ok(progress.results)
+}

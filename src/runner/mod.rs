@@ -1,0 +1,352 @@
+//! The lifelong runner: builds the stream, runs every cell (method variant × seed), possibly
+//! in parallel, checkpoints after every segment, and writes the run's CSVs.
+//!
+//! The protocol is enforced here, not trusted to learners: a learner is handed only the
+//! current segment, evaluation covers every domain (past, current, future) on both splits,
+//! the untrained model is evaluated first (epoch 0), and descriptors are checked.
+pub mod cell;
+mod outputs;
+pub mod stream;
+
+use crate::data::Dataset;
+use crate::datasets::DatasetsFile;
+use crate::error::{Error, Result};
+use crate::evaluation::{EvalSet, EvalSplit};
+use crate::learner::Learner;
+use crate::methods::Registry;
+use crate::output::write_atomic;
+use crate::protocol::Protocol;
+use cell::{build_learner, run_cell, CellId, CellProgress, CellResults, CellStop};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use stream::{build_stream, StreamSegment};
+
+/// How to run (command-line options that are not part of the protocol).
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Run directory (default: `<output_dir>/<name>-<UTC time>`).
+    pub out_dir: Option<PathBuf>,
+    /// Continue an interrupted run in `out_dir` (or the newest unfinished run of this protocol).
+    pub resume: bool,
+    /// No progress bar.
+    pub quiet: bool,
+    /// Cells run at the same time (default: rayon's thread count).
+    pub jobs: Option<usize>,
+    /// Test hook: every cell stops after this many segments (after its checkpoint).
+    pub halt_after_segments: Option<usize>,
+    /// The command line, recorded in `run.toml`.
+    pub command_line: String,
+}
+
+/// Everything a run needs, prepared and checked (also what `bench validate` checks).
+pub struct RunCtx {
+    pub protocol: Protocol,
+    pub protocol_path: PathBuf,
+    pub datasets_file: DatasetsFile,
+    pub dataset: Box<dyn Dataset>,
+    pub registry: Registry,
+    pub stream: Vec<StreamSegment>,
+    pub options: RunOptions,
+}
+
+/// Evaluation sets shared by all cells: test sets per domain, seen sets built on demand.
+pub struct EvalCache {
+    tests: Vec<Arc<EvalSet>>,
+    seen: Mutex<HashMap<(String, Vec<String>), Arc<EvalSet>>>,
+}
+
+impl EvalCache {
+    fn new(ctx: &RunCtx) -> Self {
+        let tests = ctx
+            .protocol
+            .domains
+            .iter()
+            .map(|d| Arc::new(EvalSet::test(ctx.dataset.as_ref(), d, ctx.protocol.positive_radius_m)))
+            .collect();
+        EvalCache { tests, seen: Mutex::new(HashMap::new()) }
+    }
+
+    /// Test set of protocol domain `j`.
+    pub fn test(&self, j: usize) -> Arc<EvalSet> {
+        self.tests[j].clone()
+    }
+
+    /// Seen set of `domain` over the given streamed trajectories.
+    pub fn seen(&self, dataset: &dyn Dataset, domain: &str, trajectories: &[String], radius_m: f64) -> Arc<EvalSet> {
+        let key = (domain.to_string(), trajectories.to_vec());
+        if let Some(s) = self.seen.lock().expect("eval cache lock").get(&key) {
+            return s.clone();
+        }
+        let set = Arc::new(EvalSet::build(dataset, domain, EvalSplit::Seen, trajectories, radius_m));
+        self.seen.lock().expect("eval cache lock").entry(key).or_insert(set).clone()
+    }
+}
+
+/// What a finished run produced.
+#[derive(Debug, Clone)]
+pub struct RunSummary {
+    pub dir: PathBuf,
+    pub cells: usize,
+    pub files: Vec<PathBuf>,
+}
+
+/// Why a run stopped without finishing.
+#[derive(Debug, thiserror::Error)]
+pub enum RunStop {
+    #[error("run halted after {segments} segment(s) per cell by --halt-after-segments; continue it with --resume --out {}", dir.display())]
+    Halted { dir: PathBuf, segments: usize },
+    #[error(transparent)]
+    Failed(#[from] Error),
+}
+
+/// Loads and checks a protocol with its dataset and methods; nothing is written.
+pub fn prepare(protocol_path: &Path, registry: Registry, options: RunOptions) -> Result<RunCtx> {
+    let protocol = Protocol::load(protocol_path, &registry)?;
+    let datasets_file = DatasetsFile::load(&protocol.datasets_file)?;
+    let dataset = datasets_file.open(&protocol.dataset)?;
+    protocol.check_dataset(dataset.as_ref(), protocol_path)?;
+    let stream = build_stream(dataset.as_ref(), &protocol);
+    let ctx = RunCtx {
+        protocol,
+        protocol_path: protocol_path.to_path_buf(),
+        datasets_file,
+        dataset,
+        registry,
+        stream,
+        options,
+    };
+    // Every method must build for this dataset (frame shape) before anything runs.
+    for m in &ctx.protocol.methods {
+        build_learner(&ctx, m, ctx.protocol.seeds[0]).map_err(|e| Error::Protocol {
+            path: protocol_path.to_path_buf(),
+            message: format!("[methods.{}] variant `{}`: {e}", m.label, m.variant),
+        })?;
+    }
+    Ok(ctx)
+}
+
+/// Checks that `dir` could be created and written, without writing anything.
+pub fn check_writable(dir: &Path) -> Result<()> {
+    let mut probe = dir.to_path_buf();
+    while !probe.exists() {
+        match probe.parent() {
+            Some(p) if !p.as_os_str().is_empty() => probe = p.to_path_buf(),
+            _ => probe = PathBuf::from("."),
+        }
+        if probe == Path::new(".") {
+            break;
+        }
+    }
+    let meta = std::fs::metadata(&probe).map_err(|e| Error::io(&probe, e))?;
+    if !meta.is_dir() {
+        return Err(Error::Run {
+            path: dir.to_path_buf(),
+            message: format!("{} is a file, not a directory: choose another output directory", probe.display()),
+        });
+    }
+    if meta.permissions().readonly() {
+        return Err(Error::Run {
+            path: dir.to_path_buf(),
+            message: format!("{} is read-only: choose a writable output directory (--out)", probe.display()),
+        });
+    }
+    Ok(())
+}
+
+/// `YYYYMMDD-HHMMSS` in UTC, for run ids.
+fn utc_stamp() -> String {
+    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem % 3600 / 60, rem % 60)
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct CellState {
+    progress: CellProgress,
+    learner_file: Option<String>,
+}
+
+fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    serde_json::from_slice(&bytes).map_err(|e| Error::Run {
+        path: path.to_path_buf(),
+        message: format!("corrupt checkpoint ({e}); delete it to rerun this cell"),
+    })
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    let bytes = serde_json::to_vec(value).map_err(|e| Error::Invalid(format!("cannot encode checkpoint: {e}")))?;
+    write_atomic(path, &bytes)
+}
+
+/// Finds the run directory to use.
+fn run_dir(ctx: &RunCtx) -> Result<PathBuf> {
+    let p = &ctx.protocol;
+    if let Some(d) = &ctx.options.out_dir {
+        return Ok(d.clone());
+    }
+    if ctx.options.resume {
+        // The newest unfinished run of this protocol.
+        let mut candidates: Vec<PathBuf> = std::fs::read_dir(&p.output_dir)
+            .map_err(|e| Error::io(&p.output_dir, e))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|d| d.file_name().is_some_and(|n| n.to_string_lossy().starts_with(&format!("{}-", p.name))))
+            .filter(|d| std::fs::read_to_string(d.join("run.toml")).is_ok_and(|s| s.contains("status = \"running\"")))
+            .collect();
+        candidates.sort();
+        return candidates.pop().ok_or_else(|| Error::Run {
+            path: p.output_dir.clone(),
+            message: format!("no unfinished run of protocol `{}` to resume; pass --out <run-dir>", p.name),
+        });
+    }
+    Ok(p.output_dir.join(format!("{}-{}", p.name, utc_stamp())))
+}
+
+/// Runs every cell of the protocol and writes the run directory.
+pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
+    let dir = run_dir(&ctx)?;
+    let p = &ctx.protocol;
+    if ctx.options.resume {
+        let text = std::fs::read_to_string(dir.join("run.toml")).map_err(|e| Error::Run {
+            path: dir.clone(),
+            message: format!("nothing to resume here: cannot read run.toml ({e})"),
+        })?;
+        if !text.contains(&format!("protocol_hash = \"{}\"", p.hash())) {
+            return Err(Error::Run {
+                path: dir.clone(),
+                message: "the protocol (or --methods/--seeds) differs from the one this run was started with; resume with the same arguments or start a new run".into(),
+            }
+            .into());
+        }
+    } else if dir.join("run.toml").exists() {
+        return Err(Error::Run {
+            path: dir.clone(),
+            message: "already holds a run; use --resume to continue it or choose another --out".into(),
+        }
+        .into());
+    }
+    check_writable(&dir)?;
+    std::fs::create_dir_all(&dir).map_err(|e| Error::Run {
+        path: dir.clone(),
+        message: format!("cannot create the run directory ({e}); choose a writable --out"),
+    })?;
+    outputs::write_run_toml(&ctx, &dir, "running")?;
+
+    let cells: Vec<CellId> = p
+        .methods
+        .iter()
+        .enumerate()
+        .flat_map(|(i, m)| {
+            p.seeds.iter().map(move |&s| CellId {
+                method_index: i,
+                label: m.label.clone(),
+                variant: m.variant.clone(),
+                seed: s,
+            })
+        })
+        .collect();
+    let epochs_per_cell = p.epochs_for(ctx.stream.len());
+    let bar =
+        if ctx.options.quiet { ProgressBar::hidden() } else { ProgressBar::new(epochs_per_cell * cells.len() as u64) };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} epochs, ETA {eta} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_message(format!("{} cells of `{}`", cells.len(), p.name));
+    let cache = EvalCache::new(&ctx);
+    let jobs = ctx.options.jobs.unwrap_or_else(rayon::current_num_threads).max(1);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs)
+        .build()
+        .map_err(|e| Error::Invalid(format!("cannot start {jobs} worker threads: {e}")))?;
+    let results: Vec<std::result::Result<CellResults, CellStop>> =
+        pool.install(|| cells.par_iter().map(|id| run_one(&ctx, &cache, &dir, id, &bar)).collect());
+    bar.finish_and_clear();
+
+    let mut done = Vec::new();
+    let mut halted = false;
+    for (id, r) in cells.iter().zip(results) {
+        match r {
+            Ok(res) => done.push((id.clone(), res)),
+            Err(CellStop::Halted) => halted = true,
+            Err(CellStop::Failed(e)) => return Err(e.into()),
+        }
+    }
+    if halted {
+        return Err(RunStop::Halted { dir, segments: ctx.options.halt_after_segments.unwrap_or(0) });
+    }
+    let files = outputs::write_csvs(&ctx, &dir, &done)?;
+    outputs::write_run_toml(&ctx, &dir, "complete")?;
+    Ok(RunSummary { dir, cells: done.len(), files })
+}
+
+fn run_one(
+    ctx: &RunCtx,
+    cache: &EvalCache,
+    dir: &Path,
+    id: &CellId,
+    bar: &ProgressBar,
+) -> std::result::Result<CellResults, CellStop> {
+    let cdir = dir.join(".cells").join(id.dir_name());
+    let done_path = cdir.join("done.json");
+    let state_path = cdir.join("state.json");
+    let total = ctx.protocol.epochs_for(ctx.stream.len());
+    if ctx.options.resume && done_path.exists() {
+        bar.inc(total);
+        return Ok(read_json(&done_path)?);
+    }
+    let method = &ctx.protocol.methods[id.method_index];
+    let mut learner: Box<dyn Learner> = build_learner(ctx, method, id.seed)?;
+    let mut progress = CellProgress::default();
+    if ctx.options.resume && state_path.exists() {
+        let state: CellState = read_json(&state_path)?;
+        if let Some(file) = &state.learner_file {
+            let bytes = std::fs::read(cdir.join(file)).map_err(|e| Error::io(cdir.join(file), e))?;
+            learner.load_state(&bytes)?;
+            progress = state.progress;
+        }
+    }
+    bar.inc(ctx.protocol.epochs_for(progress.segments_done));
+    let mut checkpoint = |prog: &CellProgress, l: &dyn Learner| -> Result<()> {
+        let learner_file = match l.save_state()? {
+            Some(bytes) => {
+                let name = format!("learner-{}.bin", prog.segments_done);
+                write_atomic(&cdir.join(&name), &bytes)?;
+                Some(name)
+            }
+            None => None,
+        };
+        write_json(&state_path, &CellState { progress: prog.clone(), learner_file: learner_file.clone() })?;
+        if prog.segments_done > 0 {
+            let _ = std::fs::remove_file(cdir.join(format!("learner-{}.bin", prog.segments_done - 1)));
+        }
+        Ok(())
+    };
+    let on_epoch = || bar.inc(1);
+    let results = run_cell(ctx, cache, id, learner.as_mut(), progress, &on_epoch, &mut checkpoint)?;
+    write_json(&done_path, &results)?;
+    if let Ok(entries) = std::fs::read_dir(&cdir) {
+        for e in entries.flatten() {
+            if e.file_name().to_string_lossy().starts_with("learner-") {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+    let _ = std::fs::remove_file(&state_path);
+    Ok(results)
+}
