@@ -16,7 +16,8 @@ use crate::evaluation::check_descriptors;
 use crate::learner::{Descriptors, Learner, Similarity, TrainCtx};
 use crate::methods::{BuildCtx, MethodSpec};
 
-/// The tiny dataset the suite runs on: 2 domains, 1 train and 1 test trajectory each.
+/// The tiny dataset the suite runs on: 2 domains, 1 train and 1 test trajectory each,
+/// 3×16×32 frames (wide enough for the default parameters of every method).
 pub fn tiny_dataset() -> ToyDataset {
     let config = ToyConfig {
         seed: 11,
@@ -27,7 +28,7 @@ pub fn tiny_dataset() -> ToyDataset {
         frames_per_visit: 6,
         query_visits: 1,
         height: 16,
-        width: 16,
+        width: 32,
         ..ToyConfig::default()
     };
     ToyDataset::new("conformance-toy", config).expect("the built-in conformance dataset is valid")

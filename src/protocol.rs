@@ -112,6 +112,12 @@ fn key_line(source: &str, key: &str) -> Option<usize> {
         .map(|i| i + 1)
 }
 
+/// 1-based line of the first `key = ...` at or after line `from` (1-based).
+fn key_line_after(source: &str, key: &str, from: usize) -> Option<usize> {
+    let rest: String = source.lines().skip(from - 1).collect::<Vec<_>>().join("\n");
+    key_line(&rest, key).map(|l| l + from - 1)
+}
+
 /// 1-based line of the `[methods.<label>...]` header.
 fn method_line(source: &str, label: &str) -> Option<usize> {
     let plain = format!("[methods.{label}");
@@ -179,8 +185,13 @@ impl Protocol {
 
         let mut methods = Vec::new();
         for (label, section) in &file.methods {
-            let line = method_line(source, label).map(|l| format!("line {l}: ")).unwrap_or_default();
-            let merr = |m: String| err(format!("{line}[methods.{label}]: {m}"));
+            let header = method_line(source, label);
+            let merr = |m: String| {
+                // Point at the offending key when serde names one, else at the section header.
+                let key = m.split('`').nth(1).filter(|_| m.starts_with("unknown field") || m.starts_with("invalid"));
+                let line = key.and_then(|k| header.and_then(|h| key_line_after(source, k, h))).or(header);
+                err(format!("{}[methods.{label}]: {m}", line.map(|l| format!("line {l}: ")).unwrap_or_default()))
+            };
             let mut table = section.as_table().cloned().ok_or_else(|| merr("must be a table".into()))?;
             let kind = match table.remove("kind") {
                 None => label.clone(),

@@ -30,11 +30,7 @@ pub struct TopK {
 impl TopK {
     /// Number of queries.
     pub fn queries(&self) -> usize {
-        if self.k == 0 {
-            0
-        } else {
-            self.indices.len() / self.k
-        }
+        self.indices.len().checked_div(self.k).unwrap_or(0)
     }
 
     /// Ranked reference indices of query `q`.

@@ -312,7 +312,7 @@ pub fn run_cell(
                 samples: stats.samples,
             });
             memory_rows(learner, &mut progress, sidx, "epoch")?;
-            if e < p.epochs_per_segment && progress.global_epoch % p.eval_every as u64 == 0 {
+            if e < p.epochs_per_segment && progress.global_epoch.is_multiple_of(p.eval_every as u64) {
                 evaluate_all(ctx, cache, learner, &mut progress, sidx, &seg.domain, None, &mut clock)?;
             }
             on_epoch();
@@ -326,7 +326,7 @@ pub fn run_cell(
             clock.add(phase, *d);
         }
         memory_rows(learner, &mut progress, sidx, "consolidated")?;
-        if seg.last_of_domain || progress.global_epoch % p.eval_every as u64 == 0 {
+        if seg.last_of_domain || progress.global_epoch.is_multiple_of(p.eval_every as u64) {
             let r_row = seg.last_of_domain.then_some(seg.domain_index);
             evaluate_all(ctx, cache, learner, &mut progress, sidx, &seg.domain, r_row, &mut clock)?;
         }

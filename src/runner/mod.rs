@@ -53,10 +53,13 @@ pub struct RunCtx {
     pub options: RunOptions,
 }
 
+/// (domain, streamed trajectories) → the seen set over them.
+type SeenKey = (String, Vec<String>);
+
 /// Evaluation sets shared by all cells: test sets per domain, seen sets built on demand.
 pub struct EvalCache {
     tests: Vec<Arc<EvalSet>>,
-    seen: Mutex<HashMap<(String, Vec<String>), Arc<EvalSet>>>,
+    seen: Mutex<HashMap<SeenKey, Arc<EvalSet>>>,
 }
 
 impl EvalCache {

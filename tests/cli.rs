@@ -1,0 +1,211 @@
+//! The `bench` binary on good and bad input: clear errors, non-zero exit, no panic, no output.
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn bench() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_bench"))
+}
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Writes a protocol into `dir` that uses the repository's datasets.toml.
+fn protocol(dir: &Path, body: &str) -> PathBuf {
+    let path = dir.join("p.toml");
+    let text = format!("datasets_file = \"{}\"\n{body}", repo().join("datasets.toml").display());
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+const GOOD: &str = r#"name = "t"
+dataset = "toy-city-small"
+domains = ["area1", "area2"]
+epochs_per_segment = 1
+recall_k = 6
+[methods.raw]
+"#;
+
+/// Runs `bench run` on the protocol body and returns (exit code, stderr); asserts that it
+/// failed cleanly and wrote nothing.
+fn run_fails(body: &str) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let p = protocol(dir.path(), body);
+    let out_dir = dir.path().join("out");
+    let out = bench().args(["run", "--quiet", "--out"]).arg(&out_dir).arg(&p).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(out.status.code(), Some(2), "expected a clean error exit, got {:?}: {stderr}", out.status);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(!out_dir.exists(), "no output may be written on bad input");
+    // The same protocol must fail `validate` too.
+    let v = bench().arg("validate").arg(&p).output().unwrap();
+    assert_eq!(v.status.code(), Some(2));
+    stderr
+}
+
+#[test]
+fn good_protocol_validates_and_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = protocol(dir.path(), GOOD);
+    let v = bench().arg("validate").arg(&p).output().unwrap();
+    assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
+    assert!(String::from_utf8_lossy(&v.stdout).contains("area1 → area2"));
+    let out = dir.path().join("out");
+    let r = bench().args(["run", "--quiet", "--out"]).arg(&out).arg(&p).output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    for f in [
+        "run.toml",
+        "curves.csv",
+        "recall_at_k.csv",
+        "r_matrix.csv",
+        "continual_metrics.csv",
+        "timings.csv",
+        "resources.csv",
+    ] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+    // A second run into the same directory is refused (no silent overwrite).
+    let again = bench().args(["run", "--quiet", "--out"]).arg(&out).arg(&p).output().unwrap();
+    assert_eq!(again.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--resume"));
+}
+
+#[test]
+fn unknown_key_names_file_and_line() {
+    let e = run_fails(
+        &format!("{GOOD}\n[methods.row-fft]\nharmonic = 4\n").replace("recall_k = 6", "recall_k = 6\nepochs = 3"),
+    );
+    assert!(e.contains("p.toml"), "{e}");
+    assert!(e.contains("unknown field `epochs`"), "{e}");
+    assert!(e.contains("line 7"), "{e}");
+}
+
+#[test]
+fn unknown_method_parameter_names_section_and_line() {
+    let e = run_fails(&format!("{GOOD}[methods.row-fft]\nharmonic = 4\n"));
+    assert!(e.contains("[methods.row-fft]") && e.contains("unknown field `harmonic`"), "{e}");
+    assert!(e.contains("line 9"), "{e}");
+}
+
+#[test]
+fn domain_not_in_dataset() {
+    let e = run_fails(&GOOD.replace("\"area2\"]", "\"area9\"]"));
+    assert!(e.contains("domain `area9`") && e.contains("area1, area2, area3"), "{e}");
+}
+
+#[test]
+fn zero_epochs() {
+    let e = run_fails(&GOOD.replace("epochs_per_segment = 1", "epochs_per_segment = 0"));
+    assert!(e.contains("epochs_per_segment") && e.contains("line 5"), "{e}");
+}
+
+#[test]
+fn unknown_method() {
+    let e = run_fails(&GOOD.replace("[methods.raw]", "[methods.nope]"));
+    assert!(e.contains("unknown method") && e.contains("row-fft"), "{e}");
+}
+
+#[test]
+fn invalid_parameter_value() {
+    let e = run_fails(&format!("{GOOD}[methods.row-fft]\nharmonics = 0\n"));
+    assert!(e.contains("harmonics must be ≥ 1"), "{e}");
+}
+
+#[test]
+fn missing_datasets_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("p.toml");
+    std::fs::write(&p, format!("datasets_file = \"/nonexistent/datasets.toml\"\n{GOOD}")).unwrap();
+    let out = bench().arg("validate").arg(&p).output().unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(e.contains("/nonexistent/datasets.toml") && e.contains("cannot read"), "{e}");
+}
+
+#[test]
+fn unknown_dataset_entry() {
+    let e = run_fails(&GOOD.replace("toy-city-small", "no-such-data"));
+    assert!(e.contains("no-such-data") && e.contains("toy-city"), "{e}");
+}
+
+#[test]
+fn unwritable_reports_directory() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = protocol(dir.path(), GOOD);
+    // A regular file where the run directory's parent should be.
+    let blocker = dir.path().join("blocker");
+    std::fs::write(&blocker, "x").unwrap();
+    let out = bench().args(["run", "--quiet", "--out"]).arg(blocker.join("run")).arg(&p).output().unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{e}");
+    assert!(e.contains("blocker") && e.contains("not a directory"), "{e}");
+    // A read-only directory.
+    let ro = dir.path().join("ro");
+    std::fs::create_dir(&ro).unwrap();
+    let mut perm = std::fs::metadata(&ro).unwrap().permissions();
+    perm.set_readonly(true);
+    std::fs::set_permissions(&ro, perm).unwrap();
+    let out = bench().args(["run", "--quiet", "--out"]).arg(ro.join("run")).arg(&p).output().unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{e}");
+    assert!(e.contains("read-only"), "{e}");
+    assert!(!ro.join("run").exists());
+}
+
+#[test]
+fn malformed_toml_points_at_the_line() {
+    let e = run_fails(&GOOD.replace("recall_k = 6", "recall_k = = 6"));
+    assert!(e.contains("line 6"), "{e}");
+}
+
+#[test]
+fn committed_protocols_parse() {
+    for p in ["smoke.toml", "toy.toml"] {
+        let out = bench().arg("validate").arg(repo().join("protocols").join(p)).output().unwrap();
+        assert!(out.status.success(), "{p}: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    // city and campus name the synthetic worlds, which this build cannot open yet: the error
+    // must say so, not fail on the protocol itself.
+    for p in ["city.toml", "campus.toml"] {
+        let out = bench().arg("validate").arg(repo().join("protocols").join(p)).output().unwrap();
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2));
+        assert!(e.contains("not implemented in this build yet"), "{p}: {e}");
+    }
+}
+
+#[test]
+fn methods_lists_parameters_with_defaults() {
+    let out = bench().arg("methods").output().unwrap();
+    let s = String::from_utf8_lossy(&out.stdout);
+    assert!(s.contains("row-fft") && s.contains("harmonics") && s.contains("16"), "{s}");
+    assert!(s.contains("raw") && s.contains("\"mean\""), "{s}");
+}
+
+#[test]
+fn smoke_protocol_is_byte_identical_across_runs_and_after_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    let smoke = repo().join("protocols").join("smoke.toml");
+    let run = |out: &Path, extra: &[&str]| {
+        bench().args(["run", "--quiet", "--out"]).arg(out).arg(&smoke).args(extra).output().unwrap()
+    };
+    let (a, b, c) = (dir.path().join("a"), dir.path().join("b"), dir.path().join("c"));
+    assert!(run(&a, &[]).status.success());
+    assert!(run(&b, &["--jobs", "1"]).status.success());
+    let halted = run(&c, &["--halt-after-segments", "1"]);
+    assert_eq!(halted.status.code(), Some(3), "{}", String::from_utf8_lossy(&halted.stderr));
+    assert!(String::from_utf8_lossy(&halted.stderr).contains("--resume"));
+    let resumed = run(&c, &["--resume"]);
+    assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
+    for f in ["curves.csv", "recall_at_k.csv", "r_matrix.csv", "continual_metrics.csv", "train.csv", "memory.csv"] {
+        let x = std::fs::read(a.join(f)).unwrap();
+        assert!(x == std::fs::read(b.join(f)).unwrap(), "{f}: two runs differ");
+        assert!(x == std::fs::read(c.join(f)).unwrap(), "{f}: the resumed run differs");
+    }
+    // Narrowing a run: only row-fft/no-dc, seed 1.
+    let d = dir.path().join("d");
+    let out = run(&d, &["--methods", "row-fft/no-dc", "--seeds", "1"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let curves = std::fs::read_to_string(d.join("curves.csv")).unwrap();
+    assert!(curves.lines().skip(1).all(|l| l.starts_with("row-fft,no-dc,1,")), "{curves}");
+}

@@ -1,0 +1,258 @@
+//! The runner end to end: byte-identical reruns, resume after an interruption, and the
+//! lifelong contract as seen from inside a learner.
+use lifelong_bench::data::FrameId;
+use lifelong_bench::prelude::*;
+use lifelong_bench::runner::{self, RunOptions, RunStop};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+const DETERMINISTIC: &[&str] =
+    &["curves.csv", "recall_at_k.csv", "r_matrix.csv", "continual_metrics.csv", "train.csv", "memory.csv"];
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A stateful learner: describes frames relative to a mean image built from a random
+/// subset (drawn with `ctx.rng`) of every training epoch's frames.
+struct MeanSub {
+    mean: Vec<f32>,
+    seen: u64,
+    seed: u64,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct NoParams {}
+
+impl MethodParams for NoParams {
+    const DOCS: &'static [(&'static str, &'static str)] = &[];
+}
+
+impl Method for MeanSub {
+    type Params = NoParams;
+    const NAME: &'static str = "mean-sub";
+    const SUMMARY: &'static str = "test learner with state";
+    fn build(_p: NoParams, ctx: &BuildCtx) -> Result<Self> {
+        Ok(MeanSub { mean: vec![0.0; ctx.shape.len()], seen: 0, seed: ctx.seed })
+    }
+}
+
+impl Learner for MeanSub {
+    fn name(&self) -> &str {
+        Self::NAME
+    }
+    fn descriptor_dim(&self) -> usize {
+        self.mean.len()
+    }
+    fn train_epoch(&mut self, s: &Segment, ctx: &mut TrainCtx) -> Result<EpochStats> {
+        let mut used = 0;
+        for f in &s.frames {
+            if ctx.rng.random_bool(0.5) {
+                self.seen += 1;
+                let w = 1.0 / self.seen as f32;
+                for (m, v) in self.mean.iter_mut().zip(&f.data) {
+                    *m += w * (v - *m);
+                }
+                used += 1;
+            }
+        }
+        Ok(EpochStats { loss: Some(self.seed as f64 + used as f64 / 100.0), samples: used })
+    }
+    fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
+        let mut d = Descriptors::zeros(frames.len(), self.mean.len());
+        for (i, f) in frames.iter().enumerate() {
+            for ((o, v), m) in d.row_mut(i).iter_mut().zip(&f.data).zip(&self.mean) {
+                *o = v - m;
+            }
+        }
+        d.normalize_rows();
+        Ok(d)
+    }
+    fn save_state(&self) -> Result<Option<Vec<u8>>> {
+        Ok(Some(serde_json::to_vec(&(&self.mean, self.seen)).unwrap()))
+    }
+    fn load_state(&mut self, b: &[u8]) -> Result<()> {
+        let (m, s): (Vec<f32>, u64) =
+            serde_json::from_slice(b).map_err(|e| Error::learner(Self::NAME, "load_state", e.to_string()))?;
+        self.mean = m;
+        self.seen = s;
+        Ok(())
+    }
+}
+
+fn write_protocol(dir: &Path, methods: &str) -> PathBuf {
+    let p = dir.join("p.toml");
+    let text = format!(
+        "name = \"t\"\ndatasets_file = \"{}\"\ndataset = \"toy-city-small\"\ndomains = [\"area1\", \"area2\", \"area3\"]\n\
+         segment_length = 6\nepochs_per_segment = 2\neval_every = 3\nrecall_k = 8\nseeds = [3, 4]\n{methods}",
+        repo().join("datasets.toml").display()
+    );
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn registry() -> Registry {
+    Registry::builtin().with::<MeanSub>().with::<Spy>()
+}
+
+fn run(protocol: &Path, out: &Path, resume: bool, halt: Option<usize>) -> std::result::Result<(), RunStop> {
+    let opts = RunOptions {
+        out_dir: Some(out.to_path_buf()),
+        resume,
+        quiet: true,
+        halt_after_segments: halt,
+        ..Default::default()
+    };
+    let ctx = runner::prepare(protocol, registry(), opts)?;
+    runner::run(ctx).map(|_| ())
+}
+
+fn assert_same_csvs(a: &Path, b: &Path) {
+    for f in DETERMINISTIC {
+        let x = std::fs::read(a.join(f)).unwrap();
+        let y = std::fs::read(b.join(f)).unwrap();
+        assert!(x == y, "{f} differs between {} and {}", a.display(), b.display());
+    }
+}
+
+#[test]
+fn same_seed_gives_byte_identical_csvs_and_resume_continues_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write_protocol(dir.path(), "[methods.mean-sub]\n[methods.raw]\n");
+    let (a, b, c) = (dir.path().join("a"), dir.path().join("b"), dir.path().join("c"));
+    run(&p, &a, false, None).unwrap();
+    run(&p, &b, false, None).unwrap();
+    assert_same_csvs(&a, &b);
+
+    // Interrupted after the first segment of every cell, then resumed.
+    match run(&p, &c, false, Some(1)) {
+        Err(RunStop::Halted { segments: 1, .. }) => {}
+        other => panic!("expected a halt, got {other:?}"),
+    }
+    assert!(!c.join("curves.csv").exists(), "a halted run writes no final CSV");
+    assert!(std::fs::read_to_string(c.join("run.toml")).unwrap().contains("status = \"running\""));
+    run(&p, &c, true, None).unwrap();
+    assert_same_csvs(&a, &c);
+    assert!(std::fs::read_to_string(c.join("run.toml")).unwrap().contains("status = \"complete\""));
+
+    // The learned state matters: mean-sub differs from raw, and the seeds differ.
+    let curves = std::fs::read_to_string(a.join("curves.csv")).unwrap();
+    let rows = |m: &str, s: &str| {
+        curves
+            .lines()
+            .filter(|l| l.starts_with(&format!("{m},default,{s},")))
+            .map(|l| l.split(',').skip(3).collect::<Vec<_>>().join(","))
+            .collect::<Vec<_>>()
+    };
+    assert_ne!(rows("mean-sub", "3"), rows("raw", "3"));
+    assert_ne!(rows("mean-sub", "3"), rows("mean-sub", "4"));
+    assert_eq!(rows("raw", "3"), rows("raw", "4"), "a training-free method does not depend on the seed");
+}
+
+#[test]
+fn resume_refuses_a_different_protocol() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write_protocol(dir.path(), "[methods.raw]\n");
+    let out = dir.path().join("r");
+    assert!(matches!(run(&p, &out, false, Some(1)), Err(RunStop::Halted { .. })));
+    let q = write_protocol(dir.path(), "[methods.raw]\nheight = 8\n");
+    let err = run(&q, &out, true, None).unwrap_err();
+    assert!(err.to_string().contains("differs"), "{err}");
+}
+
+/// What the spy learner saw, per seed.
+#[derive(Debug, Default, Clone)]
+struct Seen {
+    domains: Vec<String>,
+    /// (segment index, trajectory, epoch_in_segment, frame ids).
+    epochs: Vec<(usize, String, u32, Vec<FrameId>)>,
+    ended: Vec<usize>,
+}
+
+static SPY: Mutex<Vec<(u64, Seen)>> = Mutex::new(Vec::new());
+
+struct Spy {
+    seed: u64,
+    seen: Seen,
+}
+
+impl Method for Spy {
+    type Params = NoParams;
+    const NAME: &'static str = "spy";
+    const SUMMARY: &'static str = "records what the runner hands it";
+    fn build(_p: NoParams, ctx: &BuildCtx) -> Result<Self> {
+        Ok(Spy { seed: ctx.seed, seen: Seen::default() })
+    }
+}
+
+impl Learner for Spy {
+    fn name(&self) -> &str {
+        "spy"
+    }
+    fn descriptor_dim(&self) -> usize {
+        1
+    }
+    fn begin_domain(&mut self, d: &DomainInfo) -> Result<()> {
+        self.seen.domains.push(d.name.clone());
+        Ok(())
+    }
+    fn train_epoch(&mut self, s: &Segment, ctx: &mut TrainCtx) -> Result<EpochStats> {
+        self.seen.epochs.push((
+            s.index,
+            s.trajectory.clone(),
+            ctx.epoch_in_segment,
+            s.frames.iter().map(|f| f.meta.id).collect(),
+        ));
+        for f in &s.frames {
+            assert_eq!(f.meta.trajectory, s.trajectory, "a segment holds frames of one trajectory");
+        }
+        Ok(EpochStats::default())
+    }
+    fn end_segment(&mut self, s: &Segment, _c: &mut TrainCtx) -> Result<()> {
+        self.seen.ended.push(s.index);
+        if s.index == 11 {
+            SPY.lock().unwrap().push((self.seed, self.seen.clone()));
+        }
+        Ok(())
+    }
+    fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
+        Ok(Descriptors::from_vec(frames.len(), 1, vec![1.0; frames.len()]).unwrap())
+    }
+}
+
+#[test]
+fn learners_see_only_the_current_segment_in_stream_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write_protocol(dir.path(), "[methods.spy]\n");
+    let out = dir.path().join("spy");
+    run(&p, &out, false, None).unwrap();
+    let spy = SPY.lock().unwrap().clone();
+    assert_eq!(spy.len(), 2, "one report per seed");
+    for (_, seen) in spy {
+        assert_eq!(seen.domains, vec!["area1", "area2", "area3"], "begin_domain once per domain, in stream order");
+        // toy-city-small: 2 train trajectories × 12 reference frames / 6 per segment = 4 segments per domain.
+        assert_eq!(seen.ended, (0..12).collect::<Vec<_>>());
+        assert_eq!(seen.epochs.len(), 12 * 2);
+        let mut all: Vec<FrameId> = Vec::new();
+        for (i, (seg, _, e, frames)) in seen.epochs.iter().enumerate() {
+            assert_eq!(*seg, i / 2, "epochs of one segment are consecutive, segments in order");
+            assert_eq!(*e as usize, i % 2 + 1);
+            if i % 2 == 0 {
+                // A new segment shares no frame with any earlier one: old data is never handed back.
+                assert!(frames.iter().all(|f| !all.contains(f)), "segment {seg} repeats earlier frames");
+                all.extend(frames);
+            }
+        }
+        // Every train frame of the stream is seen exactly once (segments partition the trajectories).
+        assert_eq!(all.len(), 3 * 2 * 12 * 3);
+    }
+    // Every evaluation covers every domain, with the untrained model first (epoch 0).
+    let curves = std::fs::read_to_string(out.join("curves.csv")).unwrap();
+    let epoch0: Vec<&str> = curves.lines().filter(|l| l.contains(",0,-1,none,")).collect();
+    assert_eq!(epoch0.len(), 2 * 3, "epoch 0: test split of 3 domains, 2 seeds (nothing seen yet)");
+    let future = curves.lines().filter(|l| l.contains(",area1,area3,test,")).count();
+    assert!(future > 0, "future domains are evaluated while training on the first");
+}
