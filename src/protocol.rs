@@ -48,6 +48,7 @@ struct ProtocolFile {
     negative_radius_m: f64,
     #[serde(default = "default_output_dir")]
     output_dir: PathBuf,
+    #[serde(default)]
     methods: toml::Table,
 }
 
@@ -321,5 +322,71 @@ impl Protocol {
     /// Hash of the resolved protocol (a resumed run must match it).
     pub fn hash(&self) -> String {
         Sha256::digest(self.to_toml().as_bytes()).iter().map(|b| format!("{b:02x}")).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Protocol> {
+        Protocol::parse(text, Path::new("protocols/x.toml"), &Registry::builtin())
+    }
+
+    const BASE: &str = "name = \"x\"\ndataset = \"d\"\ndomains = [\"a\", \"b\"]\nepochs_per_segment = 3\n";
+
+    #[test]
+    fn defaults_are_resolved() {
+        let p = parse(&format!("{BASE}[methods.raw]\n")).unwrap();
+        assert_eq!(p.eval_every, 3, "eval_every defaults to epochs_per_segment");
+        assert_eq!((p.recall_k, p.seeds.clone(), p.segment_length), (25, vec![0], 0));
+        assert_eq!((p.positive_radius_m, p.negative_radius_m), (3.0, 10.0));
+        assert_eq!(p.datasets_file, Path::new("protocols").join("..").join("datasets.toml"));
+        // Method parameters come back with every default filled in.
+        assert_eq!(p.methods[0].params.get("height").and_then(|v| v.as_integer()), Some(16));
+    }
+
+    #[test]
+    fn variants_override_the_base_section() {
+        let p = parse(&format!(
+            "{BASE}[methods.fft]\nkind = \"row-fft\"\nharmonics = 8\n[methods.fft.variants.no-dc]\ndrop_dc = true\n"
+        ))
+        .unwrap();
+        let names: Vec<(&str, &str)> = p.methods.iter().map(|m| (m.label.as_str(), m.variant.as_str())).collect();
+        assert_eq!(names, vec![("fft", "default"), ("fft", "no-dc")]);
+        let v = &p.methods[1].params;
+        assert_eq!(v.get("harmonics").and_then(|x| x.as_integer()), Some(8), "base value inherited");
+        assert_eq!(v.get("drop_dc").and_then(|x| x.as_bool()), Some(true), "override applied");
+        assert_eq!(p.methods[0].params.get("drop_dc").and_then(|x| x.as_bool()), Some(false));
+    }
+
+    #[test]
+    fn bad_values_name_the_line() {
+        let e = parse(&format!("{BASE}recall_k = 5\n[methods.raw]\n")).unwrap_err().to_string();
+        assert!(e.contains("line 5") && e.contains("recall_k"), "{e}");
+        let e = parse(&format!("{BASE}positive_radius_m = 12.0\n[methods.raw]\n")).unwrap_err().to_string();
+        assert!(e.contains("line 5") && e.contains("radii"), "{e}");
+        let e = parse(&format!("{BASE}[methods.raw.variants.default]\nheight = 2\n")).unwrap_err().to_string();
+        assert!(e.contains("base variant"), "{e}");
+        let e = parse(BASE).unwrap_err().to_string();
+        assert!(e.contains("no methods"), "{e}");
+    }
+
+    #[test]
+    fn the_resolved_protocol_round_trips_through_toml() {
+        let p = parse(&format!("{BASE}seeds = [4, 5]\n[methods.row-fft]\n[methods.raw.variants.small]\nheight = 4\n"))
+            .unwrap();
+        let back: Protocol = toml::from_str(&p.to_toml()).unwrap();
+        assert_eq!(back, p);
+        assert_eq!(back.hash(), p.hash());
+    }
+
+    #[test]
+    fn narrowing_keeps_only_what_is_asked() {
+        let mut p = parse(&format!("{BASE}seeds = [1, 2, 3]\n[methods.raw]\n[methods.row-fft]\n")).unwrap();
+        p.narrow(Some(&["row-fft".to_string()]), Some(&[2]), Path::new("x")).unwrap();
+        assert_eq!(p.methods.len(), 1);
+        assert_eq!(p.seeds, vec![2]);
+        assert!(p.narrow(Some(&["bow".to_string()]), None, Path::new("x")).is_err());
     }
 }

@@ -256,3 +256,68 @@ fn learners_see_only_the_current_segment_in_stream_order() {
     let future = curves.lines().filter(|l| l.contains(",area1,area3,test,")).count();
     assert!(future > 0, "future domains are evaluated while training on the first");
 }
+
+/// Returns a NaN loss on its second epoch.
+struct NanLoss {
+    epochs: u32,
+}
+
+impl Method for NanLoss {
+    type Params = NoParams;
+    const NAME: &'static str = "nan-loss";
+    const SUMMARY: &'static str = "diverges";
+    fn build(_p: NoParams, _ctx: &BuildCtx) -> Result<Self> {
+        Ok(NanLoss { epochs: 0 })
+    }
+}
+
+impl Learner for NanLoss {
+    fn name(&self) -> &str {
+        Self::NAME
+    }
+    fn descriptor_dim(&self) -> usize {
+        1
+    }
+    fn train_epoch(&mut self, _s: &Segment, _c: &mut TrainCtx) -> Result<EpochStats> {
+        self.epochs += 1;
+        Ok(EpochStats { loss: Some(if self.epochs == 2 { f64::NAN } else { 1.0 }), samples: 1 })
+    }
+    fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
+        Descriptors::from_vec(frames.len(), 1, vec![1.0; frames.len()])
+    }
+}
+
+#[test]
+fn nan_in_training_stops_the_run_with_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write_protocol(dir.path(), "[methods.nan-loss]\n");
+    let out = dir.path().join("nan");
+    let opts = RunOptions { out_dir: Some(out.clone()), quiet: true, ..Default::default() };
+    let ctx = runner::prepare(&p, registry().with::<NanLoss>(), opts).unwrap();
+    let err = runner::run(ctx).unwrap_err().to_string();
+    assert!(
+        err.contains("nan-loss") && err.contains("train_epoch") && err.contains("NaN") && err.contains("epoch 2"),
+        "{err}"
+    );
+    assert!(!out.join("curves.csv").exists());
+}
+
+#[test]
+fn run_toml_records_the_resolved_protocol_and_dataset() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write_protocol(dir.path(), "[methods.row-fft]\nharmonics = 5\n");
+    let out = dir.path().join("rec");
+    run(&p, &out, false, None).unwrap();
+    let doc: toml::Table = toml::from_str(&std::fs::read_to_string(out.join("run.toml")).unwrap()).unwrap();
+    let recorded: lifelong_bench::protocol::Protocol = doc["protocol"].clone().try_into().unwrap();
+    let expected = lifelong_bench::protocol::Protocol::load(&p, &registry()).unwrap();
+    assert_eq!(recorded, expected, "run.toml holds the fully resolved protocol");
+    assert_eq!(recorded.methods[0].params.get("rows").and_then(|v| v.as_integer()), Some(32), "defaults are recorded");
+    let ds = lifelong_bench::datasets::DatasetsFile::load(&repo().join("datasets.toml"))
+        .unwrap()
+        .open("toy-city-small")
+        .unwrap();
+    assert_eq!(doc["run"]["dataset_manifest_hash"].as_str(), Some(ds.manifest_hash().as_str()));
+    assert_eq!(doc["dataset"]["kind"].as_str(), Some("toy"));
+    assert_eq!(doc["run"]["crate_version"].as_str(), Some(env!("CARGO_PKG_VERSION")));
+}

@@ -74,3 +74,62 @@ pub fn build_stream(dataset: &dyn Dataset, protocol: &Protocol) -> Vec<StreamSeg
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::datasets::toy::{ToyConfig, ToyDataset};
+    use crate::methods::Registry;
+    use std::path::Path;
+
+    fn protocol(segment_length: usize) -> Protocol {
+        let text = format!(
+            "name = \"s\"\ndataset = \"t\"\ndomains = [\"b\", \"a\"]\nsegment_length = {segment_length}\nepochs_per_segment = 1\n[methods.raw]\n"
+        );
+        Protocol::parse(&text, Path::new("s.toml"), &Registry::builtin()).unwrap()
+    }
+
+    fn dataset() -> ToyDataset {
+        let cfg = ToyConfig {
+            domains: vec!["a".into(), "b".into()],
+            frames_per_visit: 10,
+            train_trajectories: 2,
+            test_trajectories: 1,
+            query_visits: 2,
+            ..ToyConfig::default()
+        };
+        ToyDataset::new("t", cfg).unwrap()
+    }
+
+    #[test]
+    fn whole_trajectories_in_protocol_order() {
+        let ds = dataset();
+        let s = build_stream(&ds, &protocol(0));
+        let names: Vec<&str> = s.iter().map(|x| x.trajectory.as_str()).collect();
+        assert_eq!(names, vec!["b-train0", "b-train1", "a-train0", "a-train1"], "protocol order, not dataset order");
+        assert_eq!(s.iter().map(|x| x.last_of_domain).collect::<Vec<_>>(), vec![false, true, false, true]);
+        assert!(s.iter().all(|x| x.frames.len() == 30), "all 3 visits × 10 frames");
+    }
+
+    #[test]
+    fn segments_cover_one_stretch_in_every_visit() {
+        let ds = dataset();
+        let s = build_stream(&ds, &protocol(4));
+        // 10 reference frames in runs of 4, 4, 2 → 3 segments per trajectory.
+        assert_eq!(s.len(), 4 * 3);
+        for seg in &s {
+            let refs: Vec<_> = seg.frames.iter().filter(|&&id| ds.meta(id).visit == 0).collect();
+            // Every non-reference frame is within one frame spacing of a reference frame of its own segment.
+            for &id in seg.frames.iter().filter(|&&id| ds.meta(id).visit != 0) {
+                let d = refs.iter().map(|&&r| ds.meta(r).distance(ds.meta(id))).fold(f64::INFINITY, f64::min);
+                assert!(d <= 2.0 * 2.0 + 1.0, "frame {id:?} is {d} m from its segment's reference stretch");
+            }
+        }
+        // The segments of a trajectory partition all of its frames.
+        let mut ids: Vec<_> = s.iter().filter(|x| x.trajectory == "a-train0").flat_map(|x| x.frames.clone()).collect();
+        ids.sort();
+        let mut all = ds.trajectories().iter().find(|t| t.name == "a-train0").unwrap().all_frames();
+        all.sort();
+        assert_eq!(ids, all);
+    }
+}
