@@ -11,11 +11,13 @@ pub mod learner;
 pub mod methods;
 pub mod metrics;
 pub mod output;
+pub mod projection;
 pub mod protocol;
 pub mod resample;
 pub mod resources;
 pub mod retrieval;
 pub mod runner;
+pub mod synthetic;
 
 /// The re-implemented baselines (the `baselines/` folder of the repository).
 #[path = "../baselines/mod.rs"]

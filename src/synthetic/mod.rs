@@ -1,0 +1,3 @@
+//! The built-in synthetic worlds (SYNTHETIC.md): scenes of primitives, a LiDAR simulated
+//! through the shared spherical projection, camera panoramas under day and night lighting.
+pub mod scene;
