@@ -48,6 +48,18 @@ enum Command {
     Validate { protocol: PathBuf },
     /// List every method with its parameters and defaults.
     Methods,
+    /// Render a synthetic world to its on-disk cache (skips files already intact).
+    Gen {
+        /// Dataset entry of datasets.toml (synthetic-city, synthetic-campus, ...).
+        dataset: String,
+        #[command(flatten)]
+        world: WorldArgs,
+        /// Print rendering throughput (frames/s) per sensor.
+        #[arg(long)]
+        timings: bool,
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Time exact top-k retrieval on random descriptors and report peak memory.
     BenchRetrieval {
         #[arg(long, default_value_t = 10_000)]
@@ -59,6 +71,27 @@ enum Command {
         #[arg(long, default_value_t = 25)]
         k: usize,
     },
+}
+
+/// Which world to open, and at what scale.
+#[derive(clap::Args)]
+struct WorldArgs {
+    /// The datasets file.
+    #[arg(long, default_value = "datasets.toml")]
+    datasets: PathBuf,
+    /// Multiply the number of trajectories (0.1 tiny, 1 default, ≥10 towards paper scale).
+    #[arg(long)]
+    scale: Option<f64>,
+}
+
+impl WorldArgs {
+    fn open(&self, name: &str) -> anyhow::Result<lifelong_bench::synthetic::dataset::SyntheticDataset> {
+        let mut file = lifelong_bench::datasets::DatasetsFile::load(&self.datasets)?;
+        if let Some(s) = self.scale {
+            file.set(name, "scale", toml::Value::Float(s))?;
+        }
+        Ok(file.open_synthetic(name)?)
+    }
 }
 
 fn main() -> ExitCode {
@@ -86,6 +119,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 jobs,
                 halt_after_segments,
                 command_line: std::env::args().collect::<Vec<_>>().join(" "),
+                inspect_only: false,
             };
             let mut ctx = runner::prepare(&protocol, registry, options)?;
             ctx.protocol.narrow(methods.as_deref(), seeds.as_deref(), &protocol)?;
@@ -115,7 +149,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             }
         }
         Command::Validate { protocol } => {
-            let ctx = runner::prepare(&protocol, registry, RunOptions::default())?;
+            let ctx = runner::prepare(&protocol, registry, RunOptions { inspect_only: true, ..Default::default() })?;
             let out = &ctx.protocol.output_dir;
             runner::check_writable(out)?;
             let p = &ctx.protocol;
@@ -146,6 +180,14 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 for p in spec.params() {
                     println!("    {:<12} = {:<10} {}", p.name, p.default, p.doc);
                 }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Gen { dataset, world, timings, quiet } => {
+            let mut ds = world.open(&dataset)?;
+            let report = lifelong_bench::synthetic::cache::ensure(&mut ds, quiet)?;
+            if timings || !quiet {
+                print!("{report}");
             }
             Ok(ExitCode::SUCCESS)
         }

@@ -10,12 +10,23 @@ use crate::error::{Error, Result};
 use std::path::{Path, PathBuf};
 
 /// Kinds of dataset this build can open, with a one-line description.
-pub const KINDS: &[(&str, &str)] =
-    &[("toy", "tiny analytic pillar world, built in code (tests, smoke runs; not a benchmark)")];
+pub const KINDS: &[(&str, &str)] = &[
+    ("toy", "tiny analytic pillar world, built in code (tests, smoke runs; not a benchmark)"),
+    ("synthetic-city", "procedural city, 3 areas of different 3-D structure, LiDAR (SYNTHETIC.md)"),
+    ("synthetic-campus", "procedural campus, LiDAR + day + night panoramas on the same poses (SYNTHETIC.md)"),
+];
 
 /// Kinds that are designed (SPEC.md) but not implemented in this build yet.
-const PLANNED_KINDS: &[&str] =
-    &["synthetic-city", "synthetic-campus", "alita-urban", "alita-campus", "gpr", "kitti", "image-pairs"];
+const PLANNED_KINDS: &[&str] = &["alita-urban", "alita-campus", "gpr", "kitti", "image-pairs"];
+
+/// What opening a dataset may do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OpenMode {
+    /// Read-only: never writes (frames of generated worlds render on demand).
+    Inspect,
+    /// For a run: generated worlds render their cache first if it is missing or stale.
+    Prepare { quiet: bool },
+}
 
 /// A parsed `datasets.toml`.
 #[derive(Debug, Clone)]
@@ -78,8 +89,33 @@ impl DatasetsFile {
         Error::DatasetsFile { path: self.path.clone(), message: format!("entry `{name}`{at}: {message}") }
     }
 
-    /// Opens entry `name`.
+    /// Opens entry `name` read-only.
     pub fn open(&self, name: &str) -> Result<Box<dyn Dataset>> {
+        self.open_with(name, OpenMode::Inspect)
+    }
+
+    /// Opens entry `name` as a synthetic world (for `bench gen` and `bench preview`).
+    pub fn open_synthetic(&self, name: &str) -> Result<crate::synthetic::dataset::SyntheticDataset> {
+        use crate::synthetic::dataset::{SyntheticConfig, SyntheticDataset, WorldKind};
+        let entry = self.entry(name).ok_or_else(|| {
+            self.error(name, format!("no such dataset; entries in this file: {}", self.names().join(", ")))
+        })?;
+        let mut config = entry.clone();
+        let kind = match config.remove("kind").as_ref().and_then(|k| k.as_str()) {
+            Some("synthetic-city") => WorldKind::City,
+            Some("synthetic-campus") => WorldKind::Campus,
+            Some(k) => {
+                return Err(self
+                    .error(name, format!("`{k}` is not a generated world (kinds synthetic-city, synthetic-campus)")))
+            }
+            None => return Err(self.error(name, "missing `kind`".into())),
+        };
+        let cfg = SyntheticConfig::from_table(kind, config).map_err(|m| self.error(name, m))?;
+        SyntheticDataset::new(name, kind, cfg, self.base_dir()).map_err(|e| self.error(name, e.to_string()))
+    }
+
+    /// Opens entry `name`; `mode` says whether a generated world may write its cache.
+    pub fn open_with(&self, name: &str, mode: OpenMode) -> Result<Box<dyn Dataset>> {
         let entry = self.entry(name).ok_or_else(|| {
             self.error(name, format!("no such dataset; entries in this file: {}", self.names().join(", ")))
         })?;
@@ -96,11 +132,32 @@ impl DatasetsFile {
                 let ds = toy::ToyDataset::new(name, cfg).map_err(|e| self.error(name, e.to_string()))?;
                 Ok(Box::new(ds))
             }
+            "synthetic-city" | "synthetic-campus" => {
+                let mut ds = self.open_synthetic(name)?;
+                if let OpenMode::Prepare { quiet } = mode {
+                    if let Err(e) = crate::synthetic::cache::ensure(&mut ds, quiet) {
+                        eprintln!("warning: {e}; frames will be rendered on demand (slower)");
+                    }
+                }
+                Ok(Box::new(ds))
+            }
             k if PLANNED_KINDS.contains(&k) => Err(self.error(
                 name,
                 format!("dataset kind `{k}` is not implemented in this build yet; available kinds: {}", kind_names()),
             )),
             k => Err(self.error(name, format!("unknown dataset kind `{k}`; available kinds: {}", kind_names()))),
+        }
+    }
+
+    /// Overrides one key of entry `name` (command-line options such as `--scale`).
+    pub fn set(&mut self, name: &str, key: &str, value: toml::Value) -> Result<()> {
+        let path = self.path.clone();
+        match self.entries.get_mut(name).and_then(|v| v.as_table_mut()) {
+            Some(t) => {
+                t.insert(key.to_string(), value);
+                Ok(())
+            }
+            None => Err(Error::DatasetsFile { path, message: format!("no dataset entry `{name}`") }),
         }
     }
 

@@ -9,7 +9,7 @@ mod outputs;
 pub mod stream;
 
 use crate::data::Dataset;
-use crate::datasets::DatasetsFile;
+use crate::datasets::{DatasetsFile, OpenMode};
 use crate::error::{Error, Result};
 use crate::evaluation::{EvalSet, EvalSplit};
 use crate::learner::Learner;
@@ -40,6 +40,8 @@ pub struct RunOptions {
     pub halt_after_segments: Option<usize>,
     /// The command line, recorded in `run.toml`.
     pub command_line: String,
+    /// Only check (`bench validate`): open datasets read-only.
+    pub inspect_only: bool,
 }
 
 /// Everything a run needs, prepared and checked (also what `bench validate` checks).
@@ -110,7 +112,8 @@ pub enum RunStop {
 pub fn prepare(protocol_path: &Path, registry: Registry, options: RunOptions) -> Result<RunCtx> {
     let protocol = Protocol::load(protocol_path, &registry)?;
     let datasets_file = DatasetsFile::load(&protocol.datasets_file)?;
-    let dataset = datasets_file.open(&protocol.dataset)?;
+    let mode = if options.inspect_only { OpenMode::Inspect } else { OpenMode::Prepare { quiet: options.quiet } };
+    let dataset = datasets_file.open_with(&protocol.dataset, mode)?;
     protocol.check_dataset(dataset.as_ref(), protocol_path)?;
     let stream = build_stream(dataset.as_ref(), &protocol);
     let ctx = RunCtx {

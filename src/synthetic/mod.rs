@@ -1,3 +1,8 @@
 //! The built-in synthetic worlds (SYNTHETIC.md): scenes of primitives, a LiDAR simulated
 //! through the shared spherical projection, camera panoramas under day and night lighting.
+pub mod cache;
+pub mod city;
+pub mod dataset;
 pub mod scene;
+pub mod sensors;
+pub mod world;

@@ -74,16 +74,24 @@ pub struct Hit {
     pub object: Option<u32>,
 }
 
-/// Rotates (x, y) by −yaw (world → object frame).
-fn to_local(dx: f64, dy: f64, yaw: f64) -> (f64, f64) {
-    let (s, c) = yaw.sin_cos();
+/// Rotates (x, y) by −yaw (world → object frame), given (sin, cos) of yaw.
+#[inline]
+fn to_local(dx: f64, dy: f64, (s, c): (f64, f64)) -> (f64, f64) {
     (c * dx + s * dy, -s * dx + c * dy)
 }
 
-/// Rotates (x, y) by +yaw (object → world frame).
-fn to_world(lx: f64, ly: f64, yaw: f64) -> (f64, f64) {
-    let (s, c) = yaw.sin_cos();
+/// Rotates (x, y) by +yaw (object → world frame), given (sin, cos) of yaw.
+#[inline]
+fn to_world(lx: f64, ly: f64, (s, c): (f64, f64)) -> (f64, f64) {
     (c * lx - s * ly, s * lx + c * ly)
+}
+
+/// (sin, cos) of a shape's yaw (identity for shapes without one).
+fn trig(shape: &Shape) -> (f64, f64) {
+    match *shape {
+        Shape::Box { yaw, .. } | Shape::Prism { yaw, .. } => yaw.sin_cos(),
+        _ => (0.0, 1.0),
+    }
 }
 
 /// Convex polytope clipping (Cyrus–Beck) with planes n·p ≤ d in the object frame.
@@ -117,8 +125,14 @@ fn clip(o: V3, d: V3, planes: &[(V3, f64)], tmax: f64) -> Option<(f64, V3)> {
 
 /// Nearest intersection of a ray with one shape, within (ε, tmax).
 pub fn intersect(shape: &Shape, o: V3, d: V3, tmax: f64) -> Option<(f64, V3)> {
+    intersect_trig(shape, trig(shape), o, d, tmax)
+}
+
+/// [`intersect`] with the shape's (sin, cos) of yaw precomputed.
+#[inline]
+fn intersect_trig(shape: &Shape, yaw: (f64, f64), o: V3, d: V3, tmax: f64) -> Option<(f64, V3)> {
     match *shape {
-        Shape::Box { x, y, z0, z1, hx, hy, yaw } => {
+        Shape::Box { x, y, z0, z1, hx, hy, .. } => {
             let (lx, ly) = to_local(o[0] - x, o[1] - y, yaw);
             let (dx, dy) = to_local(d[0], d[1], yaw);
             let (lo, ld) = ([lx, ly, o[2]], [dx, dy, d[2]]);
@@ -199,7 +213,7 @@ pub fn intersect(shape: &Shape, o: V3, d: V3, tmax: f64) -> Option<(f64, V3)> {
             let len = dot(n, n).sqrt();
             Some((t, [n[0] / len, n[1] / len, n[2] / len]))
         }
-        Shape::Prism { x, y, z0, z1, hx, hy, yaw } => {
+        Shape::Prism { x, y, z0, z1, hx, hy, .. } => {
             let (lx, ly) = to_local(o[0] - x, o[1] - y, yaw);
             let (dx, dy) = to_local(d[0], d[1], yaw);
             let h = z1 - z0;
@@ -224,6 +238,7 @@ pub fn intersect(shape: &Shape, o: V3, d: V3, tmax: f64) -> Option<(f64, V3)> {
 #[derive(Debug, Clone)]
 pub struct Scene {
     pub objects: Vec<Object>,
+    trig: Vec<(f64, f64)>,
     cell: f64,
     origin: [f64; 2],
     dims: [usize; 2],
@@ -259,7 +274,8 @@ impl Scene {
                 }
             }
         }
-        Scene { objects, cell, origin: [bb[0], bb[1]], dims, cells, top }
+        let trig = objects.iter().map(|o| trig(&o.shape)).collect();
+        Scene { objects, trig, cell, origin: [bb[0], bb[1]], dims, cells, top }
     }
 
     /// Height of the tallest object.
@@ -319,11 +335,21 @@ impl Scene {
         let dt_x = if d[0].abs() < 1e-12 { f64::INFINITY } else { self.cell / d[0].abs() };
         let dt_y = if d[1].abs() < 1e-12 { f64::INFINITY } else { self.cell / d[1].abs() };
         let mut best: Option<Hit> = None;
+        // Mailbox: objects spanning several cells are tested once per ray.
+        let mut tested = [u32::MAX; 16];
+        let mut slot = 0usize;
         loop {
             let cell_exit = t_next_x.min(t_next_y);
             for &i in &self.cells[cy as usize * self.dims[0] + cx as usize] {
+                if tested.contains(&i) {
+                    continue;
+                }
+                tested[slot] = i;
+                slot = (slot + 1) % tested.len();
                 let limit = best.map_or(t1, |b| b.t);
-                if let Some((t, n)) = intersect(&self.objects[i as usize].shape, o, d, limit) {
+                if let Some((t, n)) =
+                    intersect_trig(&self.objects[i as usize].shape, self.trig[i as usize], o, d, limit)
+                {
                     best = Some(Hit { t, normal: n, object: Some(i) });
                 }
             }
@@ -346,6 +372,137 @@ impl Scene {
                 t_next_y += dt_y;
                 if cy < 0 || cy >= self.dims[1] as isize {
                     return best;
+                }
+            }
+        }
+    }
+}
+
+impl Scene {
+    /// The grid cells a horizontal ray from (x, y) along unit `h` crosses within horizontal
+    /// distance `hmax`, in order, as (horizontal distance at which the ray leaves the cell,
+    /// cell index). Shared by every beam of one LiDAR azimuth step.
+    fn cells_along(&self, o: [f64; 2], h: [f64; 2], hmax: f64, out: &mut Vec<(f64, u32)>) {
+        out.clear();
+        if self.objects.is_empty() {
+            return;
+        }
+        let (gx0, gy0) = (self.origin[0], self.origin[1]);
+        let (gx1, gy1) = (gx0 + self.dims[0] as f64 * self.cell, gy0 + self.dims[1] as f64 * self.cell);
+        let (mut t0, mut t1) = (0.0f64, hmax);
+        for (oa, da, lo, hi) in [(o[0], h[0], gx0, gx1), (o[1], h[1], gy0, gy1)] {
+            if da.abs() < 1e-12 {
+                if oa < lo || oa > hi {
+                    return;
+                }
+            } else {
+                let (mut a, mut b) = ((lo - oa) / da, (hi - oa) / da);
+                if a > b {
+                    std::mem::swap(&mut a, &mut b);
+                }
+                t0 = t0.max(a);
+                t1 = t1.min(b);
+            }
+        }
+        if t0 > t1 {
+            return;
+        }
+        let mut cx = (((o[0] + t0 * h[0] - gx0) / self.cell).floor() as isize).clamp(0, self.dims[0] as isize - 1);
+        let mut cy = (((o[1] + t0 * h[1] - gy0) / self.cell).floor() as isize).clamp(0, self.dims[1] as isize - 1);
+        let step_x: isize = if h[0] > 0.0 { 1 } else { -1 };
+        let step_y: isize = if h[1] > 0.0 { 1 } else { -1 };
+        let next = |c: isize, step: isize, g0: f64, oa: f64, da: f64| -> f64 {
+            if da.abs() < 1e-12 {
+                return f64::INFINITY;
+            }
+            (g0 + (c + if step > 0 { 1 } else { 0 }) as f64 * self.cell - oa) / da
+        };
+        let mut tx = next(cx, step_x, gx0, o[0], h[0]);
+        let mut ty = next(cy, step_y, gy0, o[1], h[1]);
+        let dtx = if h[0].abs() < 1e-12 { f64::INFINITY } else { self.cell / h[0].abs() };
+        let dty = if h[1].abs() < 1e-12 { f64::INFINITY } else { self.cell / h[1].abs() };
+        loop {
+            let exit = tx.min(ty);
+            let idx = cy as usize * self.dims[0] + cx as usize;
+            if !self.cells[idx].is_empty() {
+                out.push((exit, idx as u32));
+            }
+            if exit > t1 {
+                return;
+            }
+            if tx < ty {
+                cx += step_x;
+                tx += dtx;
+                if cx < 0 || cx >= self.dims[0] as isize {
+                    return;
+                }
+            } else {
+                cy += step_y;
+                ty += dty;
+                if cy < 0 || cy >= self.dims[1] as isize {
+                    return;
+                }
+            }
+        }
+    }
+}
+
+/// Casts a fan of rays that share one horizontal direction `h` (the beams of one LiDAR
+/// azimuth step, pitches given as (cos, sin)) against several scenes and the ground; the
+/// grid is traversed once for the whole fan. `out[b]` receives the hit distance of beam b.
+pub fn cast_fan(
+    scenes: &[&Scene],
+    o: V3,
+    h: [f64; 2],
+    pitches: &[(f64, f64)],
+    tmax: f64,
+    scratch: &mut Vec<(f64, u32)>,
+    out: &mut [Option<f64>],
+) {
+    let top = scenes.iter().map(|s| s.top).fold(0.0f64, f64::max);
+    // Per beam: the ground hit (if any) and the distance beyond which nothing can be hit.
+    let mut limits = Vec::with_capacity(pitches.len());
+    for (b, &(_, s)) in pitches.iter().enumerate() {
+        let mut l = tmax;
+        out[b] = None;
+        if s < 0.0 && -o[2] / s < l {
+            l = -o[2] / s;
+            out[b] = Some(l);
+        }
+        if s > 0.0 {
+            l = l.min(if o[2] < top { (top - o[2]) / s } else { 0.0 });
+        }
+        limits.push(l);
+    }
+    let hmax = pitches.iter().zip(&limits).map(|(&(c, _), &l)| l * c).fold(0.0f64, f64::max);
+    for scene in scenes {
+        scene.cells_along([o[0], o[1]], h, hmax, scratch);
+        for (b, &(c, s)) in pitches.iter().enumerate() {
+            let d = [c * h[0], c * h[1], s];
+            let mut tested = [u32::MAX; 16];
+            let mut slot = 0usize;
+            let mut entry = 0.0;
+            for &(exit, cell) in scratch.iter() {
+                // Cells are in traversal order: this one starts no earlier than the last exit.
+                if entry > limits[b] * c {
+                    break;
+                }
+                entry = exit;
+                for &i in &scene.cells[cell as usize] {
+                    if tested.contains(&i) {
+                        continue;
+                    }
+                    tested[slot] = i;
+                    slot = (slot + 1) % tested.len();
+                    if let Some((t, _)) =
+                        intersect_trig(&scene.objects[i as usize].shape, scene.trig[i as usize], o, d, limits[b])
+                    {
+                        limits[b] = t;
+                        out[b] = Some(t);
+                    }
+                }
+                if limits[b] * c <= exit {
+                    break;
                 }
             }
         }
@@ -433,6 +590,45 @@ mod tests {
                 (brute - grid).abs() < 1e-9 || (brute.is_infinite() && grid.is_infinite()),
                 "ray {k}: {brute} vs {grid}"
             );
+        }
+    }
+
+    #[test]
+    fn a_fan_equals_its_rays_cast_one_by_one() {
+        let mut objects = Vec::new();
+        for i in 0..60 {
+            let (x, y) = ((i * 37 % 61) as f64 - 30.0, (i * 53 % 59) as f64 - 29.0);
+            let shape = match i % 4 {
+                0 => {
+                    Shape::Box { x, y, z0: 0.0, z1: 3.0 + (i % 7) as f64 * 4.0, hx: 2.0, hy: 3.0, yaw: i as f64 * 0.3 }
+                }
+                1 => Shape::Cylinder { x, y, radius: 0.5, z0: 0.0, z1: 6.0 },
+                2 => Shape::Ellipsoid { c: [x, y, 5.0], r: [2.0, 3.0, 1.5] },
+                _ => Shape::Prism { x, y, z0: 3.0, z1: 6.0, hx: 3.0, hy: 2.0, yaw: i as f64 * 0.7 },
+            };
+            objects.push(obj(shape));
+        }
+        let scene = Scene::new(objects, 8.0);
+        let pitches: Vec<(f64, f64)> = (0..33)
+            .map(|b| {
+                let p = (-50.0 + b as f64 * 100.0 / 32.0f64).to_radians();
+                (p.cos(), p.sin())
+            })
+            .collect();
+        let o = [0.4, -0.7, 1.8];
+        let mut scratch = Vec::new();
+        let mut out = vec![None; pitches.len()];
+        for k in 0..256 {
+            let a = k as f64 / 256.0 * std::f64::consts::TAU;
+            let h = [a.cos(), a.sin()];
+            cast_fan(&[&scene], o, h, &pitches, 30.0, &mut scratch, &mut out);
+            for (b, &(c, s)) in pitches.iter().enumerate() {
+                let single = cast(&[&scene], o, [c * h[0], c * h[1], s], 30.0).map(|(hit, _)| hit.t);
+                match (out[b], single) {
+                    (Some(x), Some(y)) => assert!((x - y).abs() < 1e-9, "azimuth {k} beam {b}: {x} vs {y}"),
+                    (x, y) => assert_eq!(x, y, "azimuth {k} beam {b}"),
+                }
+            }
         }
     }
 
