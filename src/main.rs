@@ -60,6 +60,23 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Write a contact sheet of frames and top-down trajectory maps (PNG) of a world.
+    Preview {
+        dataset: String,
+        #[command(flatten)]
+        world: WorldArgs,
+        /// Output directory.
+        #[arg(long, default_value = "reports/examples")]
+        out: PathBuf,
+    },
+    /// Training-free WR (raw, row-fft) per domain on the test split: is the task sane?
+    Calibrate {
+        dataset: String,
+        #[command(flatten)]
+        world: WorldArgs,
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Time exact top-k retrieval on random descriptors and report peak memory.
     BenchRetrieval {
         #[arg(long, default_value_t = 10_000)]
@@ -189,6 +206,23 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             if timings || !quiet {
                 print!("{report}");
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Preview { dataset, world, out } => {
+            let ds = world.open(&dataset)?;
+            for p in lifelong_bench::synthetic::preview::write_preview(&ds, &out)? {
+                println!("{}", p.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Calibrate { dataset, world, quiet } => {
+            let mut file = lifelong_bench::datasets::DatasetsFile::load(&world.datasets)?;
+            if let Some(s) = world.scale {
+                file.set(&dataset, "scale", toml::Value::Float(s))?;
+            }
+            let ds = file.open_with(&dataset, lifelong_bench::datasets::OpenMode::Prepare { quiet })?;
+            let rows = lifelong_bench::calibration::calibrate(ds.as_ref(), &registry)?;
+            print!("{}", lifelong_bench::calibration::to_markdown(&dataset, &rows));
             Ok(ExitCode::SUCCESS)
         }
         Command::BenchRetrieval { queries, refs, dim, k } => {

@@ -200,7 +200,7 @@ pub fn park(seed: u64, origin: [f64; 2], blocks: usize) -> Area {
             );
         }
     }
-    b.street_furniture(&mut rng, &grid, 6.5, 36.0, 0.5, None);
+    b.street_furniture(&mut rng, &grid, 6.5, 36.0, 0.5, Some(4.0));
     let roads = grid.strips(5.0);
     b.finish(grid, roads, paths, 1.5)
 }

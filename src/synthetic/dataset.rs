@@ -50,6 +50,9 @@ pub struct SyntheticConfig {
     pub reversed_visits: bool,
     /// Probability that a parking slot holds a car in a given visit.
     pub car_occupancy: f64,
+    /// Objects that differ between visits (bushes, bins, people, signs), per 100 m of
+    /// route, 3–9 m beside it: the "small changes" knob of the calibration.
+    pub clutter_per_100m: f64,
     /// Blocks per side of each area (0: the style's default).
     pub blocks: usize,
     pub channels: usize,
@@ -76,6 +79,7 @@ impl SyntheticConfig {
             lateral_offset_m: 1.5,
             reversed_visits: true,
             car_occupancy: 0.6,
+            clutter_per_100m: 8.0,
             blocks: 0,
             channels: 3,
             height: 64,
@@ -162,21 +166,36 @@ pub struct SyntheticDataset {
     base_dir: PathBuf,
 }
 
-fn pedestrians(poly: &[[f64; 2]], seed: u64, key: u64, id_base: u32) -> Vec<Object> {
+/// Objects that differ between visits, beside a route: people, bushes, bins, sign posts.
+fn clutter(poly: &[[f64; 2]], seed: u64, key: u64, per_100m: f64, id_base: u32) -> Vec<Object> {
     let mut rng = rng_for(seed, &[0x9ED, key]);
     let total = super::world::polyline_length(poly);
-    (0..(total / 25.0) as usize)
+    let n = (total / 100.0 * per_100m).round() as usize;
+    (0..n)
         .map(|k| {
             let p = super::world::along(poly, rng.random_range(0.0..total));
             let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-            let off = side * rng.random_range(2.0..3.5);
+            let off = side * rng.random_range(3.0..9.0);
             let (x, y) = (p.x + off * p.yaw.sin(), p.y - off * p.yaw.cos());
-            Object {
-                shape: Shape::Cylinder { x, y, radius: 0.3, z0: 0.0, z1: 1.75 },
-                surface: Surface::Car,
-                albedo: [0.4, 0.3, 0.5],
-                id: id_base + k as u32,
-            }
+            let shade = rng.random_range(0.2f32..0.8);
+            let (shape, surface, albedo) = match rng.random_range(0..4) {
+                0 => (
+                    Shape::Cylinder { x, y, radius: 0.3, z0: 0.0, z1: rng.random_range(1.6..1.9) },
+                    Surface::Car,
+                    [shade, 0.3, 0.5],
+                ),
+                1 => {
+                    let r = rng.random_range(0.6..1.5);
+                    (Shape::Ellipsoid { c: [x, y, r * 0.7], r: [r, r, r * 0.8] }, Surface::Leaves, [0.2, 0.4, 0.15])
+                }
+                2 => (
+                    Shape::Box { x, y, z0: 0.0, z1: 1.1, hx: 0.35, hy: 0.35, yaw: rng.random_range(0.0..3.0) },
+                    Surface::Plain,
+                    [0.2, shade, 0.25],
+                ),
+                _ => (Shape::Cylinder { x, y, radius: 0.06, z0: 0.0, z1: 2.6 }, Surface::Bark, [0.7, 0.7, 0.7]),
+            };
+            Object { shape, surface, albedo, id: id_base + k as u32 }
         })
         .collect()
 }
@@ -290,7 +309,9 @@ impl SyntheticDataset {
                 .any(|w| super::world::Strip { a: w[0], b: w[1], half_width: 0.0 }.distance([s[0], s[1]]) < 40.0)
         };
         let local = Area { car_slots: a.car_slots.iter().copied().filter(near).collect(), ..area_stub(a) };
-        Scene::new(parked_cars(&local, self.config.seed, key, self.config.car_occupancy, 1 << 24), 8.0)
+        let mut objects = parked_cars(&local, self.config.seed, key, self.config.car_occupancy, 1 << 24);
+        objects.extend(clutter(poly, self.config.seed, key, self.config.clutter_per_100m, 1 << 25));
+        Scene::new(objects, 8.0)
     }
 
     fn layout_city(&mut self) {
@@ -342,8 +363,8 @@ impl SyntheticDataset {
                 let reference = v == 0;
                 plans.push(self.plan(&mut rng, reference, (v / 2) % 2 == 1));
                 let key = ((r as u64) << 16) | v as u64;
-                let people = pedestrians(&poly, self.config.seed, key, 1 << 24);
-                self.transients.push(Scene::new(people, 8.0));
+                let objects = clutter(&poly, self.config.seed, key, self.config.clutter_per_100m, 1 << 24);
+                self.transients.push(Scene::new(objects, 8.0));
             }
             let base = self.transients.len() - 8;
             let seed = self.config.seed;
@@ -453,6 +474,12 @@ impl SyntheticDataset {
             .iter()
             .flat_map(|t| t.visits.iter().map(move |v| (format!("{}__v{}.f32", t.name, v.visit), v.frames.clone())))
             .collect()
+    }
+
+    /// The area a trajectory's frames were rendered in.
+    pub fn visits_area(&self, t: &TrajectoryInfo) -> Option<usize> {
+        let id = t.visits.first()?.frames.first()?;
+        Some(self.visits[self.locate[id.0 as usize].0].area)
     }
 
     /// Attaches an opened cache.

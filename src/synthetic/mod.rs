@@ -3,6 +3,7 @@
 pub mod cache;
 pub mod city;
 pub mod dataset;
+pub mod preview;
 pub mod scene;
 pub mod sensors;
 pub mod world;
