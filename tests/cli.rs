@@ -164,13 +164,12 @@ fn committed_protocols_parse() {
         let out = bench().arg("validate").arg(repo().join("protocols").join(p)).output().unwrap();
         assert!(out.status.success(), "{p}: {}", String::from_utf8_lossy(&out.stderr));
     }
-    // city and campus name the synthetic worlds, which this build cannot open yet: the error
-    // must say so, not fail on the protocol itself.
+    // city and campus name the synthetic worlds: validating them must not render anything.
     for p in ["city.toml", "campus.toml"] {
         let out = bench().arg("validate").arg(repo().join("protocols").join(p)).output().unwrap();
-        let e = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2));
-        assert!(e.contains("not implemented in this build yet"), "{p}: {e}");
+        let s = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{p}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(s.contains("2 method variants × 3 seeds") && s.contains("frames of 3x64x64"), "{s}");
     }
 }
 

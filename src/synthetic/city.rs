@@ -175,7 +175,7 @@ pub fn park(seed: u64, origin: [f64; 2], blocks: usize) -> Area {
         for w in pts.windows(2) {
             paths.push(Strip { a: w[0], b: w[1], half_width: 1.5 });
         }
-        let trees = rng.random_range(25..45);
+        let trees = rng.random_range(60..90);
         for _ in 0..trees {
             let (x, y) = (rng.random_range(x0 + 9.0..x1 - 9.0), rng.random_range(y0 + 9.0..y1 - 9.0));
             if paths.iter().rev().take(10).all(|s| s.distance([x, y]) > 3.0) {

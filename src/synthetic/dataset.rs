@@ -46,6 +46,8 @@ pub struct SyntheticConfig {
     pub spacing_m: f64,
     /// Query visits drive up to this far left or right of the reference line, metres.
     pub lateral_offset_m: f64,
+    /// Query visits carry the sensor up to this much higher or lower than 1.8 m.
+    pub height_jitter_m: f64,
     /// City only: every second query visit drives the route in the opposite direction.
     pub reversed_visits: bool,
     /// Probability that a parking slot holds a car in a given visit.
@@ -77,6 +79,7 @@ impl SyntheticConfig {
             frames_per_visit: 100,
             spacing_m: if city { 5.0 } else { 4.0 },
             lateral_offset_m: 1.5,
+            height_jitter_m: 0.0,
             reversed_visits: true,
             car_occupancy: 0.6,
             clutter_per_100m: 8.0,
@@ -246,14 +249,16 @@ impl SyntheticDataset {
     }
 
     fn plan(&self, rng: &mut rand_chacha::ChaCha8Rng, reference: bool, reversed: bool) -> VisitPlan {
+        use super::sensors::SENSOR_HEIGHT_M;
         if reference {
-            return VisitPlan { lateral: 0.0, phase: 0.0, reversed: false };
+            return VisitPlan { lateral: 0.0, phase: 0.0, reversed: false, sensor_height: SENSOR_HEIGHT_M };
         }
-        let l = self.config.lateral_offset_m;
+        let (l, j) = (self.config.lateral_offset_m, self.config.height_jitter_m);
         VisitPlan {
             lateral: if l > 0.0 { rng.random_range(-l..=l) } else { 0.0 },
             phase: rng.random_range(0.0..self.config.spacing_m),
             reversed,
+            sensor_height: SENSOR_HEIGHT_M + if j > 0.0 { rng.random_range(-j..=j) } else { 0.0 },
         }
     }
 

@@ -113,7 +113,7 @@ fn lidar_sweep(
     mut emit: impl FnMut(usize, f64),
 ) {
     let mut rng = rng_for(noise_seed, &[0x11DA]);
-    let o = [pose.x, pose.y, SENSOR_HEIGHT_M];
+    let o = [pose.x, pose.y, pose.z];
     let (steps, beams) = (cfg.azimuth_steps, cfg.beams);
     let pitches: Vec<(f64, f64)> = (0..beams)
         .map(|b| {
@@ -313,7 +313,7 @@ pub fn camera_frame(
     w: usize,
     noise_seed: u64,
 ) -> Vec<f32> {
-    let o = [pose.x, pose.y, SENSOR_HEIGHT_M];
+    let o = [pose.x, pose.y, pose.z];
     let mut out = vec![0.0f32; 3 * h * w];
     let mut rng = rng_for(noise_seed, &[0xCA4E]);
     for v in 0..h {

@@ -176,6 +176,8 @@ pub struct Pose {
     pub x: f64,
     pub y: f64,
     pub yaw: f64,
+    /// Height of the sensor above the ground, metres.
+    pub z: f64,
 }
 
 /// Point and heading at arc length `s` along a polyline.
@@ -186,11 +188,11 @@ pub fn along(poly: &[[f64; 2]], s: f64) -> Pose {
         let len = dx.hypot(dy);
         if left <= len || std::ptr::eq(w, poly.windows(2).last().unwrap_or(w)) {
             let t = if len > 0.0 { (left / len).min(1.0) } else { 0.0 };
-            return Pose { x: w[0][0] + t * dx, y: w[0][1] + t * dy, yaw: dy.atan2(dx) };
+            return Pose { x: w[0][0] + t * dx, y: w[0][1] + t * dy, yaw: dy.atan2(dx), z: 0.0 };
         }
         left -= len;
     }
-    Pose { x: poly[0][0], y: poly[0][1], yaw: 0.0 }
+    Pose { x: poly[0][0], y: poly[0][1], yaw: 0.0, z: 0.0 }
 }
 
 /// Total length of a polyline.
@@ -206,6 +208,8 @@ pub struct VisitPlan {
     /// Shift of the keyframes along the route, metres.
     pub phase: f64,
     pub reversed: bool,
+    /// Height of the sensor above the ground for this visit (mounting, suspension, load).
+    pub sensor_height: f64,
 }
 
 /// Keyframe poses of one visit: `frames` keyframes every `spacing` metres.
@@ -221,7 +225,7 @@ pub fn visit_poses(poly: &[[f64; 2]], frames: usize, spacing: f64, plan: VisitPl
             let yaw = if plan.reversed { p.yaw + std::f64::consts::PI } else { p.yaw };
             // Right of the driving direction.
             let (rx, ry) = (yaw.sin(), -yaw.cos());
-            Pose { x: p.x + plan.lateral * rx, y: p.y + plan.lateral * ry, yaw }
+            Pose { x: p.x + plan.lateral * rx, y: p.y + plan.lateral * ry, yaw, z: plan.sensor_height }
         })
         .collect()
 }
