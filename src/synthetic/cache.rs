@@ -7,6 +7,7 @@
 //! - `poses.csv`: `id,domain,trajectory,visit,index,x,y,z,yaw,timestamp` of every frame;
 //! - `manifest.json`: generator version, manifest hash, shape, and per file its frame
 //!   count and SHA-256, written last.
+//!
 //! The directory name carries the hash of the generator's parameters and version, so a
 //! changed configuration uses a new directory. On open every file is checked (size and
 //! SHA-256); a missing, truncated or corrupt file is re-rendered, never read.

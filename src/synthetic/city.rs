@@ -85,6 +85,34 @@ impl Builder {
         }
     }
 
+    /// Identical trees every `every` metres on both sides of every street: an avenue, the
+    /// park's repetitive near field.
+    fn avenue(&mut self, grid: &StreetGrid, offset: f64, every: f64) {
+        for s in grid.strips(0.0) {
+            let (dx, dy) = (s.b[0] - s.a[0], s.b[1] - s.a[1]);
+            let len = dx.hypot(dy);
+            let (ux, uy) = (dx / len, dy / len);
+            for side in [-1.0, 1.0] {
+                let (nx, ny) = (-uy * side, ux * side);
+                let mut t = 9.0;
+                while t < len - 9.0 {
+                    let (x, y) = (s.a[0] + ux * t + nx * offset, s.a[1] + uy * t + ny * offset);
+                    self.push(
+                        Shape::Cylinder { x, y, radius: 0.25, z0: 0.0, z1: 3.5 },
+                        Surface::Bark,
+                        [0.35, 0.25, 0.15],
+                    );
+                    self.push(
+                        Shape::Ellipsoid { c: [x, y, 4.5], r: [2.6, 2.6, 2.2] },
+                        Surface::Leaves,
+                        [0.2, 0.42, 0.15],
+                    );
+                    t += every;
+                }
+            }
+        }
+    }
+
     fn finish(self, grid: StreetGrid, roads: Vec<Strip>, paths: Vec<Strip>, sidewalk_m: f64) -> Area {
         Area {
             scene: Scene::new(self.objects, GRID_CELL_M),
@@ -165,17 +193,17 @@ pub fn park(seed: u64, origin: [f64; 2], blocks: usize) -> Area {
     for blk in grid.blocks() {
         let [x0, y0, x1, y1] = blk;
         // A curved path across the lawn, as a chain of short strips.
-        let phase = rng.random_range(0.0..6.28);
+        let phase = rng.random_range(0.0..std::f64::consts::TAU);
         let pts: Vec<[f64; 2]> = (0..=10)
             .map(|k| {
                 let t = k as f64 / 10.0;
-                [x0 + 10.0 + t * (x1 - x0 - 20.0), (y0 + y1) / 2.0 + 25.0 * (t * 6.28 + phase).sin()]
+                [x0 + 10.0 + t * (x1 - x0 - 20.0), (y0 + y1) / 2.0 + 25.0 * (t * std::f64::consts::TAU + phase).sin()]
             })
             .collect();
         for w in pts.windows(2) {
             paths.push(Strip { a: w[0], b: w[1], half_width: 1.5 });
         }
-        let trees = rng.random_range(60..90);
+        let trees = rng.random_range(25..45);
         for _ in 0..trees {
             let (x, y) = (rng.random_range(x0 + 9.0..x1 - 9.0), rng.random_range(y0 + 9.0..y1 - 9.0));
             if paths.iter().rev().take(10).all(|s| s.distance([x, y]) > 3.0) {
@@ -193,14 +221,15 @@ pub fn park(seed: u64, origin: [f64; 2], blocks: usize) -> Area {
                     z1: rng.random_range(3.5..6.0),
                     hx: rng.random_range(3.0..6.0),
                     hy: rng.random_range(2.5..5.0),
-                    yaw: rng.random_range(0.0..3.14),
+                    yaw: rng.random_range(0.0..std::f64::consts::PI),
                 },
                 Surface::Plain,
                 [0.6, 0.55, 0.45],
             );
         }
     }
-    b.street_furniture(&mut rng, &grid, 6.5, 36.0, 0.5, Some(4.0));
+    b.street_furniture(&mut rng, &grid, 6.5, 36.0, 0.0, Some(4.0));
+    b.avenue(&grid, 9.0, 11.0);
     let roads = grid.strips(5.0);
     b.finish(grid, roads, paths, 1.5)
 }

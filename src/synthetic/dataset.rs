@@ -167,6 +167,10 @@ pub struct SyntheticDataset {
     lidar_pixels: Vec<u32>,
     pub(crate) cache: Option<super::cache::Cache>,
     base_dir: PathBuf,
+    /// Hash of a few rendered probe frames: part of the cache key, so any change of the
+    /// generator's code that changes pixels also changes the key (even if
+    /// `GENERATOR_VERSION` was not bumped).
+    probe: String,
 }
 
 /// Objects that differ between visits, beside a route: people, bushes, bins, sign posts.
@@ -238,6 +242,7 @@ impl SyntheticDataset {
             lidar_pixels: Vec::new(),
             cache: None,
             base_dir: base_dir.to_path_buf(),
+            probe: String::new(),
         };
         ds.lidar_dirs = ds.config.lidar.directions();
         ds.lidar_pixels = super::sensors::direction_pixels(&ds.projection(), &ds.lidar_dirs);
@@ -245,6 +250,7 @@ impl SyntheticDataset {
             WorldKind::City => ds.layout_city(),
             WorldKind::Campus => ds.layout_campus(),
         }
+        ds.probe = ds.probe_hash()?;
         Ok(ds)
     }
 
@@ -263,6 +269,7 @@ impl SyntheticDataset {
     }
 
     /// Adds one trajectory with its visits; `visits` = (plan, role, sensor, transient scene).
+    #[allow(clippy::too_many_arguments)]
     fn add_trajectory(
         &mut self,
         name: String,
@@ -398,6 +405,28 @@ impl SyntheticDataset {
                 .collect();
             self.add_trajectory(format!("night-route{r:02}"), "night", split, 0, &poly, r as u64, night);
         }
+    }
+
+    /// SHA-256 of the middle frame of the first visit of each (area, sensor).
+    fn probe_hash(&self) -> Result<String> {
+        use sha2::{Digest, Sha256};
+        let mut h = Sha256::new();
+        let mut seen: Vec<(usize, std::mem::Discriminant<Sensor>)> = Vec::new();
+        for (vi, v) in self.visits.iter().enumerate() {
+            let kind = (v.area, std::mem::discriminant(&v.sensor));
+            if seen.contains(&kind) {
+                continue;
+            }
+            seen.push(kind);
+            let i = v.poses.len() / 2;
+            let id = self.locate.iter().position(|&(a, b)| a == vi && b == i).map(|p| FrameId(p as u32));
+            if let Some(id) = id {
+                for x in self.render(id)? {
+                    h.update(x.to_le_bytes());
+                }
+            }
+        }
+        Ok(h.finalize().iter().take(8).map(|b| format!("{b:02x}")).collect())
     }
 
     /// The world's configuration.
@@ -554,6 +583,11 @@ impl Dataset for SyntheticDataset {
     fn config_fingerprint(&self) -> String {
         let mut cfg = self.config.clone();
         cfg.cache_dir = PathBuf::new();
-        format!("{:?} generator v{GENERATOR_VERSION} {}", self.kind, toml::to_string(&cfg).unwrap_or_default())
+        format!(
+            "{:?} generator v{GENERATOR_VERSION} probe {} {}",
+            self.kind,
+            self.probe,
+            toml::to_string(&cfg).unwrap_or_default()
+        )
     }
 }

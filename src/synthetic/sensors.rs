@@ -123,8 +123,8 @@ fn lidar_sweep(
         .collect();
     let mut scratch = Vec::new();
     let mut hits = vec![None; beams];
-    for a in 0..steps {
-        let d0 = dirs[a];
+    // The first `steps` directions are beam 0's: one per azimuth step.
+    for (a, &d0) in dirs.iter().take(steps).enumerate() {
         let c0 = d0[0].hypot(d0[1]);
         let hw = to_world([d0[0] / c0, d0[1] / c0, 0.0], pose.yaw);
         cast_fan(scenes, o, [hw[0], hw[1]], &pitches, cfg.max_range_m, &mut scratch, &mut hits);
@@ -333,7 +333,7 @@ pub fn camera_frame(
                     Lighting::Day { .. } => value + 0.01 * normal(&mut rng),
                     // Night: read noise + shot noise, as a dark exposure pushed up.
                     Lighting::Night { .. } => {
-                        value + 0.03 * normal(&mut rng) + 0.08 * value.max(0.0).sqrt() * normal(&mut rng)
+                        value + 0.06 * normal(&mut rng) + 0.15 * value.max(0.0).sqrt() * normal(&mut rng)
                     }
                 };
                 out[(ch * h + v) * w + u] = noisy.clamp(0.0, 1.0).powf(GAMMA) as f32;
