@@ -239,6 +239,10 @@ fn intersect_trig(shape: &Shape, yaw: (f64, f64), o: V3, d: V3, tmax: f64) -> Op
 pub struct Scene {
     pub objects: Vec<Object>,
     trig: Vec<(f64, f64)>,
+    /// Top height of each object (prunes rays passing above it).
+    tops: Vec<f64>,
+    /// Bottom height of each object (prunes rays passing below it).
+    bottoms: Vec<f64>,
     cell: f64,
     origin: [f64; 2],
     dims: [usize; 2],
@@ -275,7 +279,15 @@ impl Scene {
             }
         }
         let trig = objects.iter().map(|o| trig(&o.shape)).collect();
-        Scene { objects, trig, cell, origin: [bb[0], bb[1]], dims, cells, top }
+        let tops = objects.iter().map(|o| o.bounds().1).collect();
+        let bottoms = objects
+            .iter()
+            .map(|o| match o.shape {
+                Shape::Box { z0, .. } | Shape::Cylinder { z0, .. } | Shape::Prism { z0, .. } => z0,
+                Shape::Ellipsoid { c, r } => c[2] - r[2],
+            })
+            .collect();
+        Scene { objects, trig, tops, bottoms, cell, origin: [bb[0], bb[1]], dims, cells, top }
     }
 
     /// Height of the tallest object.
@@ -479,6 +491,7 @@ pub fn cast_fan(
         scene.cells_along([o[0], o[1]], h, hmax, scratch);
         for (b, &(c, s)) in pitches.iter().enumerate() {
             let d = [c * h[0], c * h[1], s];
+            let slope = s / c.max(1e-12);
             let mut tested = [u32::MAX; 16];
             let mut slot = 0usize;
             let mut entry = 0.0;
@@ -487,9 +500,12 @@ pub fn cast_fan(
                 if entry > limits[b] * c {
                     break;
                 }
+                // In this cell a rising beam is at least this high, a falling one at most.
+                let z_min = if s > 0.0 { o[2] + entry * slope } else { f64::NEG_INFINITY };
+                let z_max = if s < 0.0 { o[2] + entry * slope } else { f64::INFINITY };
                 entry = exit;
                 for &i in &scene.cells[cell as usize] {
-                    if tested.contains(&i) {
+                    if scene.tops[i as usize] < z_min || scene.bottoms[i as usize] > z_max || tested.contains(&i) {
                         continue;
                     }
                     tested[slot] = i;
