@@ -197,3 +197,22 @@ fn unknown_or_non_generated_dataset_names_are_errors() {
     let e = file.open_synthetic("nope").err().unwrap().to_string();
     assert!(e.contains("nope") && e.contains("tiny-city"), "{e}");
 }
+
+#[test]
+fn an_unwritable_cache_directory_is_a_clear_error_and_runs_fall_back_to_rendering() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("blocker"), "a file, not a directory").unwrap();
+    std::fs::write(
+        dir.path().join("datasets.toml"),
+        TINY.replace("cache_dir = \"cache\"", "cache_dir = \"blocker/cache\""),
+    )
+    .unwrap();
+    let file = DatasetsFile::load(&dir.path().join("datasets.toml")).unwrap();
+    let mut ds = file.open_synthetic("tiny-city").unwrap();
+    let e = cache::ensure(&mut ds, true).unwrap_err().to_string();
+    assert!(e.contains("cache_dir") && e.contains("blocker"), "{e}");
+    // Opening for a run still works: frames are rendered on demand (a warning is printed).
+    let ds = file.open_with("tiny-city", lifelong_bench::datasets::OpenMode::Prepare { quiet: true }).unwrap();
+    let f = ds.load_frame(FrameId(3)).unwrap();
+    assert_eq!(f.data.len(), 3 * 32 * 32);
+}
