@@ -6,7 +6,30 @@
 pub mod raw;
 pub mod row_fft;
 
-use crate::data::Frame;
+use crate::data::{Frame, FrameShape};
+use crate::error::{Error, Result};
+use crate::learner::Descriptors;
+use rayon::prelude::*;
+
+/// Describes every frame independently (in parallel) with `one`, after checking that the
+/// frames have the shape the learner was built for.
+pub(crate) fn describe_each(
+    method: &str,
+    shape: FrameShape,
+    dim: usize,
+    frames: &[Frame],
+    one: impl Fn(&Frame) -> Vec<f32> + Sync + Send,
+) -> Result<Descriptors> {
+    if let Some(f) = frames.iter().find(|f| f.shape != shape) {
+        return Err(Error::learner(
+            method,
+            "describe",
+            format!("frame of shape {} given to a learner built for {shape}", f.shape),
+        ));
+    }
+    let rows: Vec<Vec<f32>> = frames.par_iter().map(&one).collect();
+    Descriptors::from_vec(frames.len(), dim, rows.concat())
+}
 
 /// Mean over channels of a frame, as one H×W plane.
 pub(crate) fn channel_mean(frame: &Frame) -> Vec<f32> {

@@ -1,12 +1,11 @@
 //! `row-fft`: magnitude of the DFT along each image row. A circular column shift (a yaw
 //! rotation of the panorama) only changes the phases, so the descriptor is yaw-invariant.
-use super::channel_mean;
+use super::{channel_mean, describe_each};
 use crate::data::{Frame, FrameShape};
 use crate::error::{Error, Result};
 use crate::learner::{Descriptors, Learner};
 use crate::methods::{BuildCtx, Method, MethodParams};
 use crate::resample::area_resample;
-use rayon::prelude::*;
 use rustfft::num_complex::Complex32;
 use rustfft::{Fft, FftPlanner};
 use serde::{Deserialize, Serialize};
@@ -106,15 +105,7 @@ impl Learner for RowFft {
     }
 
     fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
-        if let Some(f) = frames.iter().find(|f| f.shape != self.shape) {
-            return Err(Error::learner(
-                Self::NAME,
-                "describe",
-                format!("frame of shape {} given to a learner built for {}", f.shape, self.shape),
-            ));
-        }
-        let rows: Vec<Vec<f32>> = frames.par_iter().map(|f| self.describe_one(f)).collect();
-        Descriptors::from_vec(frames.len(), self.descriptor_dim(), rows.concat())
+        describe_each(Self::NAME, self.shape, self.descriptor_dim(), frames, |f| self.describe_one(f))
     }
 
     fn save_state(&self) -> Result<Option<Vec<u8>>> {

@@ -297,96 +297,62 @@ impl Scene {
 
     /// Nearest object hit along a unit direction within `tmax` (ground excluded).
     pub fn cast_objects(&self, o: V3, d: V3, tmax: f64) -> Option<Hit> {
-        if self.objects.is_empty() {
-            return None;
-        }
-        // Above every object and going up: nothing to hit.
+        let c = d[0].hypot(d[1]);
         let mut tmax = tmax;
         if d[2] > 0.0 {
-            if o[2] >= self.top {
-                return None;
-            }
-            tmax = tmax.min((self.top - o[2]) / d[2]);
+            // Above every object and going up: nothing to hit.
+            tmax = tmax.min((self.top - o[2]).max(0.0) / d[2]);
         }
-        // Clip the ray's x–y extent to the grid.
-        let (gx0, gy0) = (self.origin[0], self.origin[1]);
-        let (gx1, gy1) = (gx0 + self.dims[0] as f64 * self.cell, gy0 + self.dims[1] as f64 * self.cell);
-        let (mut t0, mut t1) = (0.0f64, tmax);
-        for (oa, da, lo, hi) in [(o[0], d[0], gx0, gx1), (o[1], d[1], gy0, gy1)] {
-            if da.abs() < 1e-12 {
-                if oa < lo || oa > hi {
-                    return None;
-                }
-            } else {
-                let (mut a, mut b) = ((lo - oa) / da, (hi - oa) / da);
-                if a > b {
-                    std::mem::swap(&mut a, &mut b);
-                }
-                t0 = t0.max(a);
-                t1 = t1.min(b);
-            }
+        let mut cells = Vec::new();
+        if c < 1e-12 {
+            // A vertical ray stays in the cell below it.
+            self.cells_along([o[0], o[1]], [1.0, 0.0], 0.0, &mut cells);
+            cells.truncate(1);
+            cells.iter_mut().for_each(|x| x.0 = f64::INFINITY);
+        } else {
+            self.cells_along([o[0], o[1]], [d[0] / c, d[1] / c], tmax * c, &mut cells);
         }
-        if t0 > t1 {
-            return None;
-        }
-        let px = o[0] + t0 * d[0];
-        let py = o[1] + t0 * d[1];
-        let mut cx = (((px - gx0) / self.cell).floor() as isize).clamp(0, self.dims[0] as isize - 1);
-        let mut cy = (((py - gy0) / self.cell).floor() as isize).clamp(0, self.dims[1] as isize - 1);
-        let step_x: isize = if d[0] > 0.0 { 1 } else { -1 };
-        let step_y: isize = if d[1] > 0.0 { 1 } else { -1 };
-        let next = |c: isize, step: isize, g0: f64, oa: f64, da: f64| -> f64 {
-            if da.abs() < 1e-12 {
-                return f64::INFINITY;
-            }
-            let edge = g0 + (c + if step > 0 { 1 } else { 0 }) as f64 * self.cell;
-            (edge - oa) / da
-        };
-        let mut t_next_x = next(cx, step_x, gx0, o[0], d[0]);
-        let mut t_next_y = next(cy, step_y, gy0, o[1], d[1]);
-        let dt_x = if d[0].abs() < 1e-12 { f64::INFINITY } else { self.cell / d[0].abs() };
-        let dt_y = if d[1].abs() < 1e-12 { f64::INFINITY } else { self.cell / d[1].abs() };
-        let mut best: Option<Hit> = None;
-        // Mailbox: objects spanning several cells are tested once per ray.
+        self.first_hit(&cells, o, d, tmax)
+    }
+
+    /// First object hit along `d` within `limit`, visiting `cells` (from [`Self::cells_along`])
+    /// in order and stopping once a hit lies inside the current cell. Objects spanning several
+    /// cells are tested once (mailbox); objects entirely above or below the ray's height in a
+    /// cell are skipped.
+    fn first_hit(&self, cells: &[(f64, u32)], o: V3, d: V3, mut limit: f64) -> Option<Hit> {
+        let c = d[0].hypot(d[1]);
+        let slope = if c > 1e-12 { d[2] / c } else { 0.0 };
+        let mut best = None;
         let mut tested = [u32::MAX; 16];
         let mut slot = 0usize;
-        loop {
-            let cell_exit = t_next_x.min(t_next_y);
-            for &i in &self.cells[cy as usize * self.dims[0] + cx as usize] {
-                if tested.contains(&i) {
+        let mut entry = 0.0;
+        for &(exit, cell) in cells {
+            // Cells are in traversal order: this one starts no earlier than the last exit.
+            if entry > limit * c {
+                break;
+            }
+            // In this cell a rising ray is at least this high, a falling one at most.
+            let z_min = if d[2] > 0.0 { o[2] + entry * slope } else { f64::NEG_INFINITY };
+            let z_max = if d[2] < 0.0 { o[2] + entry * slope } else { f64::INFINITY };
+            entry = exit;
+            for &i in &self.cells[cell as usize] {
+                if self.tops[i as usize] < z_min || self.bottoms[i as usize] > z_max || tested.contains(&i) {
                     continue;
                 }
                 tested[slot] = i;
                 slot = (slot + 1) % tested.len();
-                let limit = best.map_or(t1, |b| b.t);
                 if let Some((t, n)) =
                     intersect_trig(&self.objects[i as usize].shape, self.trig[i as usize], o, d, limit)
                 {
+                    limit = t;
                     best = Some(Hit { t, normal: n, object: Some(i) });
                 }
             }
-            if let Some(b) = best {
-                if b.t <= cell_exit {
-                    return Some(b);
-                }
-            }
-            if cell_exit > t1 {
-                return best;
-            }
-            if t_next_x < t_next_y {
-                cx += step_x;
-                t_next_x += dt_x;
-                if cx < 0 || cx >= self.dims[0] as isize {
-                    return best;
-                }
-            } else {
-                cy += step_y;
-                t_next_y += dt_y;
-                if cy < 0 || cy >= self.dims[1] as isize {
-                    return best;
-                }
+            if limit * c <= exit {
+                break;
             }
         }
+        best
     }
 }
 
@@ -490,36 +456,9 @@ pub fn cast_fan(
     for scene in scenes {
         scene.cells_along([o[0], o[1]], h, hmax, scratch);
         for (b, &(c, s)) in pitches.iter().enumerate() {
-            let d = [c * h[0], c * h[1], s];
-            let slope = s / c.max(1e-12);
-            let mut tested = [u32::MAX; 16];
-            let mut slot = 0usize;
-            let mut entry = 0.0;
-            for &(exit, cell) in scratch.iter() {
-                // Cells are in traversal order: this one starts no earlier than the last exit.
-                if entry > limits[b] * c {
-                    break;
-                }
-                // In this cell a rising beam is at least this high, a falling one at most.
-                let z_min = if s > 0.0 { o[2] + entry * slope } else { f64::NEG_INFINITY };
-                let z_max = if s < 0.0 { o[2] + entry * slope } else { f64::INFINITY };
-                entry = exit;
-                for &i in &scene.cells[cell as usize] {
-                    if scene.tops[i as usize] < z_min || scene.bottoms[i as usize] > z_max || tested.contains(&i) {
-                        continue;
-                    }
-                    tested[slot] = i;
-                    slot = (slot + 1) % tested.len();
-                    if let Some((t, _)) =
-                        intersect_trig(&scene.objects[i as usize].shape, scene.trig[i as usize], o, d, limits[b])
-                    {
-                        limits[b] = t;
-                        out[b] = Some(t);
-                    }
-                }
-                if limits[b] * c <= exit {
-                    break;
-                }
+            if let Some(hit) = scene.first_hit(scratch, o, [c * h[0], c * h[1], s], limits[b]) {
+                limits[b] = hit.t;
+                out[b] = Some(hit.t);
             }
         }
     }
