@@ -12,8 +12,12 @@ fn retrieval(c: &mut Criterion) {
     g.throughput(Throughput::Elements(nq as u64));
     g.bench_function("top25_10k_x_100k_x_256", |b| b.iter(|| black_box(top_k_inner_product(&q, &r, k).unwrap())));
     g.finish();
+    // One more timed search, printed as queries/s and GFLOP/s.
+    let t = std::time::Instant::now();
+    black_box(top_k_inner_product(&q, &r, k).unwrap());
+    let secs = t.elapsed().as_secs_f64();
     let flops = 2.0 * nq as f64 * nr as f64 * dim as f64;
-    println!("(1 iteration = {:.0} GFLOP; GFLOP/s = 512 / seconds per iteration)", flops / 1e9);
+    println!("retrieval top-{k} {nq}x{nr}x{dim}: {:.0} queries/s, {:.1} GFLOP/s", nq as f64 / secs, flops / secs / 1e9);
 }
 
 criterion_group!(benches, retrieval);
