@@ -34,14 +34,13 @@ pub fn tiny_dataset() -> ToyDataset {
     ToyDataset::new("conformance-toy", config).expect("the built-in conformance dataset is valid")
 }
 
-struct Probe<'a> {
-    dataset: &'a ToyDataset,
+struct Probe {
     eval_frames: Vec<Frame>,
     segments: Vec<Segment>,
 }
 
-impl<'a> Probe<'a> {
-    fn new(dataset: &'a ToyDataset) -> Result<Self> {
+impl Probe {
+    fn new(dataset: &ToyDataset) -> Result<Self> {
         let mut segments = Vec::new();
         let mut eval_ids = Vec::new();
         for t in dataset.trajectories() {
@@ -61,7 +60,7 @@ impl<'a> Probe<'a> {
                 Split::Test => eval_ids.extend(t.all_frames()),
             }
         }
-        Ok(Probe { dataset, eval_frames: dataset.load_frames(&eval_ids)?, segments })
+        Ok(Probe { eval_frames: dataset.load_frames(&eval_ids)?, segments })
     }
 
     /// Trains through every segment; calls `between` after every epoch and segment.
@@ -169,7 +168,6 @@ pub fn check_method(spec: &MethodSpec, params: &toml::Table) -> Result<Vec<Strin
                 .push("save_state/load_state does not round-trip: the restored learner describes differently".into());
         }
     }
-    let _ = probe.dataset;
     violations.sort();
     violations.dedup();
     Ok(violations)
