@@ -94,21 +94,30 @@ impl DatasetsFile {
         self.open_with(name, OpenMode::Inspect)
     }
 
-    /// Opens entry `name` as a synthetic world (for `bench gen` and `bench preview`).
-    pub fn open_synthetic(&self, name: &str) -> Result<crate::synthetic::dataset::SyntheticDataset> {
-        use crate::synthetic::dataset::{SyntheticConfig, SyntheticDataset, WorldKind};
+    /// The `kind` of entry `name` and the rest of its keys (the kind's configuration).
+    fn kind_and_config(&self, name: &str) -> Result<(String, toml::Table)> {
         let entry = self.entry(name).ok_or_else(|| {
             self.error(name, format!("no such dataset; entries in this file: {}", self.names().join(", ")))
         })?;
         let mut config = entry.clone();
-        let kind = match config.remove("kind").as_ref().and_then(|k| k.as_str()) {
-            Some("synthetic-city") => WorldKind::City,
-            Some("synthetic-campus") => WorldKind::Campus,
-            Some(k) => {
+        match config.remove("kind") {
+            Some(toml::Value::String(k)) => Ok((k, config)),
+            Some(_) => Err(self.error(name, "`kind` must be a string".into())),
+            None => Err(self.error(name, "missing `kind` (e.g. kind = \"toy\")".into())),
+        }
+    }
+
+    /// Opens entry `name` as a synthetic world (for `bench gen` and `bench preview`).
+    pub fn open_synthetic(&self, name: &str) -> Result<crate::synthetic::dataset::SyntheticDataset> {
+        use crate::synthetic::dataset::{SyntheticConfig, SyntheticDataset, WorldKind};
+        let (kind, config) = self.kind_and_config(name)?;
+        let kind = match kind.as_str() {
+            "synthetic-city" => WorldKind::City,
+            "synthetic-campus" => WorldKind::Campus,
+            k => {
                 return Err(self
                     .error(name, format!("`{k}` is not a generated world (kinds synthetic-city, synthetic-campus)")))
             }
-            None => return Err(self.error(name, "missing `kind`".into())),
         };
         let cfg = SyntheticConfig::from_table(kind, config).map_err(|m| self.error(name, m))?;
         SyntheticDataset::new(name, kind, cfg, self.base_dir()).map_err(|e| self.error(name, e.to_string()))
@@ -116,15 +125,7 @@ impl DatasetsFile {
 
     /// Opens entry `name`; `mode` says whether a generated world may write its cache.
     pub fn open_with(&self, name: &str, mode: OpenMode) -> Result<Box<dyn Dataset>> {
-        let entry = self.entry(name).ok_or_else(|| {
-            self.error(name, format!("no such dataset; entries in this file: {}", self.names().join(", ")))
-        })?;
-        let mut config = entry.clone();
-        let kind = match config.remove("kind") {
-            Some(toml::Value::String(k)) => k,
-            Some(_) => return Err(self.error(name, "`kind` must be a string".into())),
-            None => return Err(self.error(name, "missing `kind` (e.g. kind = \"toy\")".into())),
-        };
+        let (kind, config) = self.kind_and_config(name)?;
         match kind.as_str() {
             "toy" => {
                 let cfg: toy::ToyConfig =

@@ -332,16 +332,19 @@ pub fn run_cell(
         }
         clock.flush(sidx, &mut progress.results.timings);
         progress.segments_done += 1;
-        progress.results.parameters = learner.parameter_count();
-        progress.results.keeps_raw_frames = learner.keeps_raw_frames();
-        progress.results.descriptor_dim = learner.descriptor_dim();
+        record_learner_facts(learner, &mut progress.results);
         checkpoint(&progress, learner)?;
         if ctx.options.halt_after_segments == Some(progress.segments_done) && progress.segments_done < stream.len() {
             return Err(CellStop::Halted);
         }
     }
-    progress.results.parameters = learner.parameter_count();
-    progress.results.keeps_raw_frames = learner.keeps_raw_frames();
-    progress.results.descriptor_dim = learner.descriptor_dim();
+    record_learner_facts(learner, &mut progress.results);
     Ok(progress.results)
+}
+
+/// What the resources table reports about a learner (read after every segment).
+fn record_learner_facts(learner: &dyn Learner, results: &mut CellResults) {
+    results.parameters = learner.parameter_count();
+    results.keeps_raw_frames = learner.keeps_raw_frames();
+    results.descriptor_dim = learner.descriptor_dim();
 }

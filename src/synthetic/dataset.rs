@@ -320,8 +320,8 @@ impl SyntheticDataset {
             poly.windows(2)
                 .any(|w| super::world::Strip { a: w[0], b: w[1], half_width: 0.0 }.distance([s[0], s[1]]) < 40.0)
         };
-        let local = Area { car_slots: a.car_slots.iter().copied().filter(near).collect(), ..area_stub(a) };
-        let mut objects = parked_cars(&local, self.config.seed, key, self.config.car_occupancy, 1 << 24);
+        let slots: Vec<[f64; 3]> = a.car_slots.iter().copied().filter(near).collect();
+        let mut objects = parked_cars(&slots, self.config.seed, key, self.config.car_occupancy, 1 << 24);
         objects.extend(clutter(poly, self.config.seed, key, self.config.clutter_per_100m, 1 << 25));
         Scene::new(objects, 8.0)
     }
@@ -536,19 +536,6 @@ fn rgb_to_channels(rgb: Vec<f32>, channels: usize, plane: usize) -> Vec<f32> {
         return grey;
     }
     (0..channels).flat_map(|c| if c < 3 { rgb[c * plane..(c + 1) * plane].to_vec() } else { grey.clone() }).collect()
-}
-
-/// An `Area` with only the ground layout of `a` (for per-visit transient construction).
-fn area_stub(a: &Area) -> Area {
-    Area {
-        scene: Scene::new(Vec::new(), 8.0),
-        lamps: Vec::new(),
-        roads: Vec::new(),
-        paths: Vec::new(),
-        sidewalk_m: a.sidewalk_m,
-        car_slots: Vec::new(),
-        grid: a.grid,
-    }
 }
 
 impl Dataset for SyntheticDataset {

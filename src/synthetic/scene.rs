@@ -303,16 +303,21 @@ impl Scene {
             // Above every object and going up: nothing to hit.
             tmax = tmax.min((self.top - o[2]).max(0.0) / d[2]);
         }
-        let mut cells = Vec::new();
-        if c < 1e-12 {
-            // A vertical ray stays in the cell below it.
-            self.cells_along([o[0], o[1]], [1.0, 0.0], 0.0, &mut cells);
-            cells.truncate(1);
-            cells.iter_mut().for_each(|x| x.0 = f64::INFINITY);
-        } else {
-            self.cells_along([o[0], o[1]], [d[0] / c, d[1] / c], tmax * c, &mut cells);
+        thread_local! {
+            // Reused across the rays of a thread: camera frames cast tens of thousands.
+            static CELLS: std::cell::RefCell<Vec<(f64, u32)>> = const { std::cell::RefCell::new(Vec::new()) };
         }
-        self.first_hit(&cells, o, d, tmax)
+        CELLS.with_borrow_mut(|cells| {
+            if c < 1e-12 {
+                // A vertical ray stays in the cell below it.
+                self.cells_along([o[0], o[1]], [1.0, 0.0], 0.0, cells);
+                cells.truncate(1);
+                cells.iter_mut().for_each(|x| x.0 = f64::INFINITY);
+            } else {
+                self.cells_along([o[0], o[1]], [d[0] / c, d[1] / c], tmax * c, cells);
+            }
+            self.first_hit(cells, o, d, tmax)
+        })
     }
 
     /// First object hit along `d` within `limit`, visiting `cells` (from [`Self::cells_along`])

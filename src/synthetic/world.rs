@@ -230,14 +230,14 @@ pub fn visit_poses(poly: &[[f64; 2]], frames: usize, spacing: f64, plan: VisitPl
         .collect()
 }
 
-/// Cars standing in a random subset of parking slots for one visit (a pure function of the
-/// seed, area and visit key).
-pub fn parked_cars(area: &Area, seed: u64, key: u64, occupancy: f64, id_base: u32) -> Vec<Object> {
+/// Cars standing in a random subset of parking `slots` (x, y, yaw) for one visit (a pure
+/// function of the seed, the slots and the visit key).
+pub fn parked_cars(slots: &[[f64; 3]], seed: u64, key: u64, occupancy: f64, id_base: u32) -> Vec<Object> {
     let mut rng = rng_for(seed, &[0xCA25, key]);
     let palette =
         [[0.7, 0.1, 0.1], [0.1, 0.2, 0.6], [0.8, 0.8, 0.8], [0.1, 0.1, 0.1], [0.5, 0.5, 0.55], [0.9, 0.75, 0.2]];
     let mut out = Vec::new();
-    for (k, s) in area.car_slots.iter().enumerate() {
+    for (k, s) in slots.iter().enumerate() {
         if rng.random_bool(occupancy.clamp(0.0, 1.0)) {
             let c: [f32; 3] = palette[rng.random_range(0..palette.len())];
             out.push(Object {
