@@ -11,6 +11,7 @@ pub mod evaluation;
 pub mod learner;
 pub mod methods;
 pub mod metrics;
+pub mod nn;
 pub mod output;
 pub mod projection;
 pub mod protocol;

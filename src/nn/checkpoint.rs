@@ -1,0 +1,76 @@
+//! Checkpoints of parameters and optimizer state as safetensors bytes.
+//!
+//! Tensor names: `param/<name>`, `adam.m/<name>`, `adam.v/<name>`; the Adam step count and
+//! any caller metadata go in the safetensors header's metadata.
+use super::optim::Adam;
+use super::params::ParamStore;
+use super::tensor::Tensor;
+use crate::error::{Error, Result};
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use std::collections::HashMap;
+
+fn bytes_of(t: &Tensor) -> Vec<u8> {
+    t.data.iter().flat_map(|v| v.to_le_bytes()).collect()
+}
+
+/// Serializes `store` (and `adam` when given) with extra string metadata.
+pub fn save(store: &ParamStore, adam: Option<&Adam>, meta: &[(&str, String)]) -> Result<Vec<u8>> {
+    let mut owned: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+    for (i, (name, t)) in store.iter().enumerate() {
+        owned.push((format!("param/{name}"), t.shape.clone(), bytes_of(t)));
+        if let Some(a) = adam {
+            owned.push((format!("adam.m/{name}"), t.shape.clone(), bytes_of(&a.m[i])));
+            owned.push((format!("adam.v/{name}"), t.shape.clone(), bytes_of(&a.v[i])));
+        }
+    }
+    let mut info: HashMap<String, String> = meta.iter().map(|(k, v)| (k.to_string(), v.clone())).collect();
+    if let Some(a) = adam {
+        info.insert("adam.step".into(), a.step.to_string());
+    }
+    let views = owned
+        .iter()
+        .map(|(n, s, b)| TensorView::new(Dtype::F32, s.clone(), b).map(|v| (n.clone(), v)))
+        .collect::<std::result::Result<Vec<_>, _>>()
+        .map_err(|e| Error::Invalid(format!("checkpoint: {e}")))?;
+    safetensors::serialize(views, Some(info)).map_err(|e| Error::Invalid(format!("checkpoint: {e}")))
+}
+
+fn read_into(st: &SafeTensors, name: &str, dst: &mut Tensor) -> Result<()> {
+    let v = st.tensor(name).map_err(|e| Error::Invalid(format!("checkpoint: tensor `{name}`: {e}")))?;
+    if v.dtype() != Dtype::F32 || v.shape() != dst.shape.as_slice() {
+        return Err(Error::Invalid(format!(
+            "checkpoint: tensor `{name}` is {:?} {:?}, expected F32 {:?}",
+            v.dtype(),
+            v.shape(),
+            dst.shape
+        )));
+    }
+    for (d, c) in dst.data.iter_mut().zip(v.data().chunks_exact(4)) {
+        *d = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+    }
+    Ok(())
+}
+
+/// Restores parameters (and Adam state) written by [`save`]; returns the metadata.
+pub fn load(bytes: &[u8], store: &mut ParamStore, mut adam: Option<&mut Adam>) -> Result<HashMap<String, String>> {
+    let (_, header) =
+        SafeTensors::read_metadata(bytes).map_err(|e| Error::Invalid(format!("checkpoint header: {e}")))?;
+    let meta = header.metadata().clone().unwrap_or_default();
+    let st = SafeTensors::deserialize(bytes).map_err(|e| Error::Invalid(format!("checkpoint: {e}")))?;
+    let ids: Vec<_> = store.ids().collect();
+    for id in ids {
+        let name = store.name(id).to_string();
+        read_into(&st, &format!("param/{name}"), store.value_mut(id))?;
+        if let Some(a) = adam.as_deref_mut() {
+            read_into(&st, &format!("adam.m/{name}"), &mut a.m[id.0])?;
+            read_into(&st, &format!("adam.v/{name}"), &mut a.v[id.0])?;
+        }
+    }
+    if let Some(a) = adam {
+        a.step = meta
+            .get("adam.step")
+            .and_then(|s| s.parse().ok())
+            .ok_or_else(|| Error::Invalid("checkpoint: no Adam step count".into()))?;
+    }
+    Ok(meta)
+}

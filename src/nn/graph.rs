@@ -1,0 +1,858 @@
+//! Reverse-mode automatic differentiation on a tape.
+//!
+//! A [`Graph`] records every operation of one forward pass as a node (its value and how it
+//! was made); [`Graph::backward`] walks the tape backwards and returns the gradient of a
+//! scalar with respect to every parameter that took part. Ops are coarse (a whole
+//! convolution, a whole NetVLAD layer, a whole triplet loss) with hand-derived backward
+//! passes, each checked against finite differences in the tests. A graph built with
+//! `train = false` keeps no backward caches (inference).
+use super::kernels::{self, ConvGeom};
+use super::params::{ParamId, ParamStore};
+use super::tensor::Tensor;
+use rayon::prelude::*;
+use std::sync::Arc;
+
+/// A node of the graph (cheap handle).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Var(usize);
+
+/// Padding of the width (azimuth) and of the height of NCHW maps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PadMode {
+    /// Values outside are zero.
+    Zero,
+    /// Outside values repeat the nearest edge value.
+    Replicate,
+    /// The axis wraps around (azimuth of a panorama).
+    Circular,
+}
+
+/// Padding of an NCHW map: rows above/below, columns left/right and their modes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Pad {
+    pub top: usize,
+    pub bottom: usize,
+    pub left: usize,
+    pub right: usize,
+    pub height: PadMode,
+    pub width: PadMode,
+}
+
+impl Pad {
+    /// Same padding `p` on every side: circular along the width, `height` along the height.
+    pub fn panorama(p: usize, height: PadMode) -> Self {
+        Pad { top: p, bottom: p, left: p, right: p, height, width: PadMode::Circular }
+    }
+}
+
+/// A triplet tuple over the rows of a descriptor matrix.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Tuple {
+    pub anchor: usize,
+    pub positives: Vec<usize>,
+    pub negatives: Vec<usize>,
+}
+
+enum Op {
+    Leaf,
+    Param(ParamId),
+    Conv { x: Var, w: Var, b: Var, geom: ConvGeom, n: usize, cols: Vec<f32> },
+    Pad { x: Var, map: Vec<Option<usize>>, in_plane: usize },
+    Relu(Var),
+    LeakyRelu(Var, f32),
+    Sigmoid(Var),
+    Upsample2(Var),
+    MatmulFixed { x: Var, m: Arc<Tensor> },
+    ShMix { x: Var, w: Var, degrees: usize },
+    ChannelBias { x: Var, b: Var },
+    Transpose12(Var),
+    L2Norm { x: Var, group: usize, norms: Vec<f32> },
+    NetVlad { x: Var, w: Var, b: Var, c: Var, assign: Vec<f32> },
+    Reshape(Var),
+    Linear { x: Var, w: Var, b: Var },
+    MeanSpatial(Var),
+    Add(Var, Var),
+    Sub(Var, Var),
+    Scale(Var, f32),
+    Sum(Var),
+    Mean(Var),
+    Triplet { x: Var, chosen: Vec<Option<(usize, usize, usize)>> },
+    L1(Var, Var),
+    Mse(Var, Var),
+    Bce { x: Var, target: f32 },
+    Gather { x: Var, idx: Vec<usize> },
+    Concat(Vec<Var>),
+}
+
+struct Node {
+    value: Tensor,
+    op: Op,
+    grad: bool,
+}
+
+/// The tape of one forward pass.
+pub struct Graph {
+    nodes: Vec<Node>,
+    params: Vec<(ParamId, Var)>,
+    train: bool,
+}
+
+/// Gradients of the parameters of a store, by [`ParamId`] (None: did not take part).
+pub type Grads = Vec<Option<Tensor>>;
+
+impl Graph {
+    /// An empty tape; `train = false` records no backward information (inference).
+    pub fn new(train: bool) -> Self {
+        Graph { nodes: Vec::new(), params: Vec::new(), train }
+    }
+
+    /// Whether this graph records gradients.
+    pub fn is_train(&self) -> bool {
+        self.train
+    }
+
+    fn push(&mut self, value: Tensor, op: Op, grad: bool) -> Var {
+        self.nodes.push(Node { value, op, grad: grad && self.train });
+        Var(self.nodes.len() - 1)
+    }
+
+    fn g(&self, v: Var) -> bool {
+        self.nodes[v.0].grad
+    }
+
+    /// The value of a node.
+    pub fn value(&self, v: Var) -> &Tensor {
+        &self.nodes[v.0].value
+    }
+
+    /// A constant input (no gradient).
+    pub fn input(&mut self, t: Tensor) -> Var {
+        self.push(t, Op::Leaf, false)
+    }
+
+    /// Parameter `id` of `store` (one node per parameter and graph).
+    pub fn param(&mut self, store: &ParamStore, id: ParamId) -> Var {
+        if let Some(&(_, v)) = self.params.iter().find(|(p, _)| *p == id) {
+            return v;
+        }
+        let v = self.push(store.value(id).clone(), Op::Param(id), true);
+        self.params.push((id, v));
+        v
+    }
+
+    /// Convolution (no padding) of x [N,C,H,W] with w [O,C,k,k] and bias b [O].
+    pub fn conv2d(&mut self, x: Var, w: Var, b: Var, stride: usize) -> Var {
+        let (xs, ws) = (&self.value(x).shape, &self.value(w).shape);
+        assert!(xs.len() == 4 && ws.len() == 4 && ws[1] == xs[1] && ws[2] == ws[3], "conv2d {xs:?} with {ws:?}");
+        let geom = ConvGeom { c: xs[1], h: xs[2], w: xs[3], o: ws[0], k: ws[2], stride };
+        let n = xs[0];
+        let grad = self.g(x) || self.g(w) || self.g(b);
+        let keep = grad && self.train;
+        let (out, cols) =
+            kernels::conv_forward(&geom, n, &self.value(x).data, &self.value(w).data, &self.value(b).data, keep);
+        let t = Tensor::new(&[n, geom.o, geom.ho(), geom.wo()], out);
+        self.push(t, Op::Conv { x, w, b, geom, n, cols }, grad)
+    }
+
+    /// Padding of an NCHW map.
+    pub fn pad(&mut self, x: Var, p: Pad) -> Var {
+        let s = self.value(x).shape.clone();
+        let (h, w) = (s[2], s[3]);
+        let (ho, wo) = (h + p.top + p.bottom, w + p.left + p.right);
+        let src = |i: isize, n: usize, mode: PadMode| -> Option<usize> {
+            if (0..n as isize).contains(&i) {
+                return Some(i as usize);
+            }
+            match mode {
+                PadMode::Zero => None,
+                PadMode::Replicate => Some(i.clamp(0, n as isize - 1) as usize),
+                PadMode::Circular => Some(i.rem_euclid(n as isize) as usize),
+            }
+        };
+        let mut map = Vec::with_capacity(ho * wo);
+        for y in 0..ho {
+            for xx in 0..wo {
+                let sy = src(y as isize - p.top as isize, h, p.height);
+                let sx = src(xx as isize - p.left as isize, w, p.width);
+                map.push(sy.zip(sx).map(|(a, b)| a * w + b));
+            }
+        }
+        let planes = s[0] * s[1];
+        let xin = &self.value(x).data;
+        let mut out = vec![0.0f32; planes * ho * wo];
+        out.par_chunks_mut(ho * wo).zip(xin.par_chunks(h * w)).for_each(|(o, i)| {
+            for (v, m) in o.iter_mut().zip(&map) {
+                if let Some(j) = m {
+                    *v = i[*j];
+                }
+            }
+        });
+        let grad = self.g(x);
+        self.push(Tensor::new(&[s[0], s[1], ho, wo], out), Op::Pad { x, map, in_plane: h * w }, grad)
+    }
+
+    fn map_unary(&mut self, x: Var, f: impl Fn(f32) -> f32 + Sync, op: Op) -> Var {
+        let t = self.value(x);
+        let data: Vec<f32> = t.data.iter().map(|&v| f(v)).collect();
+        let t = Tensor::new(&t.shape.clone(), data);
+        let grad = self.g(x);
+        self.push(t, op, grad)
+    }
+
+    /// max(x, 0).
+    pub fn relu(&mut self, x: Var) -> Var {
+        self.map_unary(x, |v| v.max(0.0), Op::Relu(x))
+    }
+
+    /// x for x > 0, slope·x otherwise.
+    pub fn leaky_relu(&mut self, x: Var, slope: f32) -> Var {
+        self.map_unary(x, move |v| if v > 0.0 { v } else { slope * v }, Op::LeakyRelu(x, slope))
+    }
+
+    /// 1 / (1 + e^−x).
+    pub fn sigmoid(&mut self, x: Var) -> Var {
+        self.map_unary(x, |v| 1.0 / (1.0 + (-v).exp()), Op::Sigmoid(x))
+    }
+
+    /// Nearest-neighbour upsampling ×2 of an NCHW map.
+    pub fn upsample2(&mut self, x: Var) -> Var {
+        let s = self.value(x).shape.clone();
+        let (h, w) = (s[2], s[3]);
+        let xin = &self.value(x).data;
+        let mut out = vec![0.0f32; s[0] * s[1] * 4 * h * w];
+        out.par_chunks_mut(4 * h * w).zip(xin.par_chunks(h * w)).for_each(|(o, i)| {
+            for y in 0..2 * h {
+                for xx in 0..2 * w {
+                    o[y * 2 * w + xx] = i[(y / 2) * w + xx / 2];
+                }
+            }
+        });
+        let grad = self.g(x);
+        self.push(Tensor::new(&[s[0], s[1], 2 * h, 2 * w], out), Op::Upsample2(x), grad)
+    }
+
+    /// x viewed as rows of its last dimension K, times a fixed K×M matrix.
+    pub fn matmul_fixed(&mut self, x: Var, m: &Arc<Tensor>) -> Var {
+        let xs = self.value(x).shape.clone();
+        let (k, mm) = (m.shape[0], m.shape[1]);
+        assert_eq!(*xs.last().unwrap(), k, "matmul_fixed {xs:?} × {:?}", m.shape);
+        let rows = self.value(x).numel() / k;
+        let mut out = vec![0.0f32; rows * mm];
+        let xin = &self.value(x).data;
+        const CH: usize = 64;
+        out.par_chunks_mut(CH * mm).zip(xin.par_chunks(CH * k)).for_each(|(o, i)| {
+            let r = i.len() / k;
+            kernels::gemm(o, r, mm, k, i, false, &m.data, false, false);
+        });
+        let mut shape = xs;
+        *shape.last_mut().unwrap() = mm;
+        let grad = self.g(x);
+        self.push(Tensor::new(&shape, out), Op::MatmulFixed { x, m: m.clone() }, grad)
+    }
+
+    /// Per-degree channel mix of spherical-harmonic coefficients: x [N,C,L²] (coefficient
+    /// index l² + l + m), w [L,O,C] → y[n,o,lm] = Σ_c w[l,o,c]·x[n,c,lm].
+    pub fn sh_mix(&mut self, x: Var, w: Var) -> Var {
+        let (xs, ws) = (self.value(x).shape.clone(), self.value(w).shape.clone());
+        let (n, c, nc) = (xs[0], xs[1], xs[2]);
+        let (l_count, o) = (ws[0], ws[1]);
+        assert!(ws[2] == c && nc == l_count * l_count, "sh_mix {xs:?} with {ws:?}");
+        let (xv, wv) = (&self.value(x).data, &self.value(w).data);
+        let mut out = vec![0.0f32; n * o * nc];
+        out.par_chunks_mut(o * nc).zip(xv.par_chunks(c * nc)).for_each(|(yo, xi)| {
+            for oo in 0..o {
+                let yr = &mut yo[oo * nc..(oo + 1) * nc];
+                for cc in 0..c {
+                    let xr = &xi[cc * nc..(cc + 1) * nc];
+                    for l in 0..l_count {
+                        let wl = wv[(l * o + oo) * c + cc];
+                        for j in l * l..(l + 1) * (l + 1) {
+                            yr[j] += wl * xr[j];
+                        }
+                    }
+                }
+            }
+        });
+        let grad = self.g(x) || self.g(w);
+        self.push(Tensor::new(&[n, o, nc], out), Op::ShMix { x, w, degrees: l_count }, grad)
+    }
+
+    /// Adds b[c] to every value of channel c of x [N,C,...].
+    pub fn channel_bias(&mut self, x: Var, b: Var) -> Var {
+        let s = self.value(x).shape.clone();
+        let c = s[1];
+        let inner: usize = s[2..].iter().product();
+        let bv = self.value(b).data.clone();
+        let mut t = self.value(x).clone();
+        t.data.chunks_mut(inner).enumerate().for_each(|(i, ch)| ch.iter_mut().for_each(|v| *v += bv[i % c]));
+        let grad = self.g(x) || self.g(b);
+        self.push(t, Op::ChannelBias { x, b }, grad)
+    }
+
+    /// [N,A,B] → [N,B,A] (a 4-D [N,A,H,W] is read as [N,A,H·W]).
+    pub fn transpose12(&mut self, x: Var) -> Var {
+        let s = self.value(x).shape.clone();
+        let (n, a) = (s[0], s[1]);
+        let b: usize = s[2..].iter().product();
+        let xin = &self.value(x).data;
+        let mut out = vec![0.0f32; n * a * b];
+        out.par_chunks_mut(a * b).zip(xin.par_chunks(a * b)).for_each(|(o, i)| transpose(i, a, b, o));
+        let grad = self.g(x);
+        self.push(Tensor::new(&[n, b, a], out), Op::Transpose12(x), grad)
+    }
+
+    /// L2-normalizes every contiguous group of `group` values (x / sqrt(Σx² + 1e-12)).
+    pub fn l2_normalize(&mut self, x: Var, group: usize) -> Var {
+        let mut t = self.value(x).clone();
+        assert_eq!(t.numel() % group, 0, "l2_normalize groups of {group} in {:?}", t.shape);
+        let norms: Vec<f32> = t
+            .data
+            .chunks_mut(group)
+            .map(|g| {
+                let n = (g.iter().map(|v| v * v).sum::<f32>() + 1e-12).sqrt();
+                g.iter_mut().for_each(|v| *v /= n);
+                n
+            })
+            .collect();
+        let grad = self.g(x);
+        self.push(t, Op::L2Norm { x, group, norms }, grad)
+    }
+
+    /// NetVLAD aggregation of local features x [N,P,D] with assignment weights w [K,D],
+    /// b [K] and centroids c [K,D]: V[n,k,:] = Σ_p a_k(x_p)·(x_p − c_k), a = softmax over k
+    /// of w_k·x_p + b_k. Output [N,K,D], not normalized.
+    pub fn netvlad(&mut self, x: Var, w: Var, b: Var, c: Var) -> Var {
+        let xs = self.value(x).shape.clone();
+        let (n, p, d) = (xs[0], xs[1], xs[2]);
+        let k = self.value(w).shape[0];
+        assert!(self.value(w).shape == [k, d] && self.value(c).shape == [k, d], "netvlad shapes");
+        let (xv, wv, bv, cv) = (&self.value(x).data, &self.value(w).data, &self.value(b).data, &self.value(c).data);
+        let mut out = vec![0.0f32; n * k * d];
+        let mut assign = vec![0.0f32; n * p * k];
+        out.par_chunks_mut(k * d).zip(assign.par_chunks_mut(p * k)).zip(xv.par_chunks(p * d)).for_each(
+            |((vo, a), xi)| {
+                kernels::gemm(a, p, k, d, xi, false, wv, true, false);
+                for row in a.chunks_mut(k) {
+                    let mut mx = f32::NEG_INFINITY;
+                    for (v, bb) in row.iter_mut().zip(bv) {
+                        *v += bb;
+                        mx = mx.max(*v);
+                    }
+                    let mut s = 0.0;
+                    for v in row.iter_mut() {
+                        *v = (*v - mx).exp();
+                        s += *v;
+                    }
+                    row.iter_mut().for_each(|v| *v /= s);
+                }
+                kernels::gemm(vo, k, d, p, a, true, xi, false, false);
+                for kk in 0..k {
+                    let ak: f32 = (0..p).map(|pp| a[pp * k + kk]).sum();
+                    for dd in 0..d {
+                        vo[kk * d + dd] -= ak * cv[kk * d + dd];
+                    }
+                }
+            },
+        );
+        let grad = [x, w, b, c].iter().any(|&v| self.g(v));
+        if !(grad && self.train) {
+            assign = Vec::new();
+        }
+        self.push(Tensor::new(&[n, k, d], out), Op::NetVlad { x, w, b, c, assign }, grad)
+    }
+
+    /// The same values under another shape.
+    pub fn reshape(&mut self, x: Var, shape: &[usize]) -> Var {
+        let t = self.value(x).clone().reshaped(shape);
+        let grad = self.g(x);
+        self.push(t, Op::Reshape(x), grad)
+    }
+
+    /// x [N,I] · wᵀ + b with w [O,I], b [O].
+    pub fn linear(&mut self, x: Var, w: Var, b: Var) -> Var {
+        let (n, i) = (self.value(x).shape[0], self.value(x).shape[1]);
+        let o = self.value(w).shape[0];
+        let mut out = vec![0.0f32; n * o];
+        for r in out.chunks_mut(o) {
+            r.copy_from_slice(&self.value(b).data);
+        }
+        kernels::gemm(&mut out, n, o, i, &self.value(x).data, false, &self.value(w).data, true, true);
+        let grad = self.g(x) || self.g(w) || self.g(b);
+        self.push(Tensor::new(&[n, o], out), Op::Linear { x, w, b }, grad)
+    }
+
+    /// Mean over the spatial positions: [N,C,H,W] → [N,C].
+    pub fn mean_spatial(&mut self, x: Var) -> Var {
+        let s = self.value(x).shape.clone();
+        let hw: usize = s[2..].iter().product();
+        let data: Vec<f32> = self.value(x).data.chunks(hw).map(|c| c.iter().sum::<f32>() / hw as f32).collect();
+        let grad = self.g(x);
+        self.push(Tensor::new(&[s[0], s[1]], data), Op::MeanSpatial(x), grad)
+    }
+
+    fn zip_same(&mut self, a: Var, b: Var, f: impl Fn(f32, f32) -> f32, op: Op) -> Var {
+        let (ta, tb) = (self.value(a), self.value(b));
+        assert_eq!(ta.numel(), tb.numel(), "element-wise op on {:?} and {:?}", ta.shape, tb.shape);
+        let data = ta.data.iter().zip(&tb.data).map(|(x, y)| f(*x, *y)).collect();
+        let t = Tensor::new(&ta.shape.clone(), data);
+        let grad = self.g(a) || self.g(b);
+        self.push(t, op, grad)
+    }
+
+    /// a + b (same shape).
+    pub fn add(&mut self, a: Var, b: Var) -> Var {
+        self.zip_same(a, b, |x, y| x + y, Op::Add(a, b))
+    }
+
+    /// a − b (same shape).
+    pub fn sub(&mut self, a: Var, b: Var) -> Var {
+        self.zip_same(a, b, |x, y| x - y, Op::Sub(a, b))
+    }
+
+    /// s · x.
+    pub fn scale(&mut self, x: Var, s: f32) -> Var {
+        self.map_unary(x, move |v| s * v, Op::Scale(x, s))
+    }
+
+    /// Sum of all values → [1].
+    pub fn sum(&mut self, x: Var) -> Var {
+        let v = self.value(x).data.iter().map(|&v| v as f64).sum::<f64>() as f32;
+        let grad = self.g(x);
+        self.push(Tensor::scalar(v), Op::Sum(x), grad)
+    }
+
+    /// Mean of all values → [1].
+    pub fn mean(&mut self, x: Var) -> Var {
+        let t = self.value(x);
+        let v = (t.data.iter().map(|&v| v as f64).sum::<f64>() / t.numel().max(1) as f64) as f32;
+        let grad = self.g(x);
+        self.push(Tensor::scalar(v), Op::Mean(x), grad)
+    }
+
+    /// Hardest-pair triplet loss per tuple over the rows of x [N,D] (paper eq. L_loc):
+    /// max(‖x_a − x_p‖² + margin − ‖x_a − x_n‖², 0) with the farthest positive and the
+    /// nearest negative. A tuple without positive or negative scores 0. Output [T].
+    pub fn triplet(&mut self, x: Var, tuples: &[Tuple], margin: f32) -> Var {
+        let t = self.value(x);
+        let d = t.shape[1];
+        let row = |i: usize| &t.data[i * d..(i + 1) * d];
+        let dist = |a: usize, b: usize| row(a).iter().zip(row(b)).map(|(x, y)| (x - y) * (x - y)).sum::<f32>();
+        let mut losses = Vec::with_capacity(tuples.len());
+        let mut chosen = Vec::with_capacity(tuples.len());
+        for tu in tuples {
+            let pos = tu.positives.iter().map(|&p| (dist(tu.anchor, p), p)).max_by(|a, b| a.0.total_cmp(&b.0));
+            let neg = tu.negatives.iter().map(|&q| (dist(tu.anchor, q), q)).min_by(|a, b| a.0.total_cmp(&b.0));
+            match (pos, neg) {
+                (Some((dp, p)), Some((dn, q))) if dp + margin - dn > 0.0 => {
+                    losses.push(dp + margin - dn);
+                    chosen.push(Some((tu.anchor, p, q)));
+                }
+                _ => {
+                    losses.push(0.0);
+                    chosen.push(None);
+                }
+            }
+        }
+        let grad = self.g(x);
+        self.push(Tensor::new(&[tuples.len()], losses), Op::Triplet { x, chosen }, grad)
+    }
+
+    /// Mean absolute difference → [1].
+    pub fn l1(&mut self, a: Var, b: Var) -> Var {
+        let (ta, tb) = (self.value(a), self.value(b));
+        assert_eq!(ta.numel(), tb.numel(), "l1 of {:?} and {:?}", ta.shape, tb.shape);
+        let v = ta.data.iter().zip(&tb.data).map(|(x, y)| (x - y).abs() as f64).sum::<f64>() / ta.numel() as f64;
+        let grad = self.g(a) || self.g(b);
+        self.push(Tensor::scalar(v as f32), Op::L1(a, b), grad)
+    }
+
+    /// Mean squared difference → [1].
+    pub fn mse(&mut self, a: Var, b: Var) -> Var {
+        let (ta, tb) = (self.value(a), self.value(b));
+        assert_eq!(ta.numel(), tb.numel(), "mse of {:?} and {:?}", ta.shape, tb.shape);
+        let v = ta.data.iter().zip(&tb.data).map(|(x, y)| ((x - y) * (x - y)) as f64).sum::<f64>() / ta.numel() as f64;
+        let grad = self.g(a) || self.g(b);
+        self.push(Tensor::scalar(v as f32), Op::Mse(a, b), grad)
+    }
+
+    /// Mean binary cross-entropy of logits x against a constant target in [0,1] → [1].
+    pub fn bce_with_logits(&mut self, x: Var, target: f32) -> Var {
+        let t = self.value(x);
+        let v = t.data.iter().map(|&z| (z.max(0.0) - z * target + (1.0 + (-z.abs()).exp()).ln()) as f64).sum::<f64>()
+            / t.numel() as f64;
+        let grad = self.g(x);
+        self.push(Tensor::scalar(v as f32), Op::Bce { x, target }, grad)
+    }
+
+    /// Rows `idx` of x along its first dimension.
+    pub fn gather(&mut self, x: Var, idx: &[usize]) -> Var {
+        let t = self.value(x);
+        let inner = t.numel() / t.shape[0];
+        let mut data = Vec::with_capacity(idx.len() * inner);
+        for &i in idx {
+            data.extend_from_slice(&t.data[i * inner..(i + 1) * inner]);
+        }
+        let mut shape = t.shape.clone();
+        shape[0] = idx.len();
+        let grad = self.g(x);
+        self.push(Tensor::new(&shape, data), Op::Gather { x, idx: idx.to_vec() }, grad)
+    }
+
+    /// Concatenation along the first dimension.
+    pub fn concat(&mut self, parts: &[Var]) -> Var {
+        let mut shape = self.value(parts[0]).shape.clone();
+        shape[0] = parts.iter().map(|&p| self.value(p).shape[0]).sum();
+        let mut data = Vec::with_capacity(shape.iter().product());
+        for &p in parts {
+            assert_eq!(self.value(p).shape[1..], shape[1..], "concat of mismatched shapes");
+            data.extend_from_slice(&self.value(p).data);
+        }
+        let grad = parts.iter().any(|&p| self.g(p));
+        self.push(Tensor::new(&shape, data), Op::Concat(parts.to_vec()), grad)
+    }
+
+    /// Gradients of the scalar `loss` with respect to the parameters of a store of
+    /// `n_params` parameters.
+    pub fn backward(&self, loss: Var, n_params: usize) -> Grads {
+        assert!(self.train, "backward on an inference graph");
+        assert_eq!(self.value(loss).numel(), 1, "backward from a non-scalar");
+        let mut grads: Vec<Option<Tensor>> = (0..=loss.0).map(|_| None).collect();
+        grads[loss.0] = Some(Tensor::scalar(1.0));
+        let mut out: Grads = vec![None; n_params];
+        for i in (0..=loss.0).rev() {
+            let Some(gy) = grads[i].take() else { continue };
+            if !self.nodes[i].grad {
+                continue;
+            }
+            self.backward_node(i, gy, &mut grads, &mut out);
+        }
+        out
+    }
+
+    fn backward_node(&self, i: usize, gy: Tensor, grads: &mut [Option<Tensor>], out: &mut Grads) {
+        let node = &self.nodes[i];
+        let y = &node.value;
+        let mut acc = |v: Var, g: Tensor| {
+            if !self.nodes[v.0].grad {
+                return;
+            }
+            match &mut grads[v.0] {
+                Some(t) => t.add_assign(&g),
+                slot => *slot = Some(g),
+            }
+        };
+        let like = |v: Var, data: Vec<f32>| Tensor::new(&self.value(v).shape, data);
+        match &node.op {
+            Op::Leaf => {}
+            Op::Param(id) => match &mut out[id.0] {
+                Some(t) => t.add_assign(&gy),
+                slot => *slot = Some(gy),
+            },
+            Op::Conv { x, w, b, geom, n, cols } => {
+                let wv = &self.value(*w).data;
+                let (dw, db, dx) = kernels::conv_backward(geom, *n, &gy.data, cols, wv, self.g(*x));
+                acc(*w, like(*w, dw));
+                acc(*b, like(*b, db));
+                if let Some(dx) = dx {
+                    acc(*x, like(*x, dx));
+                }
+            }
+            Op::Pad { x, map, in_plane } => {
+                let plane_out = map.len();
+                let mut dx = vec![0.0f32; self.value(*x).numel()];
+                dx.par_chunks_mut(*in_plane).zip(gy.data.par_chunks(plane_out)).for_each(|(d, g)| {
+                    for (gv, m) in g.iter().zip(map) {
+                        if let Some(j) = m {
+                            d[*j] += gv;
+                        }
+                    }
+                });
+                acc(*x, like(*x, dx));
+            }
+            Op::Relu(x) => {
+                let d = gy.data.iter().zip(&y.data).map(|(g, v)| if *v > 0.0 { *g } else { 0.0 }).collect();
+                acc(*x, like(*x, d));
+            }
+            Op::LeakyRelu(x, s) => {
+                let xv = &self.value(*x).data;
+                let d = gy.data.iter().zip(xv).map(|(g, v)| if *v > 0.0 { *g } else { s * g }).collect();
+                acc(*x, like(*x, d));
+            }
+            Op::Sigmoid(x) => {
+                let d = gy.data.iter().zip(&y.data).map(|(g, v)| g * v * (1.0 - v)).collect();
+                acc(*x, like(*x, d));
+            }
+            Op::Upsample2(x) => {
+                let s = &self.value(*x).shape;
+                let (h, w) = (s[2], s[3]);
+                let mut dx = vec![0.0f32; self.value(*x).numel()];
+                dx.par_chunks_mut(h * w).zip(gy.data.par_chunks(4 * h * w)).for_each(|(d, g)| {
+                    for yy in 0..2 * h {
+                        for xx in 0..2 * w {
+                            d[(yy / 2) * w + xx / 2] += g[yy * 2 * w + xx];
+                        }
+                    }
+                });
+                acc(*x, like(*x, dx));
+            }
+            Op::MatmulFixed { x, m } => {
+                let (k, mm) = (m.shape[0], m.shape[1]);
+                let mut dx = vec![0.0f32; self.value(*x).numel()];
+                const CH: usize = 64;
+                dx.par_chunks_mut(CH * k).zip(gy.data.par_chunks(CH * mm)).for_each(|(d, g)| {
+                    let r = g.len() / mm;
+                    kernels::gemm(d, r, k, mm, g, false, &m.data, true, false);
+                });
+                acc(*x, like(*x, dx));
+            }
+            Op::ShMix { x, w, degrees } => {
+                let (xs, ws) = (&self.value(*x).shape, &self.value(*w).shape);
+                let (c, nc, o, l_count) = (xs[1], xs[2], ws[1], *degrees);
+                let (xv, wv) = (&self.value(*x).data, &self.value(*w).data);
+                if self.g(*w) {
+                    let dw = gy
+                        .data
+                        .par_chunks(o * nc)
+                        .zip(xv.par_chunks(c * nc))
+                        .fold(
+                            || vec![0.0f32; l_count * o * c],
+                            |mut dw, (g, xi)| {
+                                for oo in 0..o {
+                                    for cc in 0..c {
+                                        for l in 0..l_count {
+                                            let r = l * l..(l + 1) * (l + 1);
+                                            let s: f32 = g[oo * nc..][r.clone()]
+                                                .iter()
+                                                .zip(&xi[cc * nc..][r])
+                                                .map(|(a, b)| a * b)
+                                                .sum();
+                                            dw[(l * o + oo) * c + cc] += s;
+                                        }
+                                    }
+                                }
+                                dw
+                            },
+                        )
+                        .reduce(|| vec![0.0f32; l_count * o * c], add_vecs);
+                    acc(*w, like(*w, dw));
+                }
+                if self.g(*x) {
+                    let mut dx = vec![0.0f32; self.value(*x).numel()];
+                    dx.par_chunks_mut(c * nc).zip(gy.data.par_chunks(o * nc)).for_each(|(d, g)| {
+                        for oo in 0..o {
+                            for cc in 0..c {
+                                let dr = &mut d[cc * nc..(cc + 1) * nc];
+                                let gr = &g[oo * nc..(oo + 1) * nc];
+                                for l in 0..l_count {
+                                    let wl = wv[(l * o + oo) * c + cc];
+                                    for j in l * l..(l + 1) * (l + 1) {
+                                        dr[j] += wl * gr[j];
+                                    }
+                                }
+                            }
+                        }
+                    });
+                    acc(*x, like(*x, dx));
+                }
+            }
+            Op::ChannelBias { x, b } => {
+                let s = &self.value(*x).shape;
+                let c = s[1];
+                let inner: usize = s[2..].iter().product();
+                let mut db = vec![0.0f32; c];
+                for (i, ch) in gy.data.chunks(inner).enumerate() {
+                    db[i % c] += ch.iter().sum::<f32>();
+                }
+                acc(*b, like(*b, db));
+                acc(*x, gy.reshaped(&self.value(*x).shape));
+            }
+            Op::Transpose12(x) => {
+                let s = &y.shape;
+                let (n, b, a) = (s[0], s[1], s[2]);
+                let mut dx = vec![0.0f32; n * a * b];
+                dx.par_chunks_mut(a * b).zip(gy.data.par_chunks(a * b)).for_each(|(d, g)| transpose(g, b, a, d));
+                acc(*x, like(*x, dx));
+            }
+            Op::L2Norm { x, group, norms } => {
+                let mut dx = gy.data;
+                for ((d, yv), n) in dx.chunks_mut(*group).zip(y.data.chunks(*group)).zip(norms) {
+                    let dot: f32 = d.iter().zip(yv).map(|(a, b)| a * b).sum();
+                    d.iter_mut().zip(yv).for_each(|(g, yy)| *g = (*g - yy * dot) / n);
+                }
+                acc(*x, like(*x, dx));
+            }
+            Op::NetVlad { x, w, b, c, assign } => {
+                let xs = &self.value(*x).shape;
+                let (p, d) = (xs[1], xs[2]);
+                let k = self.value(*w).shape[0];
+                let (xv, wv, cv) = (&self.value(*x).data, &self.value(*w).data, &self.value(*c).data);
+                let mut dx = vec![0.0f32; xv.len()];
+                let zero = || (vec![0.0f32; k * d], vec![0.0f32; k], vec![0.0f32; k * d]);
+                let (dw, db, dc) = dx
+                    .par_chunks_mut(p * d)
+                    .zip(xv.par_chunks(p * d))
+                    .zip(assign.par_chunks(p * k))
+                    .zip(gy.data.par_chunks(k * d))
+                    .fold(zero, |(mut dw, mut db, mut dc), (((dxi, xi), a), g)| {
+                        // dc, and e_k = Σ_d g[k,d]·c[k,d]
+                        let mut e = vec![0.0f32; k];
+                        for kk in 0..k {
+                            let ak: f32 = (0..p).map(|pp| a[pp * k + kk]).sum();
+                            for dd in 0..d {
+                                dc[kk * d + dd] -= g[kk * d + dd] * ak;
+                                e[kk] += g[kk * d + dd] * cv[kk * d + dd];
+                            }
+                        }
+                        // da = x·gᵀ − e ; dx = a·g
+                        let mut da = vec![0.0f32; p * k];
+                        kernels::gemm(&mut da, p, k, d, xi, false, g, true, false);
+                        kernels::gemm(dxi, p, d, k, a, false, g, false, true);
+                        // softmax backward → ds (in place of da)
+                        for (dr, ar) in da.chunks_mut(k).zip(a.chunks(k)) {
+                            dr.iter_mut().zip(&e).for_each(|(v, ee)| *v -= ee);
+                            let s: f32 = dr.iter().zip(ar).map(|(u, v)| u * v).sum();
+                            dr.iter_mut().zip(ar).for_each(|(u, v)| *u = v * (*u - s));
+                        }
+                        kernels::gemm(&mut dw, k, d, p, &da, true, xi, false, true);
+                        for dr in da.chunks(k) {
+                            db.iter_mut().zip(dr).for_each(|(u, v)| *u += v);
+                        }
+                        kernels::gemm(dxi, p, d, k, &da, false, wv, false, true);
+                        (dw, db, dc)
+                    })
+                    .reduce(zero, |(a, b, c), (d, e, f)| (add_vecs(a, d), add_vecs(b, e), add_vecs(c, f)));
+                acc(*x, like(*x, dx));
+                acc(*w, like(*w, dw));
+                acc(*b, like(*b, db));
+                acc(*c, like(*c, dc));
+            }
+            Op::Reshape(x) => acc(*x, gy.reshaped(&self.value(*x).shape)),
+            Op::Linear { x, w, b } => {
+                let (n, i) = (self.value(*x).shape[0], self.value(*x).shape[1]);
+                let o = self.value(*w).shape[0];
+                let mut dx = vec![0.0f32; n * i];
+                kernels::gemm(&mut dx, n, i, o, &gy.data, false, &self.value(*w).data, false, false);
+                let mut dw = vec![0.0f32; o * i];
+                kernels::gemm(&mut dw, o, i, n, &gy.data, true, &self.value(*x).data, false, false);
+                let mut db = vec![0.0f32; o];
+                for r in gy.data.chunks(o) {
+                    db.iter_mut().zip(r).for_each(|(a, b)| *a += b);
+                }
+                acc(*x, like(*x, dx));
+                acc(*w, like(*w, dw));
+                acc(*b, like(*b, db));
+            }
+            Op::MeanSpatial(x) => {
+                let s = &self.value(*x).shape;
+                let hw: usize = s[2..].iter().product();
+                let mut dx = vec![0.0f32; self.value(*x).numel()];
+                for (d, g) in dx.chunks_mut(hw).zip(&gy.data) {
+                    d.fill(g / hw as f32);
+                }
+                acc(*x, like(*x, dx));
+            }
+            Op::Add(a, b) => {
+                acc(*a, like(*a, gy.data.clone()));
+                acc(*b, like(*b, gy.data));
+            }
+            Op::Sub(a, b) => {
+                acc(*a, like(*a, gy.data.clone()));
+                acc(*b, like(*b, gy.data.iter().map(|v| -v).collect()));
+            }
+            Op::Scale(x, s) => acc(*x, like(*x, gy.data.iter().map(|v| v * s).collect())),
+            Op::Sum(x) => {
+                let g = gy.item();
+                acc(*x, like(*x, vec![g; self.value(*x).numel()]));
+            }
+            Op::Mean(x) => {
+                let n = self.value(*x).numel().max(1);
+                let g = gy.item() / n as f32;
+                acc(*x, like(*x, vec![g; self.value(*x).numel()]));
+            }
+            Op::Triplet { x, chosen } => {
+                let t = self.value(*x);
+                let d = t.shape[1];
+                let mut dx = vec![0.0f32; t.numel()];
+                for (g, ch) in gy.data.iter().zip(chosen) {
+                    let Some((a, p, q)) = *ch else { continue };
+                    for j in 0..d {
+                        let (xa, xp, xq) = (t.data[a * d + j], t.data[p * d + j], t.data[q * d + j]);
+                        dx[a * d + j] += g * 2.0 * (xq - xp);
+                        dx[p * d + j] -= g * 2.0 * (xa - xp);
+                        dx[q * d + j] += g * 2.0 * (xa - xq);
+                    }
+                }
+                acc(*x, like(*x, dx));
+            }
+            Op::L1(a, b) => {
+                let (ta, tb) = (self.value(*a), self.value(*b));
+                let s = gy.item() / ta.numel() as f32;
+                let d: Vec<f32> = ta.data.iter().zip(&tb.data).map(|(x, y)| s * sign(x - y)).collect();
+                acc(*b, like(*b, d.iter().map(|v| -v).collect()));
+                acc(*a, like(*a, d));
+            }
+            Op::Mse(a, b) => {
+                let (ta, tb) = (self.value(*a), self.value(*b));
+                let s = 2.0 * gy.item() / ta.numel() as f32;
+                let d: Vec<f32> = ta.data.iter().zip(&tb.data).map(|(x, y)| s * (x - y)).collect();
+                acc(*b, like(*b, d.iter().map(|v| -v).collect()));
+                acc(*a, like(*a, d));
+            }
+            Op::Bce { x, target } => {
+                let t = self.value(*x);
+                let s = gy.item() / t.numel() as f32;
+                let d = t.data.iter().map(|&z| s * (1.0 / (1.0 + (-z).exp()) - target)).collect();
+                acc(*x, like(*x, d));
+            }
+            Op::Gather { x, idx } => {
+                let t = self.value(*x);
+                let inner = t.numel() / t.shape[0];
+                let mut dx = vec![0.0f32; t.numel()];
+                for (r, &i) in idx.iter().enumerate() {
+                    dx[i * inner..(i + 1) * inner]
+                        .iter_mut()
+                        .zip(&gy.data[r * inner..(r + 1) * inner])
+                        .for_each(|(a, b)| *a += b);
+                }
+                acc(*x, like(*x, dx));
+            }
+            Op::Concat(parts) => {
+                let mut off = 0;
+                for &p in parts {
+                    let n = self.value(p).numel();
+                    acc(p, like(p, gy.data[off..off + n].to_vec()));
+                    off += n;
+                }
+            }
+        }
+    }
+}
+
+fn sign(v: f32) -> f32 {
+    if v > 0.0 {
+        1.0
+    } else if v < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}
+
+fn add_vecs(mut a: Vec<f32>, b: Vec<f32>) -> Vec<f32> {
+    a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
+    a
+}
+
+/// `out (b×a) = inᵀ` for `inp` a×b row-major.
+fn transpose(inp: &[f32], a: usize, b: usize, out: &mut [f32]) {
+    const T: usize = 16;
+    for i0 in (0..a).step_by(T) {
+        for j0 in (0..b).step_by(T) {
+            for i in i0..(i0 + T).min(a) {
+                for j in j0..(j0 + T).min(b) {
+                    out[j * a + i] = inp[i * b + j];
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,172 @@
+//! Compute kernels: matrix products (faer) and the im2col lowering of 2-D convolution,
+//! parallel over the images of a batch (rayon), one sequential matrix product per image.
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+use rayon::prelude::*;
+
+/// `dst (m×n) = [dst +] op(a) · op(b)`, all row-major; `op` transposes when asked.
+/// `a` is stored m×k (or k×m when `ta`), `b` k×n (or n×k when `tb`).
+#[allow(clippy::too_many_arguments)]
+pub fn gemm(dst: &mut [f32], m: usize, n: usize, k: usize, a: &[f32], ta: bool, b: &[f32], tb: bool, acc: bool) {
+    debug_assert_eq!(dst.len(), m * n);
+    debug_assert_eq!(a.len(), m * k);
+    debug_assert_eq!(b.len(), k * n);
+    let a = if ta { MatRef::from_row_major_slice(a, k, m).transpose() } else { MatRef::from_row_major_slice(a, m, k) };
+    let b = if tb { MatRef::from_row_major_slice(b, n, k).transpose() } else { MatRef::from_row_major_slice(b, k, n) };
+    let d = MatMut::from_row_major_slice_mut(dst, m, n);
+    matmul(d, if acc { Accum::Add } else { Accum::Replace }, a, b, 1.0f32, Par::Seq);
+}
+
+/// Geometry of a convolution without padding (padding is its own op).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ConvGeom {
+    pub c: usize,
+    pub h: usize,
+    pub w: usize,
+    pub o: usize,
+    pub k: usize,
+    pub stride: usize,
+}
+
+impl ConvGeom {
+    pub fn ho(&self) -> usize {
+        (self.h - self.k) / self.stride + 1
+    }
+    pub fn wo(&self) -> usize {
+        (self.w - self.k) / self.stride + 1
+    }
+    /// Rows of the lowered matrix: C·k·k.
+    pub fn ckk(&self) -> usize {
+        self.c * self.k * self.k
+    }
+    /// Output positions per image.
+    pub fn howo(&self) -> usize {
+        self.ho() * self.wo()
+    }
+}
+
+fn im2col(g: &ConvGeom, x: &[f32], cols: &mut [f32]) {
+    let (ho, wo, k, s) = (g.ho(), g.wo(), g.k, g.stride);
+    let mut row = 0;
+    for c in 0..g.c {
+        let plane = &x[c * g.h * g.w..(c + 1) * g.h * g.w];
+        for ky in 0..k {
+            for kx in 0..k {
+                let dst = &mut cols[row * ho * wo..(row + 1) * ho * wo];
+                for oy in 0..ho {
+                    let src = &plane[(oy * s + ky) * g.w + kx..];
+                    let d = &mut dst[oy * wo..(oy + 1) * wo];
+                    if s == 1 {
+                        d.copy_from_slice(&src[..wo]);
+                    } else {
+                        for (ox, v) in d.iter_mut().enumerate() {
+                            *v = src[ox * s];
+                        }
+                    }
+                }
+                row += 1;
+            }
+        }
+    }
+}
+
+fn col2im_add(g: &ConvGeom, cols: &[f32], dx: &mut [f32]) {
+    let (ho, wo, k, s) = (g.ho(), g.wo(), g.k, g.stride);
+    let mut row = 0;
+    for c in 0..g.c {
+        let plane = &mut dx[c * g.h * g.w..(c + 1) * g.h * g.w];
+        for ky in 0..k {
+            for kx in 0..k {
+                let src = &cols[row * ho * wo..(row + 1) * ho * wo];
+                for oy in 0..ho {
+                    let base = (oy * s + ky) * g.w + kx;
+                    let sr = &src[oy * wo..(oy + 1) * wo];
+                    if s == 1 {
+                        plane[base..base + wo].iter_mut().zip(sr).for_each(|(a, b)| *a += b);
+                    } else {
+                        for (ox, v) in sr.iter().enumerate() {
+                            plane[base + ox * s] += v;
+                        }
+                    }
+                }
+                row += 1;
+            }
+        }
+    }
+}
+
+/// Forward convolution of `n` images: `out[n, o, :]` = W · im2col(x[n]) + b. Returns the
+/// lowered inputs when `keep` (for the backward pass).
+pub fn conv_forward(g: &ConvGeom, n: usize, x: &[f32], w: &[f32], b: &[f32], keep: bool) -> (Vec<f32>, Vec<f32>) {
+    let (ckk, howo) = (g.ckk(), g.howo());
+    let mut out = vec![0.0f32; n * g.o * howo];
+    let in_len = g.c * g.h * g.w;
+    let run = |xi: &[f32], oi: &mut [f32], cols: &mut [f32]| {
+        im2col(g, xi, cols);
+        for (o, row) in oi.chunks_mut(howo).enumerate() {
+            row.fill(b[o]);
+        }
+        gemm(oi, g.o, howo, ckk, w, false, cols, false, true);
+    };
+    if keep {
+        let mut cols = vec![0.0f32; n * ckk * howo];
+        out.par_chunks_mut(g.o * howo)
+            .zip(cols.par_chunks_mut(ckk * howo))
+            .zip(x.par_chunks(in_len))
+            .for_each(|((oi, ci), xi)| run(xi, oi, ci));
+        (out, cols)
+    } else {
+        out.par_chunks_mut(g.o * howo)
+            .zip(x.par_chunks(in_len))
+            .for_each_init(|| vec![0.0f32; ckk * howo], |ci, (oi, xi)| run(xi, oi, ci));
+        (out, Vec::new())
+    }
+}
+
+/// Backward convolution: gradients of weights and bias (always) and of the input (when
+/// `want_dx`), from the output gradient `dy` and the lowered inputs `cols`.
+pub fn conv_backward(
+    g: &ConvGeom,
+    n: usize,
+    dy: &[f32],
+    cols: &[f32],
+    w: &[f32],
+    want_dx: bool,
+) -> (Vec<f32>, Vec<f32>, Option<Vec<f32>>) {
+    let (ckk, howo) = (g.ckk(), g.howo());
+    let in_len = g.c * g.h * g.w;
+    // Weight and bias gradients: per-thread partial sums, reduced.
+    let (dw, db) = dy
+        .par_chunks(g.o * howo)
+        .zip(cols.par_chunks(ckk * howo))
+        .fold(
+            || (vec![0.0f32; g.o * ckk], vec![0.0f32; g.o]),
+            |(mut dw, mut db), (dyi, ci)| {
+                gemm(&mut dw, g.o, ckk, howo, dyi, false, ci, true, true);
+                for (o, row) in dyi.chunks(howo).enumerate() {
+                    db[o] += row.iter().sum::<f32>();
+                }
+                (dw, db)
+            },
+        )
+        .reduce(
+            || (vec![0.0f32; g.o * ckk], vec![0.0f32; g.o]),
+            |(mut a, mut b), (c, d)| {
+                a.iter_mut().zip(&c).for_each(|(x, y)| *x += y);
+                b.iter_mut().zip(&d).for_each(|(x, y)| *x += y);
+                (a, b)
+            },
+        );
+    let dx = want_dx.then(|| {
+        let mut dx = vec![0.0f32; n * in_len];
+        dx.par_chunks_mut(in_len).zip(dy.par_chunks(g.o * howo)).for_each_init(
+            || vec![0.0f32; ckk * howo],
+            |dcols, (dxi, dyi)| {
+                gemm(dcols, ckk, howo, g.o, w, true, dyi, false, false);
+                col2im_add(g, dcols, dxi);
+            },
+        );
+        dx
+    });
+    (dw, db, dx)
+}

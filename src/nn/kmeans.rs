@@ -1,0 +1,136 @@
+//! Seeded k-means (k-means++ initialization, Lloyd iterations) on f32 rows. Used for the
+//! NetVLAD centroids, BioSLAM's memory consolidation and the vocabularies of the baselines.
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+/// Result of [`kmeans`]: K×D centroids (row-major) and the cluster of every point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KMeans {
+    pub k: usize,
+    pub dim: usize,
+    pub centroids: Vec<f32>,
+    pub labels: Vec<usize>,
+    /// Sum of squared distances of the points to their centroids.
+    pub inertia: f64,
+}
+
+fn dist2(a: &[f32], b: &[f32]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+}
+
+/// Nearest centroid of `p` and its squared distance.
+pub fn nearest(centroids: &[f32], dim: usize, p: &[f32]) -> (usize, f32) {
+    centroids
+        .chunks(dim)
+        .enumerate()
+        .map(|(i, c)| (i, dist2(c, p)))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .unwrap_or((0, f32::INFINITY))
+}
+
+/// k-means of the `points.len() / dim` rows of `points` into `k` clusters (k is lowered to
+/// the number of points). Deterministic for a given generator state. Empty clusters are
+/// re-seeded with the point farthest from its centroid.
+pub fn kmeans(points: &[f32], dim: usize, k: usize, iterations: usize, rng: &mut ChaCha8Rng) -> KMeans {
+    let n = points.len() / dim;
+    let k = k.min(n).max(1);
+    let row = |i: usize| &points[i * dim..(i + 1) * dim];
+    if n == 0 {
+        return KMeans { k, dim, centroids: vec![0.0; k * dim], labels: vec![], inertia: 0.0 };
+    }
+    // k-means++ seeding.
+    let mut centroids: Vec<f32> = row(rng.random_range(0..n)).to_vec();
+    let mut d2: Vec<f32> = (0..n).map(|i| dist2(row(i), &centroids[..dim])).collect();
+    while centroids.len() < k * dim {
+        let total: f64 = d2.iter().map(|&v| v as f64).sum();
+        let pick = if total <= 0.0 {
+            rng.random_range(0..n)
+        } else {
+            let mut r = rng.random::<f64>() * total;
+            let mut pick = n - 1;
+            for (i, &v) in d2.iter().enumerate() {
+                r -= v as f64;
+                if r <= 0.0 {
+                    pick = i;
+                    break;
+                }
+            }
+            pick
+        };
+        let c = row(pick).to_vec();
+        for (i, d) in d2.iter_mut().enumerate() {
+            *d = d.min(dist2(row(i), &c));
+        }
+        centroids.extend_from_slice(&c);
+    }
+    let mut labels = vec![0usize; n];
+    for _ in 0..iterations.max(1) {
+        let mut changed = false;
+        for (i, l) in labels.iter_mut().enumerate() {
+            let (c, _) = nearest(&centroids, dim, row(i));
+            changed |= *l != c;
+            *l = c;
+        }
+        let mut sums = vec![0.0f64; k * dim];
+        let mut counts = vec![0usize; k];
+        for (i, &l) in labels.iter().enumerate() {
+            counts[l] += 1;
+            for (s, v) in sums[l * dim..(l + 1) * dim].iter_mut().zip(row(i)) {
+                *s += *v as f64;
+            }
+        }
+        for c in 0..k {
+            if counts[c] == 0 {
+                // Re-seed with the point farthest from its centroid.
+                let far = (0..n)
+                    .max_by(|&a, &b| {
+                        let da = dist2(row(a), &centroids[labels[a] * dim..(labels[a] + 1) * dim]);
+                        let db = dist2(row(b), &centroids[labels[b] * dim..(labels[b] + 1) * dim]);
+                        da.total_cmp(&db)
+                    })
+                    .unwrap_or(0);
+                centroids[c * dim..(c + 1) * dim].copy_from_slice(row(far));
+                labels[far] = c;
+                changed = true;
+            } else {
+                for (dst, s) in centroids[c * dim..(c + 1) * dim].iter_mut().zip(&sums[c * dim..(c + 1) * dim]) {
+                    *dst = (*s / counts[c] as f64) as f32;
+                }
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    let inertia = (0..n).map(|i| dist2(row(i), &centroids[labels[i] * dim..(labels[i] + 1) * dim]) as f64).sum();
+    KMeans { k, dim, centroids, labels, inertia }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn finds_separated_clusters() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let centers = [[0.0f32, 0.0], [10.0, 0.0], [0.0, 10.0]];
+        let mut pts = Vec::new();
+        for i in 0..90 {
+            let c = centers[i % 3];
+            pts.push(c[0] + rng.random_range(-0.5..0.5));
+            pts.push(c[1] + rng.random_range(-0.5..0.5));
+        }
+        let km = kmeans(&pts, 2, 3, 50, &mut ChaCha8Rng::seed_from_u64(1));
+        // Points of the same true cluster share a label, different true clusters differ.
+        for i in 0..90 {
+            assert_eq!(km.labels[i], km.labels[i % 3], "point {i}");
+        }
+        assert_ne!(km.labels[0], km.labels[1]);
+        assert_ne!(km.labels[1], km.labels[2]);
+        assert_ne!(km.labels[0], km.labels[2]);
+        assert!(km.inertia < 90.0 * 0.5, "inertia {}", km.inertia);
+        // Deterministic.
+        assert_eq!(km, kmeans(&pts, 2, 3, 50, &mut ChaCha8Rng::seed_from_u64(1)));
+    }
+}
