@@ -8,6 +8,7 @@ pub mod data;
 pub mod datasets;
 pub mod error;
 pub mod evaluation;
+pub mod gpl;
 pub mod learner;
 pub mod methods;
 pub mod metrics;

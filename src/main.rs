@@ -6,6 +6,11 @@ use lifelong_bench::runner::{self, RunOptions, RunStop};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+/// mimalloc keeps freed pages for reuse: the training loop allocates and frees large
+/// tensors every step, which with the system allocator means mmap/munmap and page faults.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(name = "bench", version, about = "Benchmark harness for lifelong place recognition")]
 struct Cli {
@@ -87,6 +92,19 @@ enum Command {
         dim: usize,
         #[arg(long, default_value_t = 25)]
         k: usize,
+    },
+    /// Time training steps and 200-frame inference of the GPL network (compare with
+    /// `benches/reference/run.sh`, which runs the PyTorch reference too).
+    BenchTrain {
+        #[arg(long, default_value_t = 30)]
+        batch: usize,
+        #[arg(long, default_value_t = 20)]
+        steps: usize,
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Time E + NetVLAD without the spherical convolution (the `netvlad` baseline).
+        #[arg(long)]
+        no_spherical: bool,
     },
 }
 
@@ -227,6 +245,15 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::BenchRetrieval { queries, refs, dim, k } => {
             let r = lifelong_bench::retrieval::bench::run(queries, refs, dim, k).context("retrieval benchmark")?;
+            println!("{r}");
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::BenchTrain { batch, steps, threads, no_spherical } => {
+            if batch < 2 || steps == 0 || threads == 0 {
+                anyhow::bail!("--batch must be ≥ 2, --steps and --threads ≥ 1");
+            }
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+            let r = pool.install(|| lifelong_bench::gpl::bench::run(!no_spherical, batch, steps, 5));
             println!("{r}");
             Ok(ExitCode::SUCCESS)
         }

@@ -340,7 +340,9 @@ impl Graph {
                     }
                     let mut s = 0.0;
                     for v in row.iter_mut() {
-                        *v = (*v - mx).exp();
+                        // Clamped: exp of a large negative number takes libm's slow path and
+                        // underflows to 0 anyway (e^−80 ≈ 1.8e−35).
+                        *v = (*v - mx).max(-80.0).exp();
                         s += *v;
                     }
                     row.iter_mut().for_each(|v| *v /= s);

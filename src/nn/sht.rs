@@ -91,13 +91,13 @@ impl Sht {
         let w = dh_weights(b);
         let mut analysis = vec![0.0f32; n * n * nc];
         let mut synthesis = vec![0.0f32; nc * n * n];
-        for j in 0..n {
+        for (j, wj) in w.iter().enumerate() {
             let beta = PI * (2 * j + 1) as f64 / (4 * b) as f64;
             for k in 0..n {
                 let alpha = 2.0 * PI * k as f64 / n as f64;
                 let y = real_harmonics(b, beta, alpha);
                 let g = j * n + k;
-                let q = (2.0 * PI / n as f64) * w[j];
+                let q = (2.0 * PI / n as f64) * wj;
                 for (c, v) in y.iter().enumerate() {
                     analysis[g * nc + c] = (q * v) as f32;
                     synthesis[c * n * n + g] = *v as f32;

@@ -1,0 +1,98 @@
+//! `bench bench-train`: time training steps and inference of the GPL network on a fixed
+//! synthetic batch, with the same shapes as the PyTorch reference
+//! (`benches/reference/gpl_reference.py`): batch of `batch` frames 3×64×64 forming
+//! `batch / 2` positive pairs (rows 2i, 2i+1), every other row a negative.
+use super::{Gpl, GplConfig};
+use crate::data::FrameShape;
+use crate::nn::graph::Tuple;
+use crate::nn::optim::{Adam, AdamConfig};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::time::Instant;
+
+/// Timings of one benchmark run.
+#[derive(Debug, Clone)]
+pub struct TrainBench {
+    pub network: String,
+    pub batch: usize,
+    pub threads: usize,
+    pub step_ms: Vec<f64>,
+    pub infer_200_ms: Vec<f64>,
+    pub parameters: usize,
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    s[s.len() / 2]
+}
+
+impl std::fmt::Display for TrainBench {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "network {} ({} parameters), batch {}, {} threads",
+            self.network, self.parameters, self.batch, self.threads
+        )?;
+        writeln!(
+            f,
+            "train_step_ms median {:.1} (min {:.1}, {} steps)",
+            median(&self.step_ms),
+            self.step_ms.iter().cloned().fold(f64::INFINITY, f64::min),
+            self.step_ms.len()
+        )?;
+        write!(
+            f,
+            "infer_200_ms median {:.1} (min {:.1}, {} runs)",
+            median(&self.infer_200_ms),
+            self.infer_200_ms.iter().cloned().fold(f64::INFINITY, f64::min),
+            self.infer_200_ms.len()
+        )
+    }
+}
+
+/// The in-batch tuples of the benchmark batch.
+pub fn bench_tuples(batch: usize) -> Vec<Tuple> {
+    (0..batch)
+        .map(|i| Tuple {
+            anchor: i,
+            positives: vec![i ^ 1],
+            negatives: (0..batch).filter(|&j| j / 2 != i / 2).collect(),
+        })
+        .collect()
+}
+
+/// Runs `steps` training steps (after 2 warm-up steps) and `infer_runs` inferences of 200
+/// frames on the current rayon pool.
+pub fn run(spherical: bool, batch: usize, steps: usize, infer_runs: usize) -> TrainBench {
+    let shape = FrameShape::default();
+    let cfg = GplConfig { spherical, ..GplConfig::default() };
+    let mut net = Gpl::new(&cfg, shape, 0).expect("default network");
+    let mut adam = Adam::new(AdamConfig::default(), &net.store);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let frames: Vec<Vec<f32>> = (0..200).map(|_| (0..shape.len()).map(|_| rng.random::<f32>()).collect()).collect();
+    let batch_frames = super::train::Batch { inputs: frames[..batch].to_vec(), tuples: bench_tuples(batch) };
+    let mut step_ms = Vec::new();
+    for i in 0..steps + 2 {
+        let t = Instant::now();
+        super::train::triplet_step(&mut net, &mut adam, &batch_frames, 0.5);
+        if i >= 2 {
+            step_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let refs: Vec<&[f32]> = frames.iter().map(|v| v.as_slice()).collect();
+    let mut infer = Vec::new();
+    for _ in 0..infer_runs {
+        let t = Instant::now();
+        std::hint::black_box(net.descriptors(&refs));
+        infer.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    TrainBench {
+        network: if spherical { "gpl (E + spherical conv + NetVLAD)".into() } else { "E + NetVLAD".into() },
+        batch,
+        threads: rayon::current_num_threads(),
+        step_ms,
+        infer_200_ms: infer,
+        parameters: net.store.numel(),
+    }
+}

@@ -1,0 +1,278 @@
+//! The GPL network of the paper (§IV): encoder E, spherical convolution, NetVLAD V, the
+//! descriptor F = V ∘ (f ⋆ E), and the generative pair G (decoder) and D (discriminator).
+//! Shared by every learned method (`netvlad`, `finetune`, `joint`, BioSLAM, SI, GR, EWC).
+//!
+//! Choices the paper leaves open (METHODS.md gives the rest):
+//! - E: 3×3 convolutions 3→16 (stride 1) → 32 (stride 2) → 64 (stride 2), ReLU after
+//!   each; circular padding along the width, zero padding along the height by default.
+//! - Spherical convolution 64→64 channels on the 16×16 map (bandwidth 8), W_l initialized
+//!   near the identity, ReLU after synthesis.
+//! - NetVLAD on L2-normalized local features, K = 16 clusters, α = 10 for the
+//!   assignment initialized from the centroids.
+//! - G mirrors E with nearest upsampling ×2 + 3×3 convolution (no checkerboard artefacts of
+//!   transposed convolutions): 64→32→16→C, ReLU, sigmoid output. D: three stride-2 3×3
+//!   convolutions C→16→32→64 with LeakyReLU(0.2), global mean, linear → one logit.
+pub mod bench;
+pub mod train;
+
+use crate::data::FrameShape;
+use crate::error::{Error, Result};
+use crate::nn::layers::{batch_tensor, Conv, Linear, NetVlad, SphericalConv};
+use crate::nn::{Graph, PadMode, ParamStore, Var};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// How padding along the height is done.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HeightPad {
+    Zero,
+    Replicate,
+}
+
+impl From<HeightPad> for PadMode {
+    fn from(h: HeightPad) -> Self {
+        match h {
+            HeightPad::Zero => PadMode::Zero,
+            HeightPad::Replicate => PadMode::Replicate,
+        }
+    }
+}
+
+/// Architecture of the GPL network.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GplConfig {
+    /// Channels of the three encoder convolutions.
+    pub channels: [usize; 3],
+    /// Use the spherical convolution between E and NetVLAD (false: the `netvlad` baseline).
+    pub spherical: bool,
+    /// NetVLAD clusters K.
+    pub clusters: usize,
+    /// NetVLAD assignment sharpness α at initialization.
+    pub alpha: f32,
+    /// Padding along the height in E, G and D.
+    pub height_pad: HeightPad,
+    /// Build the decoder G and discriminator D (replay methods).
+    pub generative: bool,
+}
+
+impl Default for GplConfig {
+    fn default() -> Self {
+        GplConfig {
+            channels: [16, 32, 64],
+            spherical: true,
+            clusters: 16,
+            alpha: 10.0,
+            height_pad: HeightPad::Zero,
+            generative: false,
+        }
+    }
+}
+
+impl GplConfig {
+    /// A message for an invalid architecture.
+    pub fn check(&self) -> std::result::Result<(), String> {
+        if self.channels.contains(&0) || self.clusters == 0 {
+            return Err("channels and clusters must be ≥ 1".into());
+        }
+        if !(self.alpha > 0.0 && self.alpha.is_finite()) {
+            return Err("alpha must be positive".into());
+        }
+        Ok(())
+    }
+}
+
+/// Decoder G: memory code z → frame.
+#[derive(Debug, Clone)]
+pub struct Decoder {
+    pub convs: [Conv; 3],
+}
+
+/// Discriminator D: frame → logit (real vs generated).
+#[derive(Debug, Clone)]
+pub struct Discriminator {
+    pub convs: [Conv; 3],
+    pub head: Linear,
+}
+
+/// The GPL network and its parameters.
+#[derive(Debug, Clone)]
+pub struct Gpl {
+    pub config: GplConfig,
+    pub shape: FrameShape,
+    pub store: ParamStore,
+    pub encoder: [Conv; 3],
+    pub spherical: Option<SphericalConv>,
+    pub vlad: NetVlad,
+    pub decoder: Option<Decoder>,
+    pub discriminator: Option<Discriminator>,
+}
+
+/// Frames described per inference batch.
+pub const DESCRIBE_BATCH: usize = 64;
+
+impl Gpl {
+    /// A freshly initialized network for frames of `shape` (square, side divisible by 4).
+    pub fn new(config: &GplConfig, shape: FrameShape, seed: u64) -> Result<Self> {
+        config.check().map_err(Error::Invalid)?;
+        if shape.height != shape.width || !shape.width.is_multiple_of(4) || shape.width < 8 {
+            return Err(Error::Invalid(format!(
+                "the GPL network needs square frames with a side divisible by 4 (spherical grid), got {shape}"
+            )));
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0067_706c_5f6e_6574);
+        let mut store = ParamStore::new();
+        let hp: PadMode = config.height_pad.into();
+        let [c1, c2, c3] = config.channels;
+        let encoder = [
+            Conv::new(&mut store, "enc.conv1", shape.channels, c1, 3, 1, hp, &mut rng),
+            Conv::new(&mut store, "enc.conv2", c1, c2, 3, 2, hp, &mut rng),
+            Conv::new(&mut store, "enc.conv3", c2, c3, 3, 2, hp, &mut rng),
+        ];
+        let spherical =
+            config.spherical.then(|| SphericalConv::new(&mut store, "sph", shape.width / 8, c3, c3, &mut rng));
+        let vlad = NetVlad::new(&mut store, "vlad", config.clusters, c3, config.alpha, &mut rng);
+        let (decoder, discriminator) = if config.generative {
+            let dec = Decoder {
+                convs: [
+                    Conv::new(&mut store, "dec.conv1", c3, c2, 3, 1, hp, &mut rng),
+                    Conv::new(&mut store, "dec.conv2", c2, c1, 3, 1, hp, &mut rng),
+                    Conv::new(&mut store, "dec.conv3", c1, shape.channels, 3, 1, hp, &mut rng),
+                ],
+            };
+            let disc = Discriminator {
+                convs: [
+                    Conv::new(&mut store, "disc.conv1", shape.channels, 16, 3, 2, hp, &mut rng),
+                    Conv::new(&mut store, "disc.conv2", 16, 32, 3, 2, hp, &mut rng),
+                    Conv::new(&mut store, "disc.conv3", 32, 64, 3, 2, hp, &mut rng),
+                ],
+                head: Linear::new(&mut store, "disc.head", 64, 1, &mut rng),
+            };
+            (Some(dec), Some(disc))
+        } else {
+            (None, None)
+        };
+        Ok(Gpl { config: config.clone(), shape, store, encoder, spherical, vlad, decoder, discriminator })
+    }
+
+    /// Length of the descriptor F.
+    pub fn descriptor_dim(&self) -> usize {
+        self.config.clusters * self.config.channels[2]
+    }
+
+    /// Memory code z = E(x): [N, 64, H/4, W/4].
+    pub fn encode(&self, g: &mut Graph, x: Var) -> Var {
+        let mut h = x;
+        for c in &self.encoder {
+            h = c.forward(g, &self.store, h);
+            h = g.relu(h);
+        }
+        h
+    }
+
+    /// The map NetVLAD aggregates: the spherical convolution of z (or z itself).
+    pub fn features(&self, g: &mut Graph, z: Var) -> Var {
+        match &self.spherical {
+            Some(s) => s.forward(g, &self.store, z),
+            None => z,
+        }
+    }
+
+    /// Descriptor F of a memory code: [N, K·64], L2-normalized rows.
+    pub fn describe_code(&self, g: &mut Graph, z: Var) -> Var {
+        let f = self.features(g, z);
+        self.vlad.forward(g, &self.store, f)
+    }
+
+    /// Descriptor F of frames x [N,C,H,W].
+    pub fn describe(&self, g: &mut Graph, x: Var) -> Var {
+        let z = self.encode(g, x);
+        self.describe_code(g, z)
+    }
+
+    /// Decoded frames G(z) ∈ [0,1]: [N, C, H, W].
+    pub fn decode(&self, g: &mut Graph, z: Var) -> Result<Var> {
+        let dec = self.decoder.as_ref().ok_or_else(|| Error::Invalid("network built without decoder".into()))?;
+        let mut h = z;
+        for (i, c) in dec.convs.iter().enumerate() {
+            if i < 2 {
+                h = g.upsample2(h);
+            }
+            h = c.forward(g, &self.store, h);
+            h = if i < 2 { g.relu(h) } else { g.sigmoid(h) };
+        }
+        Ok(h)
+    }
+
+    /// Discriminator logits D(x): [N, 1].
+    pub fn discriminate(&self, g: &mut Graph, x: Var) -> Result<Var> {
+        let d =
+            self.discriminator.as_ref().ok_or_else(|| Error::Invalid("network built without discriminator".into()))?;
+        let mut h = x;
+        for c in &d.convs {
+            h = c.forward(g, &self.store, h);
+            h = g.leaky_relu(h, 0.2);
+        }
+        let m = g.mean_spatial(h);
+        Ok(d.head.forward(g, &self.store, m))
+    }
+
+    /// A batch of frames as an input node.
+    pub fn input(&self, g: &mut Graph, frames: &[&[f32]]) -> Var {
+        let s = self.shape;
+        g.input(batch_tensor(frames, s.channels, s.height, s.width))
+    }
+
+    /// Descriptors of frames (inference, batches of [`DESCRIBE_BATCH`]), row-major.
+    pub fn descriptors(&self, frames: &[&[f32]]) -> Vec<f32> {
+        let mut out = Vec::with_capacity(frames.len() * self.descriptor_dim());
+        for chunk in frames.chunks(DESCRIBE_BATCH) {
+            let mut g = Graph::new(false);
+            let x = self.input(&mut g, chunk);
+            let f = self.describe(&mut g, x);
+            out.extend_from_slice(&g.value(f).data);
+        }
+        out
+    }
+
+    /// Memory codes z of frames (inference), row-major [N, 64·H/4·W/4].
+    pub fn codes(&self, frames: &[&[f32]]) -> Vec<f32> {
+        let mut out = Vec::new();
+        for chunk in frames.chunks(DESCRIBE_BATCH) {
+            let mut g = Graph::new(false);
+            let x = self.input(&mut g, chunk);
+            let z = self.encode(&mut g, x);
+            out.extend_from_slice(&g.value(z).data);
+        }
+        out
+    }
+
+    /// Initializes the NetVLAD centroids by k-means on the normalized local features of
+    /// `frames` (at most `max_features` of them, sampled evenly).
+    pub fn init_centroids(&mut self, frames: &[&[f32]], max_features: usize, seed: u64) {
+        let d = self.config.channels[2];
+        let mut feats = Vec::new();
+        for chunk in frames.chunks(DESCRIBE_BATCH) {
+            let mut g = Graph::new(false);
+            let x = self.input(&mut g, chunk);
+            let z = self.encode(&mut g, x);
+            let f = self.features(&mut g, z);
+            let local = self.vlad.local_features(&mut g, f);
+            feats.extend_from_slice(&g.value(local).data);
+        }
+        let n = feats.len() / d;
+        let step = n.div_ceil(max_features.max(1)).max(1);
+        let sample: Vec<f32> = feats.chunks(d).step_by(step).flatten().copied().collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6b6d_6561_6e73);
+        let km = crate::nn::kmeans::kmeans(&sample, d, self.config.clusters, 30, &mut rng);
+        let mut cents = km.centroids;
+        // Fewer points than clusters: repeat centroids (NetVLAD needs exactly K).
+        while cents.len() < self.config.clusters * d {
+            let extra = cents[..d].to_vec();
+            cents.extend_from_slice(&extra);
+        }
+        self.vlad.set_centroids(&mut self.store, &cents);
+    }
+}

@@ -1,0 +1,303 @@
+//! Training of the GPL network: augmentation A(q), tuple mining from a segment's metric
+//! ground truth, the hardest-pair triplet loss L_loc (paper eq. 7) and Adam steps.
+//!
+//! A batch holds `batch / 2` anchors drawn without replacement from the segment, each with
+//! one positive (a frame within the positive radius, from another visit when there is
+//! one). Every row of the batch is then an anchor of a tuple whose positives are the rows
+//! within the positive radius and whose negatives are the rows beyond the negative radius
+//! (in-batch hard mining); L_loc takes the farthest positive and the nearest negative
+//! under squared L2 distance, margin α (paper eq. 7 uses squared distances). An epoch is
+//! ⌈frames / batch⌉ steps.
+use super::Gpl;
+use crate::data::{Frame, FrameMeta, FrameShape};
+use crate::nn::graph::Tuple;
+use crate::nn::optim::Adam;
+use crate::nn::{Graph, Var};
+use rand::seq::SliceRandom;
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// The augmentation A(q).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Augment {
+    /// Random yaw: circular column shift by any number of columns.
+    pub yaw: bool,
+    /// Vertical translation jitter of up to this many rows (edge rows replicated).
+    pub jitter_rows: usize,
+    /// Standard deviation of additive Gaussian noise (values clamped to [0,1]).
+    pub noise: f32,
+}
+
+impl Default for Augment {
+    fn default() -> Self {
+        Augment { yaw: true, jitter_rows: 1, noise: 0.02 }
+    }
+}
+
+impl Augment {
+    /// A(q) of one frame.
+    pub fn apply(&self, data: &[f32], shape: FrameShape, rng: &mut ChaCha8Rng) -> Vec<f32> {
+        let (c, h, w) = (shape.channels, shape.height, shape.width);
+        let shift = if self.yaw { rng.random_range(0..w) } else { 0 };
+        let dy = if self.jitter_rows > 0 {
+            rng.random_range(0..=2 * self.jitter_rows) as isize - self.jitter_rows as isize
+        } else {
+            0
+        };
+        let mut out = vec![0.0f32; data.len()];
+        for ch in 0..c {
+            for y in 0..h {
+                let sy = (y as isize - dy).clamp(0, h as isize - 1) as usize;
+                let src = &data[(ch * h + sy) * w..(ch * h + sy + 1) * w];
+                let dst = &mut out[(ch * h + y) * w..(ch * h + y + 1) * w];
+                for x in 0..w {
+                    dst[(x + shift) % w] = src[x];
+                }
+            }
+        }
+        if self.noise > 0.0 {
+            for v in out.iter_mut() {
+                *v = (*v + self.noise * gaussian(rng)).clamp(0.0, 1.0);
+            }
+        }
+        out
+    }
+}
+
+/// A standard normal sample (Box–Muller).
+pub fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
+    let u1: f32 = rng.random_range(f32::EPSILON..1.0);
+    let u2: f32 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+}
+
+/// Training hyper-parameters shared by the learned methods.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Frames per step (anchors and their positives).
+    pub batch: usize,
+    /// Margin α of L_loc on squared L2 distances.
+    pub margin: f32,
+    /// Adam learning rate.
+    pub lr: f32,
+    /// Local features sampled for the k-means initialization of the NetVLAD centroids.
+    pub kmeans_features: usize,
+    /// The augmentation A(q) (also applied to the positive of each training pair).
+    pub augment: Augment,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig { batch: 30, margin: 0.5, lr: 1e-3, kmeans_features: 20_000, augment: Augment::default() }
+    }
+}
+
+impl TrainConfig {
+    pub fn check(&self) -> std::result::Result<(), String> {
+        if self.batch < 4 {
+            return Err("batch must be ≥ 4".into());
+        }
+        if !(self.margin > 0.0 && self.lr > 0.0 && self.lr.is_finite()) {
+            return Err("margin and lr must be positive".into());
+        }
+        if !(0.0..=1.0).contains(&self.augment.noise) {
+            return Err("augment.noise must be in [0,1]".into());
+        }
+        Ok(())
+    }
+}
+
+/// Positives of every frame of a segment: frames within `radius`, those of other visits
+/// first (they are what retrieval has to match).
+pub fn positive_lists(metas: &[&FrameMeta], radius: f64) -> Vec<Vec<usize>> {
+    let mut order: Vec<usize> = (0..metas.len()).collect();
+    order.sort_by(|&a, &b| metas[a].position[0].total_cmp(&metas[b].position[0]));
+    let mut out = vec![Vec::new(); metas.len()];
+    for (oi, &i) in order.iter().enumerate() {
+        let mut cross = Vec::new();
+        let mut same = Vec::new();
+        let xi = metas[i].position[0];
+        for &j in order[oi + 1..].iter().take_while(|&&j| metas[j].position[0] - xi <= radius) {
+            if metas[i].distance(metas[j]) <= radius {
+                if metas[i].visit != metas[j].visit {
+                    cross.push(j)
+                } else {
+                    same.push(j)
+                }
+            }
+        }
+        for &j in order[..oi].iter().rev().take_while(|&&j| xi - metas[j].position[0] <= radius) {
+            if metas[i].distance(metas[j]) <= radius {
+                if metas[i].visit != metas[j].visit {
+                    cross.push(j)
+                } else {
+                    same.push(j)
+                }
+            }
+        }
+        cross.sort_unstable();
+        same.sort_unstable();
+        out[i] = if cross.is_empty() { same } else { cross };
+    }
+    out
+}
+
+/// Batches of one epoch over a segment: each is a list of (anchor, positive) frame indices.
+pub fn plan_epoch(positives: &[Vec<usize>], batch: usize, rng: &mut ChaCha8Rng) -> Vec<Vec<usize>> {
+    let n = positives.len();
+    let mut anchors: Vec<usize> = (0..n).filter(|&i| !positives[i].is_empty()).collect();
+    anchors.shuffle(rng);
+    let steps = n.div_ceil(batch);
+    let per = (batch / 2).max(1);
+    let mut out = Vec::with_capacity(steps);
+    let mut it = anchors.iter().cycle();
+    if anchors.is_empty() {
+        return out;
+    }
+    for _ in 0..steps {
+        let mut rows = Vec::with_capacity(2 * per);
+        for _ in 0..per {
+            let &a = it.next().expect("cycle of a non-empty list");
+            let p = positives[a][rng.random_range(0..positives[a].len())];
+            rows.push(a);
+            rows.push(p);
+        }
+        out.push(rows);
+    }
+    out
+}
+
+/// In-batch tuples: every row is an anchor; positives within `pos_r`, negatives beyond `neg_r`.
+pub fn batch_tuples(metas: &[&FrameMeta], pos_r: f64, neg_r: f64) -> Vec<Tuple> {
+    (0..metas.len())
+        .map(|i| {
+            let mut positives = Vec::new();
+            let mut negatives = Vec::new();
+            for j in 0..metas.len() {
+                if j == i {
+                    continue;
+                }
+                let d = metas[i].distance(metas[j]);
+                if d <= pos_r {
+                    positives.push(j);
+                } else if d > neg_r {
+                    negatives.push(j);
+                }
+            }
+            Tuple { anchor: i, positives, negatives }
+        })
+        .collect()
+}
+
+/// Inputs of one training batch: rows of `frames` (anchors as they are, positives through
+/// A(q) when augmentation is on) and their tuples.
+pub struct Batch {
+    pub inputs: Vec<Vec<f32>>,
+    pub tuples: Vec<Tuple>,
+}
+
+/// Builds the batch of `rows` (pairs anchor, positive) of `frames`.
+pub fn make_batch(
+    frames: &[&Frame],
+    rows: &[usize],
+    cfg: &TrainConfig,
+    pos_r: f64,
+    neg_r: f64,
+    rng: &mut ChaCha8Rng,
+) -> Batch {
+    let inputs = rows
+        .iter()
+        .enumerate()
+        .map(|(k, &i)| {
+            let f = frames[i];
+            if k % 2 == 1 {
+                cfg.augment.apply(&f.data, f.shape, rng)
+            } else {
+                f.data.clone()
+            }
+        })
+        .collect();
+    let metas: Vec<&FrameMeta> = rows.iter().map(|&i| &frames[i].meta).collect();
+    Batch { inputs, tuples: batch_tuples(&metas, pos_r, neg_r) }
+}
+
+/// The localization loss of a batch on a training graph: mean over tuples of L_loc.
+pub fn loc_loss(net: &Gpl, g: &mut Graph, batch: &Batch, margin: f32) -> Var {
+    let refs: Vec<&[f32]> = batch.inputs.iter().map(|v| v.as_slice()).collect();
+    let x = net.input(g, &refs);
+    let f = net.describe(g, x);
+    let per = g.triplet(f, &batch.tuples, margin);
+    g.mean(per)
+}
+
+/// One Adam step on L_loc; returns the loss before the step.
+pub fn triplet_step(net: &mut Gpl, adam: &mut Adam, batch: &Batch, margin: f32) -> f32 {
+    let mut g = Graph::new(true);
+    let l = loc_loss(net, &mut g, batch, margin);
+    let loss = g.value(l).item();
+    if loss.is_finite() {
+        let grads = g.backward(l, net.store.len());
+        adam.step(&mut net.store, &grads);
+    }
+    loss
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn meta(x: f64, visit: u32) -> FrameMeta {
+        FrameMeta {
+            id: crate::data::FrameId(0),
+            domain: "d".into(),
+            trajectory: "t".into(),
+            visit,
+            index: 0,
+            position: [x, 0.0, 0.0],
+            yaw: 0.0,
+            timestamp: 0.0,
+        }
+    }
+
+    #[test]
+    fn positives_prefer_other_visits_and_respect_radius() {
+        let m = [meta(0.0, 0), meta(1.0, 0), meta(2.0, 1), meta(10.0, 1), meta(3.5, 1)];
+        let r: Vec<&FrameMeta> = m.iter().collect();
+        let p = positive_lists(&r, 3.0);
+        assert_eq!(p[0], vec![2]); // frame 1 is within 3 m but of the same visit
+        assert_eq!(p[1], vec![2, 4]);
+        assert_eq!(p[2], vec![0, 1]);
+        assert!(p[3].is_empty());
+    }
+
+    #[test]
+    fn augmentation_without_noise_is_a_column_shift() {
+        let shape = FrameShape { channels: 1, height: 2, width: 4 };
+        let data = vec![0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7];
+        let a = Augment { yaw: true, jitter_rows: 0, noise: 0.0 };
+        let out = a.apply(&data, shape, &mut ChaCha8Rng::seed_from_u64(4));
+        let mut sorted_rows: Vec<Vec<f32>> = out.chunks(4).map(|r| r.to_vec()).collect();
+        // Each row is a rotation of the original row.
+        for (row, orig) in sorted_rows.iter_mut().zip(data.chunks(4)) {
+            let s = (0..4).find(|&s| (0..4).all(|x| row[(x + s) % 4] == orig[x]));
+            assert!(s.is_some(), "{row:?} is not a rotation of {orig:?}");
+        }
+    }
+
+    #[test]
+    fn epoch_plan_pairs_anchors_with_their_positives() {
+        let positives = vec![vec![1], vec![0], vec![], vec![4], vec![3]];
+        let plan = plan_epoch(&positives, 4, &mut ChaCha8Rng::seed_from_u64(1));
+        assert_eq!(plan.len(), 2);
+        for rows in &plan {
+            for pair in rows.chunks(2) {
+                assert!(positives[pair[0]].contains(&pair[1]));
+                assert_ne!(pair[0], 2);
+            }
+        }
+    }
+}
