@@ -3,8 +3,10 @@
 //! This folder is compiled as the `baselines` module of the library crate (see
 //! `src/lib.rs`), so the arrows stay one-way: baselines use the harness's data model and
 //! trait; only the registry (`src/methods.rs`) names them.
+pub mod learned;
 pub mod raw;
 pub mod row_fft;
+pub mod sh_spectrum;
 
 use crate::data::{Frame, FrameShape};
 use crate::error::{Error, Result};

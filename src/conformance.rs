@@ -17,7 +17,8 @@ use crate::learner::{Descriptors, Learner, Similarity, TrainCtx};
 use crate::methods::{BuildCtx, MethodSpec};
 
 /// The tiny dataset the suite runs on: 2 domains, 1 train and 1 test trajectory each,
-/// 3×16×32 frames (wide enough for the default parameters of every method).
+/// 3×32×32 frames (square, as the spherical grid of the learned methods needs, and large
+/// enough for the default parameters of every method).
 pub fn tiny_dataset() -> ToyDataset {
     let config = ToyConfig {
         seed: 11,
@@ -27,7 +28,7 @@ pub fn tiny_dataset() -> ToyDataset {
         test_trajectories: 1,
         frames_per_visit: 6,
         query_visits: 1,
-        height: 16,
+        height: 32,
         width: 32,
         ..ToyConfig::default()
     };

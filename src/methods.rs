@@ -121,7 +121,14 @@ impl Registry {
     pub fn builtin() -> Self {
         use crate::baselines;
         Registry {
-            specs: vec![MethodSpec::of::<baselines::raw::Raw>(), MethodSpec::of::<baselines::row_fft::RowFft>()],
+            specs: vec![
+                MethodSpec::of::<baselines::raw::Raw>(),
+                MethodSpec::of::<baselines::row_fft::RowFft>(),
+                MethodSpec::of::<baselines::sh_spectrum::ShSpectrum>(),
+                MethodSpec::of::<baselines::learned::NetVladMethod>(),
+                MethodSpec::of::<baselines::learned::Finetune>(),
+                MethodSpec::of::<baselines::learned::Joint>(),
+            ],
         }
     }
 

@@ -298,12 +298,14 @@ fn checkpoint_round_trip_with_adam_state() {
         let grads = g.backward(l, store.len());
         adam.step(&mut store, &grads);
     }
-    let bytes = checkpoint::save(&store, Some(&adam), &[("method", "test".into())]).unwrap();
+    let kept = rand_tensor(&[2, 3], &mut rng);
+    let bytes = checkpoint::save(&store, Some(&adam), &[("method", "test".into())], &[("kept".into(), &kept)]).unwrap();
     let mut store2 = ParamStore::new();
     let _ = Conv::new(&mut store2, "c", 3, 4, 3, 1, PadMode::Zero, &mut ChaCha8Rng::seed_from_u64(99));
     let mut adam2 = Adam::new(AdamConfig::default(), &store2);
-    let meta = checkpoint::load(&bytes, &mut store2, Some(&mut adam2)).unwrap();
-    assert_eq!(meta.get("method").map(String::as_str), Some("test"));
+    let loaded = checkpoint::load(&bytes, &mut store2, Some(&mut adam2)).unwrap();
+    assert_eq!(loaded.meta.get("method").map(String::as_str), Some("test"));
+    assert_eq!(loaded.extra.get("kept"), Some(&kept));
     assert_eq!(store2, store);
     assert_eq!(adam2, adam);
     // A corrupt or mismatched checkpoint is an error, not a panic.

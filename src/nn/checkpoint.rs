@@ -1,21 +1,27 @@
 //! Checkpoints of parameters and optimizer state as safetensors bytes.
 //!
 //! Tensor names: `param/<name>`, `adam.m/<name>`, `adam.v/<name>`; the Adam step count and
-//! any caller metadata go in the safetensors header's metadata.
+//! any caller metadata go in the safetensors header's metadata, as one JSON object.
 use super::optim::Adam;
 use super::params::ParamStore;
 use super::tensor::Tensor;
 use crate::error::{Error, Result};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
+
+const META_KEY: &str = "lifelong-bench";
 
 fn bytes_of(t: &Tensor) -> Vec<u8> {
     t.data.iter().flat_map(|v| v.to_le_bytes()).collect()
 }
 
-/// Serializes `store` (and `adam` when given) with extra string metadata.
-pub fn save(store: &ParamStore, adam: Option<&Adam>, meta: &[(&str, String)]) -> Result<Vec<u8>> {
+/// Serializes `store` (and `adam` when given) with string metadata and extra tensors
+/// (stored under `extra/<name>`: e.g. the kept frames of `joint`).
+pub fn save(store: &ParamStore, adam: Option<&Adam>, meta: &[(&str, String)], extra: &[(String, &Tensor)]) -> Result<Vec<u8>> {
     let mut owned: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+    for (name, t) in extra {
+        owned.push((format!("extra/{name}"), t.shape.clone(), bytes_of(t)));
+    }
     for (i, (name, t)) in store.iter().enumerate() {
         owned.push((format!("param/{name}"), t.shape.clone(), bytes_of(t)));
         if let Some(a) = adam {
@@ -23,10 +29,14 @@ pub fn save(store: &ParamStore, adam: Option<&Adam>, meta: &[(&str, String)]) ->
             owned.push((format!("adam.v/{name}"), t.shape.clone(), bytes_of(&a.v[i])));
         }
     }
-    let mut info: HashMap<String, String> = meta.iter().map(|(k, v)| (k.to_string(), v.clone())).collect();
+    // One header entry holding an ordered map: the bytes are the same for the same state
+    // (a HashMap of several entries would serialize in random order).
+    let mut ordered: BTreeMap<String, String> = meta.iter().map(|(k, v)| (k.to_string(), v.clone())).collect();
     if let Some(a) = adam {
-        info.insert("adam.step".into(), a.step.to_string());
+        ordered.insert("adam.step".into(), a.step.to_string());
     }
+    let json = serde_json::to_string(&ordered).map_err(|e| Error::Invalid(format!("checkpoint: {e}")))?;
+    let info: HashMap<String, String> = [(META_KEY.to_string(), json)].into_iter().collect();
     let views = owned
         .iter()
         .map(|(n, s, b)| TensorView::new(Dtype::F32, s.clone(), b).map(|v| (n.clone(), v)))
@@ -51,11 +61,21 @@ fn read_into(st: &SafeTensors, name: &str, dst: &mut Tensor) -> Result<()> {
     Ok(())
 }
 
-/// Restores parameters (and Adam state) written by [`save`]; returns the metadata.
-pub fn load(bytes: &[u8], store: &mut ParamStore, mut adam: Option<&mut Adam>) -> Result<HashMap<String, String>> {
+/// What [`load`] returns besides the restored parameters.
+#[derive(Debug, Clone, Default)]
+pub struct Loaded {
+    pub meta: HashMap<String, String>,
+    pub extra: HashMap<String, Tensor>,
+}
+
+/// Restores parameters (and Adam state) written by [`save`]; returns metadata and extras.
+pub fn load(bytes: &[u8], store: &mut ParamStore, mut adam: Option<&mut Adam>) -> Result<Loaded> {
     let (_, header) =
         SafeTensors::read_metadata(bytes).map_err(|e| Error::Invalid(format!("checkpoint header: {e}")))?;
-    let meta = header.metadata().clone().unwrap_or_default();
+    let meta: HashMap<String, String> = match header.metadata().as_ref().and_then(|m| m.get(META_KEY)) {
+        Some(json) => serde_json::from_str(json).map_err(|e| Error::Invalid(format!("checkpoint metadata: {e}")))?,
+        None => HashMap::new(),
+    };
     let st = SafeTensors::deserialize(bytes).map_err(|e| Error::Invalid(format!("checkpoint: {e}")))?;
     let ids: Vec<_> = store.ids().collect();
     for id in ids {
@@ -72,5 +92,13 @@ pub fn load(bytes: &[u8], store: &mut ParamStore, mut adam: Option<&mut Adam>) -
             .and_then(|s| s.parse().ok())
             .ok_or_else(|| Error::Invalid("checkpoint: no Adam step count".into()))?;
     }
-    Ok(meta)
+    let mut extra = HashMap::new();
+    for (name, view) in st.tensors() {
+        if let Some(short) = name.strip_prefix("extra/") {
+            let mut t = Tensor::zeros(view.shape());
+            read_into(&st, &name, &mut t)?;
+            extra.insert(short.to_string(), t);
+        }
+    }
+    Ok(Loaded { meta, extra })
 }

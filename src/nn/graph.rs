@@ -6,7 +6,7 @@
 //! convolution, a whole NetVLAD layer, a whole triplet loss) with hand-derived backward
 //! passes, each checked against finite differences in the tests. A graph built with
 //! `train = false` keeps no backward caches (inference).
-use super::kernels::{self, ConvGeom};
+use super::kernels::{self, add_into, sum_partials, ConvGeom, IMG_CHUNK};
 use super::params::{ParamId, ParamStore};
 use super::tensor::Tensor;
 use rayon::prelude::*;
@@ -612,30 +612,28 @@ impl Graph {
                 let (c, nc, o, l_count) = (xs[1], xs[2], ws[1], *degrees);
                 let (xv, wv) = (&self.value(*x).data, &self.value(*w).data);
                 if self.g(*w) {
-                    let dw = gy
+                    let parts: Vec<Vec<f32>> = gy
                         .data
-                        .par_chunks(o * nc)
-                        .zip(xv.par_chunks(c * nc))
-                        .fold(
-                            || vec![0.0f32; l_count * o * c],
-                            |mut dw, (g, xi)| {
+                        .par_chunks(IMG_CHUNK * o * nc)
+                        .zip(xv.par_chunks(IMG_CHUNK * c * nc))
+                        .map(|(gc, xc)| {
+                            let mut dw = vec![0.0f32; l_count * o * c];
+                            for (g, xi) in gc.chunks(o * nc).zip(xc.chunks(c * nc)) {
                                 for oo in 0..o {
                                     for cc in 0..c {
+                                        let (gr, xr) = (&g[oo * nc..(oo + 1) * nc], &xi[cc * nc..(cc + 1) * nc]);
                                         for l in 0..l_count {
                                             let r = l * l..(l + 1) * (l + 1);
-                                            let s: f32 = g[oo * nc..][r.clone()]
-                                                .iter()
-                                                .zip(&xi[cc * nc..][r])
-                                                .map(|(a, b)| a * b)
-                                                .sum();
+                                            let s: f32 = gr[r.clone()].iter().zip(&xr[r]).map(|(a, b)| a * b).sum();
                                             dw[(l * o + oo) * c + cc] += s;
                                         }
                                     }
                                 }
-                                dw
-                            },
-                        )
-                        .reduce(|| vec![0.0f32; l_count * o * c], add_vecs);
+                            }
+                            dw
+                        })
+                        .collect();
+                    let dw = sum_partials(parts, || vec![0.0f32; l_count * o * c], |a, b| add_into(a, b));
                     acc(*w, like(*w, dw));
                 }
                 if self.g(*x) {
@@ -690,39 +688,48 @@ impl Graph {
                 let (xv, wv, cv) = (&self.value(*x).data, &self.value(*w).data, &self.value(*c).data);
                 let mut dx = vec![0.0f32; xv.len()];
                 let zero = || (vec![0.0f32; k * d], vec![0.0f32; k], vec![0.0f32; k * d]);
-                let (dw, db, dc) = dx
-                    .par_chunks_mut(p * d)
-                    .zip(xv.par_chunks(p * d))
-                    .zip(assign.par_chunks(p * k))
-                    .zip(gy.data.par_chunks(k * d))
-                    .fold(zero, |(mut dw, mut db, mut dc), (((dxi, xi), a), g)| {
-                        // dc, and e_k = Σ_d g[k,d]·c[k,d]
-                        let mut e = vec![0.0f32; k];
-                        for kk in 0..k {
-                            let ak: f32 = (0..p).map(|pp| a[pp * k + kk]).sum();
-                            for dd in 0..d {
-                                dc[kk * d + dd] -= g[kk * d + dd] * ak;
-                                e[kk] += g[kk * d + dd] * cv[kk * d + dd];
+                let parts: Vec<_> = dx
+                    .par_chunks_mut(IMG_CHUNK * p * d)
+                    .zip(xv.par_chunks(IMG_CHUNK * p * d))
+                    .zip(assign.par_chunks(IMG_CHUNK * p * k))
+                    .zip(gy.data.par_chunks(IMG_CHUNK * k * d))
+                    .map(|(((dxc, xc), ac), gc)| {
+                        let (mut dw, mut db, mut dc) = zero();
+                        let items = dxc.chunks_mut(p * d).zip(xc.chunks(p * d)).zip(ac.chunks(p * k)).zip(gc.chunks(k * d));
+                        for (((dxi, xi), a), g) in items {
+                            // dc, and e_k = Σ_d g[k,d]·c[k,d]
+                            let mut e = vec![0.0f32; k];
+                            for kk in 0..k {
+                                let ak: f32 = (0..p).map(|pp| a[pp * k + kk]).sum();
+                                for dd in 0..d {
+                                    dc[kk * d + dd] -= g[kk * d + dd] * ak;
+                                    e[kk] += g[kk * d + dd] * cv[kk * d + dd];
+                                }
                             }
+                            // da = x·gᵀ − e ; dx = a·g
+                            let mut da = vec![0.0f32; p * k];
+                            kernels::gemm(&mut da, p, k, d, xi, false, g, true, false);
+                            kernels::gemm(dxi, p, d, k, a, false, g, false, true);
+                            // softmax backward → ds (in place of da)
+                            for (dr, ar) in da.chunks_mut(k).zip(a.chunks(k)) {
+                                dr.iter_mut().zip(&e).for_each(|(v, ee)| *v -= ee);
+                                let s: f32 = dr.iter().zip(ar).map(|(u, v)| u * v).sum();
+                                dr.iter_mut().zip(ar).for_each(|(u, v)| *u = v * (*u - s));
+                            }
+                            kernels::gemm(&mut dw, k, d, p, &da, true, xi, false, true);
+                            for dr in da.chunks(k) {
+                                add_into(&mut db, dr);
+                            }
+                            kernels::gemm(dxi, p, d, k, &da, false, wv, false, true);
                         }
-                        // da = x·gᵀ − e ; dx = a·g
-                        let mut da = vec![0.0f32; p * k];
-                        kernels::gemm(&mut da, p, k, d, xi, false, g, true, false);
-                        kernels::gemm(dxi, p, d, k, a, false, g, false, true);
-                        // softmax backward → ds (in place of da)
-                        for (dr, ar) in da.chunks_mut(k).zip(a.chunks(k)) {
-                            dr.iter_mut().zip(&e).for_each(|(v, ee)| *v -= ee);
-                            let s: f32 = dr.iter().zip(ar).map(|(u, v)| u * v).sum();
-                            dr.iter_mut().zip(ar).for_each(|(u, v)| *u = v * (*u - s));
-                        }
-                        kernels::gemm(&mut dw, k, d, p, &da, true, xi, false, true);
-                        for dr in da.chunks(k) {
-                            db.iter_mut().zip(dr).for_each(|(u, v)| *u += v);
-                        }
-                        kernels::gemm(dxi, p, d, k, &da, false, wv, false, true);
                         (dw, db, dc)
                     })
-                    .reduce(zero, |(a, b, c), (d, e, f)| (add_vecs(a, d), add_vecs(b, e), add_vecs(c, f)));
+                    .collect();
+                let (dw, db, dc) = sum_partials(parts, zero, |a, b| {
+                    add_into(&mut a.0, &b.0);
+                    add_into(&mut a.1, &b.1);
+                    add_into(&mut a.2, &b.2);
+                });
                 acc(*x, like(*x, dx));
                 acc(*w, like(*w, dw));
                 acc(*b, like(*b, db));
@@ -838,11 +845,6 @@ fn sign(v: f32) -> f32 {
     } else {
         0.0
     }
-}
-
-fn add_vecs(mut a: Vec<f32>, b: Vec<f32>) -> Vec<f32> {
-    a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
-    a
 }
 
 /// `out (b×a) = inᵀ` for `inp` a×b row-major.

@@ -17,6 +17,24 @@ pub fn gemm(dst: &mut [f32], m: usize, n: usize, k: usize, a: &[f32], ta: bool, 
     matmul(d, if acc { Accum::Add } else { Accum::Replace }, a, b, 1.0f32, Par::Seq);
 }
 
+/// Images per partial sum of a parallel reduction over a batch (fixed: deterministic sums).
+pub const IMG_CHUNK: usize = 4;
+
+/// `a += b` element-wise.
+pub fn add_into(a: &mut [f32], b: &[f32]) {
+    a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+}
+
+/// Adds ordered partial results in order (deterministic reduction).
+pub fn sum_partials<T>(parts: Vec<T>, zero: impl Fn() -> T, add: impl Fn(&mut T, &T)) -> T {
+    let mut it = parts.into_iter();
+    let Some(mut acc) = it.next() else { return zero() };
+    for p in it {
+        add(&mut acc, &p);
+    }
+    acc
+}
+
 /// Geometry of a convolution without padding (padding is its own op).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ConvGeom {
@@ -135,28 +153,26 @@ pub fn conv_backward(
 ) -> (Vec<f32>, Vec<f32>, Option<Vec<f32>>) {
     let (ckk, howo) = (g.ckk(), g.howo());
     let in_len = g.c * g.h * g.w;
-    // Weight and bias gradients: per-thread partial sums, reduced.
-    let (dw, db) = dy
-        .par_chunks(g.o * howo)
-        .zip(cols.par_chunks(ckk * howo))
-        .fold(
-            || (vec![0.0f32; g.o * ckk], vec![0.0f32; g.o]),
-            |(mut dw, mut db), (dyi, ci)| {
+    // Weight and bias gradients: partial sums over fixed chunks of images, added in chunk
+    // order, so the result does not depend on the thread count or on work stealing.
+    let partials: Vec<(Vec<f32>, Vec<f32>)> = dy
+        .par_chunks(IMG_CHUNK * g.o * howo)
+        .zip(cols.par_chunks(IMG_CHUNK * ckk * howo))
+        .map(|(dyc, cc)| {
+            let (mut dw, mut db) = (vec![0.0f32; g.o * ckk], vec![0.0f32; g.o]);
+            for (dyi, ci) in dyc.chunks(g.o * howo).zip(cc.chunks(ckk * howo)) {
                 gemm(&mut dw, g.o, ckk, howo, dyi, false, ci, true, true);
                 for (o, row) in dyi.chunks(howo).enumerate() {
                     db[o] += row.iter().sum::<f32>();
                 }
-                (dw, db)
-            },
-        )
-        .reduce(
-            || (vec![0.0f32; g.o * ckk], vec![0.0f32; g.o]),
-            |(mut a, mut b), (c, d)| {
-                a.iter_mut().zip(&c).for_each(|(x, y)| *x += y);
-                b.iter_mut().zip(&d).for_each(|(x, y)| *x += y);
-                (a, b)
-            },
-        );
+            }
+            (dw, db)
+        })
+        .collect();
+    let (dw, db) = sum_partials(partials, || (vec![0.0f32; g.o * ckk], vec![0.0f32; g.o]), |a, b| {
+        add_into(&mut a.0, &b.0);
+        add_into(&mut a.1, &b.1);
+    });
     let dx = want_dx.then(|| {
         let mut dx = vec![0.0f32; n * in_len];
         dx.par_chunks_mut(in_len).zip(dy.par_chunks(g.o * howo)).for_each_init(

@@ -1,0 +1,364 @@
+//! The naive learned baselines on the GPL network (`src/gpl`): `netvlad` (E + NetVLAD),
+//! `finetune` (the full GPL network) — both fine-tuned sequentially with L_loc, nothing
+//! kept — and `joint`, the same network trained on everything seen so far.
+//!
+//! Shared behaviour:
+//! - NetVLAD centroids are initialized by k-means on the local features of the first
+//!   segment the method trains on (first epoch), then learned.
+//! - An epoch is ⌈frames of the current segment / batch⌉ Adam steps on L_loc (see
+//!   [`crate::gpl::train`] for batching and mining).
+//! - `joint` keeps every segment it was given (the declared exception to the lifelong
+//!   rule: `keeps_raw_frames`, its memory reported) and draws each step's batch from one
+//!   of them, chosen with probability proportional to its size, so that it has the same
+//!   number of steps as `finetune` (equal compute) but sees all data seen so far. Tuples
+//!   are mined within one segment, as positions of different trajectories or areas are
+//!   not comparable in general.
+//! - State (weights, Adam moments, and for `joint` the kept frames) is checkpointed as
+//!   safetensors bytes.
+use crate::data::{Frame, FrameShape, Segment};
+use crate::error::{Error, Result};
+use crate::gpl::train::{make_batch, plan_epoch, positive_lists, triplet_step, Augment, TrainConfig};
+use crate::gpl::{Gpl, GplConfig, HeightPad};
+use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, TrainCtx};
+use crate::methods::{BuildCtx, Method, MethodParams};
+use crate::nn::checkpoint;
+use crate::nn::optim::{Adam, AdamConfig};
+use crate::nn::Tensor;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// Parameters of the learned baselines (`netvlad`, `finetune`, `joint`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GplParams {
+    pub channels: [usize; 3],
+    pub clusters: usize,
+    pub alpha: f32,
+    pub height_pad: HeightPad,
+    pub batch: usize,
+    pub margin: f32,
+    pub lr: f32,
+    pub kmeans_features: usize,
+    pub augment_yaw: bool,
+    pub jitter_rows: usize,
+    pub noise: f32,
+}
+
+impl Default for GplParams {
+    fn default() -> Self {
+        let (n, t) = (GplConfig::default(), TrainConfig::default());
+        GplParams {
+            channels: n.channels,
+            clusters: n.clusters,
+            alpha: n.alpha,
+            height_pad: n.height_pad,
+            batch: t.batch,
+            margin: t.margin,
+            lr: t.lr,
+            kmeans_features: t.kmeans_features,
+            augment_yaw: t.augment.yaw,
+            jitter_rows: t.augment.jitter_rows,
+            noise: t.augment.noise,
+        }
+    }
+}
+
+impl GplParams {
+    /// The network and training configurations these parameters describe.
+    pub fn configs(&self, spherical: bool) -> (GplConfig, TrainConfig) {
+        let net = GplConfig {
+            channels: self.channels,
+            spherical,
+            clusters: self.clusters,
+            alpha: self.alpha,
+            height_pad: self.height_pad,
+            generative: false,
+        };
+        let train = TrainConfig {
+            batch: self.batch,
+            margin: self.margin,
+            lr: self.lr,
+            kmeans_features: self.kmeans_features,
+            augment: Augment { yaw: self.augment_yaw, jitter_rows: self.jitter_rows, noise: self.noise },
+        };
+        (net, train)
+    }
+}
+
+impl MethodParams for GplParams {
+    const DOCS: &'static [(&'static str, &'static str)] = &[
+        ("channels", "channels of the three 3×3 encoder convolutions (strides 1, 2, 2)"),
+        ("clusters", "NetVLAD clusters K (descriptor length K × channels[2])"),
+        ("alpha", "NetVLAD assignment sharpness at initialization from the k-means centroids"),
+        ("height_pad", "padding along the height: `zero` or `replicate` (the width is always circular)"),
+        ("batch", "frames per Adam step: batch/2 anchors, each with one positive"),
+        ("margin", "margin α of the triplet loss L_loc on squared L2 distances"),
+        ("lr", "Adam learning rate"),
+        ("kmeans_features", "local features sampled for the k-means initialization of the centroids"),
+        ("augment_yaw", "A(q): random circular column shift (yaw) of each training positive"),
+        ("jitter_rows", "A(q): vertical jitter of up to this many rows"),
+        ("noise", "A(q): standard deviation of additive Gaussian noise"),
+    ];
+
+    fn check(&self) -> std::result::Result<(), String> {
+        let (n, t) = self.configs(true);
+        n.check()?;
+        t.check()
+    }
+}
+
+/// Which naive scheme a [`Sequential`] learner follows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Scheme {
+    NetVlad,
+    Finetune,
+    Joint,
+}
+
+/// Sequentially fine-tuned GPL network (optionally keeping every segment: `joint`).
+pub struct Sequential {
+    name: &'static str,
+    scheme: Scheme,
+    shape: FrameShape,
+    train: TrainConfig,
+    net: Gpl,
+    adam: Adam,
+    seed: u64,
+    initialized: bool,
+    /// Segments kept by `joint`, with their positive lists.
+    kept: Vec<(Segment, Vec<Vec<usize>>)>,
+    /// Positive lists of the current segment (index, lists).
+    current: Option<(usize, Vec<Vec<usize>>)>,
+}
+
+impl Sequential {
+    fn build(name: &'static str, scheme: Scheme, params: GplParams, ctx: &BuildCtx) -> Result<Self> {
+        let (netcfg, train) = params.configs(scheme != Scheme::NetVlad);
+        let net = Gpl::new(&netcfg, ctx.shape, ctx.seed).map_err(|e| Error::Method { method: name.into(), message: e.to_string() })?;
+        let adam = Adam::new(AdamConfig { lr: train.lr, ..AdamConfig::default() }, &net.store);
+        Ok(Sequential {
+            name,
+            scheme,
+            shape: ctx.shape,
+            train,
+            net,
+            adam,
+            seed: ctx.seed,
+            initialized: false,
+            kept: Vec::new(),
+            current: None,
+        })
+    }
+
+    fn check_frames(&self, frames: &[Frame], call: &str) -> Result<()> {
+        match frames.iter().find(|f| f.shape != self.shape) {
+            Some(f) => Err(Error::learner(
+                self.name,
+                call,
+                format!("frame of shape {} given to a learner built for {}", f.shape, self.shape),
+            )),
+            None => Ok(()),
+        }
+    }
+
+    fn train_epoch(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<EpochStats> {
+        self.check_frames(&segment.frames, "train_epoch")?;
+        if segment.frames.is_empty() {
+            return Ok(EpochStats::default());
+        }
+        if !self.initialized {
+            let refs: Vec<&[f32]> = segment.frames.iter().map(|f| f.data.as_slice()).collect();
+            let (k, seed) = (self.train.kmeans_features, self.seed);
+            ctx.time("init", |_| self.net.init_centroids(&refs, k, seed));
+            self.initialized = true;
+        }
+        if self.current.as_ref().map(|c| c.0) != Some(segment.index) {
+            let metas: Vec<_> = segment.frames.iter().map(|f| &f.meta).collect();
+            let lists = positive_lists(&metas, segment.positive_radius_m);
+            if self.scheme == Scheme::Joint && !self.kept.iter().any(|(s, _)| s.index == segment.index) {
+                self.kept.push((segment.clone(), lists.clone()));
+            }
+            self.current = Some((segment.index, lists));
+        }
+        let (pos_r, neg_r) = (segment.positive_radius_m, segment.negative_radius_m);
+        let batch = self.train.batch;
+        let steps = segment.frames.len().div_ceil(batch);
+        let mut total = 0.0f64;
+        let mut done = 0usize;
+        // Sequential schemes: one plan per epoch over the current segment (anchors drawn
+        // without replacement).
+        let mut epoch_plan = match self.scheme {
+            Scheme::Joint => Vec::new(),
+            _ => plan_epoch(&self.current.as_ref().expect("set above").1, batch, &mut ctx.rng),
+        }
+        .into_iter();
+        for _ in 0..steps {
+            let (frames, rows): (Vec<&Frame>, Vec<usize>) = match self.scheme {
+                Scheme::Joint => {
+                    // A kept segment, with probability proportional to its size.
+                    let sizes: usize = self.kept.iter().map(|(s, _)| s.frames.len()).sum();
+                    let mut r = ctx.rng.random_range(0..sizes);
+                    let (seg, lists) = self
+                        .kept
+                        .iter()
+                        .find(|(s, _)| {
+                            let hit = r < s.frames.len();
+                            r = r.saturating_sub(s.frames.len());
+                            hit
+                        })
+                        .expect("sizes sum to the range");
+                    let rows = plan_epoch(lists, batch, &mut ctx.rng).into_iter().next().unwrap_or_default();
+                    (seg.frames.iter().collect(), rows)
+                }
+                _ => (segment.frames.iter().collect(), epoch_plan.next().unwrap_or_default()),
+            };
+            if rows.is_empty() {
+                continue;
+            }
+            let b = make_batch(&frames, &rows, &self.train, pos_r, neg_r, &mut ctx.rng);
+            let margin = self.train.margin;
+            let loss = ctx.time("optimization", |_| triplet_step(&mut self.net, &mut self.adam, &b, margin));
+            if !loss.is_finite() {
+                return Err(Error::learner(
+                    self.name,
+                    "train_epoch",
+                    format!("loss is {loss} in segment {} (epoch {} of the segment)", segment.index, ctx.epoch_in_segment),
+                ));
+            }
+            total += loss as f64;
+            done += rows.len();
+        }
+        Ok(EpochStats { loss: Some(if steps > 0 { total / steps as f64 } else { 0.0 }), samples: done })
+    }
+
+    fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
+        self.check_frames(frames, "describe")?;
+        let refs: Vec<&[f32]> = frames.iter().map(|f| f.data.as_slice()).collect();
+        let data = self.net.descriptors(&refs);
+        Descriptors::from_vec(frames.len(), self.net.descriptor_dim(), data)
+    }
+
+    fn memory(&self) -> Option<MemoryActivity> {
+        (self.scheme == Scheme::Joint).then(|| {
+            let frames: usize = self.kept.iter().map(|(s, _)| s.frames.len()).sum();
+            MemoryActivity {
+                store_bytes: (frames * self.shape.len() * 4) as u64,
+                static_traces: frames,
+                ..MemoryActivity::default()
+            }
+        })
+    }
+
+    fn save_state(&self) -> Result<Option<Vec<u8>>> {
+        let mut meta = vec![("method", self.name.to_string()), ("initialized", self.initialized.to_string())];
+        // Kept segments: metadata as JSON (frame data emptied), pixels as tensors.
+        let headers: Vec<Segment> = self
+            .kept
+            .iter()
+            .map(|(s, _)| {
+                let mut h = s.clone();
+                h.frames.iter_mut().for_each(|f| f.data.clear());
+                h
+            })
+            .collect();
+        let json = serde_json::to_string(&headers).map_err(|e| Error::learner(self.name, "save_state", e.to_string()))?;
+        meta.push(("kept", json));
+        let tensors: Vec<(String, Tensor)> = self
+            .kept
+            .iter()
+            .enumerate()
+            .map(|(i, (s, _))| {
+                let data: Vec<f32> = s.frames.iter().flat_map(|f| f.data.iter().copied()).collect();
+                (format!("kept{i}"), Tensor::new(&[s.frames.len(), self.shape.len()], data))
+            })
+            .collect();
+        let extra: Vec<(String, &Tensor)> = tensors.iter().map(|(n, t)| (n.clone(), t)).collect();
+        Ok(Some(checkpoint::save(&self.net.store, Some(&self.adam), &meta, &extra)?))
+    }
+
+    fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let err = |m: String| Error::learner(self.name, "load_state", m);
+        let loaded = checkpoint::load(bytes, &mut self.net.store, Some(&mut self.adam)).map_err(|e| err(e.to_string()))?;
+        if loaded.meta.get("method").map(String::as_str) != Some(self.name) {
+            return Err(err(format!("checkpoint is of method {:?}", loaded.meta.get("method"))));
+        }
+        self.initialized = loaded.meta.get("initialized").map(String::as_str) == Some("true");
+        let headers: Vec<Segment> = serde_json::from_str(loaded.meta.get("kept").map(String::as_str).unwrap_or("[]"))
+            .map_err(|e| err(format!("kept segments: {e}")))?;
+        self.kept.clear();
+        for (i, mut seg) in headers.into_iter().enumerate() {
+            let t = loaded.extra.get(&format!("kept{i}")).ok_or_else(|| err(format!("kept segment {i} has no pixels")))?;
+            if t.shape != [seg.frames.len(), self.shape.len()] {
+                return Err(err(format!("kept segment {i} has pixels of shape {:?}", t.shape)));
+            }
+            for (f, px) in seg.frames.iter_mut().zip(t.data.chunks(self.shape.len())) {
+                f.data = px.to_vec();
+            }
+            let metas: Vec<_> = seg.frames.iter().map(|f| &f.meta).collect();
+            let lists = positive_lists(&metas, seg.positive_radius_m);
+            self.kept.push((seg, lists));
+        }
+        self.current = None;
+        Ok(())
+    }
+}
+
+macro_rules! sequential_method {
+    ($ty:ident, $name:literal, $scheme:expr, $summary:literal) => {
+        #[doc = $summary]
+        pub struct $ty(Sequential);
+
+        impl Method for $ty {
+            type Params = GplParams;
+            const NAME: &'static str = $name;
+            const SUMMARY: &'static str = $summary;
+            fn build(params: GplParams, ctx: &BuildCtx) -> Result<Self> {
+                Ok($ty(Sequential::build($name, $scheme, params, ctx)?))
+            }
+        }
+
+        impl Learner for $ty {
+            fn name(&self) -> &str {
+                $name
+            }
+            fn descriptor_dim(&self) -> usize {
+                self.0.net.descriptor_dim()
+            }
+            fn train_epoch(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<EpochStats> {
+                self.0.train_epoch(segment, ctx)
+            }
+            fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
+                self.0.describe(frames)
+            }
+            fn memory(&self) -> Option<MemoryActivity> {
+                self.0.memory()
+            }
+            fn parameter_count(&self) -> usize {
+                self.0.net.store.numel()
+            }
+            fn keeps_raw_frames(&self) -> bool {
+                self.0.scheme == Scheme::Joint
+            }
+            fn save_state(&self) -> Result<Option<Vec<u8>>> {
+                self.0.save_state()
+            }
+            fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+                self.0.load_state(bytes)
+            }
+        }
+    };
+}
+
+sequential_method!(NetVladMethod, "netvlad", Scheme::NetVlad, "E + NetVLAD, triplet loss, naive sequential fine-tuning");
+sequential_method!(
+    Finetune,
+    "finetune",
+    Scheme::Finetune,
+    "GPL network (E + spherical conv + NetVLAD) fine-tuned naively: the lower bound"
+);
+sequential_method!(
+    Joint,
+    "joint",
+    Scheme::Joint,
+    "GPL network trained on all segments seen so far: the upper bound (keeps raw frames)"
+);

@@ -1,0 +1,119 @@
+//! `sh-spectrum`: training-free rotation-invariant spectrum of the spherical-harmonic
+//! transform. Each channel of the panorama is read as a function on the sphere sampled on
+//! the Driscoll–Healy grid (rows = colatitude, columns = azimuth), analyzed up to degree
+//! B − 1, and described by its energy per degree, sqrt(Σ_m f_lm²). A yaw rotation (a
+//! circular column shift) only mixes the coefficients of each degree among themselves, so
+//! the descriptor is exactly invariant to it (tests/invariance.rs).
+//!
+//! Frames whose side is not 2B are area-resampled to 2B×2B first (exact invariance then
+//! holds for shifts by whole resampled columns); the default B = W/2 uses the frame as is.
+use super::describe_each;
+use crate::data::{Frame, FrameShape};
+use crate::error::Result;
+use crate::learner::{Descriptors, Learner};
+use crate::methods::{BuildCtx, Method, MethodParams};
+use crate::nn::sht::{degree_power, Sht};
+use crate::resample::area_resample;
+use serde::{Deserialize, Serialize};
+
+/// Parameters of `sh-spectrum`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ShSpectrumParams {
+    /// Bandwidth B (grid 2B×2B); 0: half the frame width.
+    pub bandwidth: usize,
+    /// Compress the per-degree energies with ln(1 + 10·e) before normalization.
+    pub log: bool,
+    /// Skip degree 0 (the channel mean).
+    pub drop_dc: bool,
+}
+
+impl Default for ShSpectrumParams {
+    fn default() -> Self {
+        ShSpectrumParams { bandwidth: 0, log: true, drop_dc: false }
+    }
+}
+
+impl MethodParams for ShSpectrumParams {
+    const DOCS: &'static [(&'static str, &'static str)] = &[
+        ("bandwidth", "bandwidth B of the transform (grid 2B×2B); 0 = half the frame width"),
+        ("log", "compress per-degree energies with ln(1 + 10·e)"),
+        ("drop_dc", "drop degree 0 (the channel mean)"),
+    ];
+
+    fn check(&self) -> std::result::Result<(), String> {
+        if self.bandwidth > 64 {
+            return Err(format!("bandwidth {} is above 64 (grid 128×128)", self.bandwidth));
+        }
+        Ok(())
+    }
+}
+
+/// The `sh-spectrum` descriptor.
+pub struct ShSpectrum {
+    params: ShSpectrumParams,
+    shape: FrameShape,
+    sht: Sht,
+}
+
+impl Method for ShSpectrum {
+    type Params = ShSpectrumParams;
+    const NAME: &'static str = "sh-spectrum";
+    const SUMMARY: &'static str = "per-channel energy per degree of the spherical-harmonic transform (yaw-invariant)";
+
+    fn build(params: ShSpectrumParams, ctx: &BuildCtx) -> Result<Self> {
+        let b = if params.bandwidth == 0 { (ctx.shape.width / 2).max(1) } else { params.bandwidth };
+        Ok(ShSpectrum { params, shape: ctx.shape, sht: Sht::new(b) })
+    }
+}
+
+impl ShSpectrum {
+    fn degrees(&self) -> usize {
+        self.sht.bandwidth - usize::from(self.params.drop_dc)
+    }
+
+    fn describe_one(&self, f: &Frame) -> Vec<f32> {
+        let s = f.shape;
+        let n = 2 * self.sht.bandwidth;
+        let plane = s.height * s.width;
+        let mut out = Vec::with_capacity(s.channels * self.degrees());
+        for c in 0..s.channels {
+            let ch = &f.data[c * plane..(c + 1) * plane];
+            let grid = if s.height == n && s.width == n { ch.to_vec() } else { area_resample(ch, s.height, s.width, n, n) };
+            let power = degree_power(&self.sht.analyze(&grid), self.sht.bandwidth);
+            let skip = usize::from(self.params.drop_dc);
+            out.extend(power[skip..].iter().map(|&p| {
+                let e = p.max(0.0).sqrt();
+                if self.params.log {
+                    (1.0 + 10.0 * e).ln()
+                } else {
+                    e
+                }
+            }));
+        }
+        crate::learner::normalize_l2(&mut out);
+        out
+    }
+}
+
+impl Learner for ShSpectrum {
+    fn name(&self) -> &str {
+        Self::NAME
+    }
+
+    fn descriptor_dim(&self) -> usize {
+        self.shape.channels * self.degrees()
+    }
+
+    fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
+        describe_each(Self::NAME, self.shape, self.descriptor_dim(), frames, |f| self.describe_one(f))
+    }
+
+    fn save_state(&self) -> Result<Option<Vec<u8>>> {
+        Ok(Some(Vec::new()))
+    }
+
+    fn load_state(&mut self, _bytes: &[u8]) -> Result<()> {
+        Ok(())
+    }
+}
