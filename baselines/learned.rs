@@ -17,7 +17,7 @@
 //!   safetensors bytes.
 use crate::data::{Frame, FrameShape, Segment};
 use crate::error::{Error, Result};
-use crate::gpl::train::{make_batch, plan_epoch, positive_lists, triplet_step, Augment, TrainConfig};
+use crate::gpl::train::{make_batch, plan_epoch, positive_lists, triplet_step, Augment, Mining, TrainConfig};
 use crate::gpl::{Gpl, GplConfig, HeightPad};
 use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, TrainCtx};
 use crate::methods::{BuildCtx, Method, MethodParams};
@@ -37,6 +37,8 @@ pub struct GplParams {
     pub height_pad: HeightPad,
     pub batch: usize,
     pub margin: f32,
+    pub squared_distances: bool,
+    pub mining: Mining,
     pub lr: f32,
     pub kmeans_features: usize,
     pub augment_yaw: bool,
@@ -54,6 +56,8 @@ impl Default for GplParams {
             height_pad: n.height_pad,
             batch: t.batch,
             margin: t.margin,
+            squared_distances: t.squared,
+            mining: t.mining,
             lr: t.lr,
             kmeans_features: t.kmeans_features,
             augment_yaw: t.augment.yaw,
@@ -77,6 +81,8 @@ impl GplParams {
         let train = TrainConfig {
             batch: self.batch,
             margin: self.margin,
+            squared: self.squared_distances,
+            mining: self.mining,
             lr: self.lr,
             kmeans_features: self.kmeans_features,
             augment: Augment { yaw: self.augment_yaw, jitter_rows: self.jitter_rows, noise: self.noise },
@@ -92,7 +98,9 @@ impl MethodParams for GplParams {
         ("alpha", "NetVLAD assignment sharpness at initialization from the k-means centroids"),
         ("height_pad", "padding along the height: `zero` or `replicate` (the width is always circular)"),
         ("batch", "frames per Adam step: batch/2 anchors, each with one positive"),
-        ("margin", "margin α of the triplet loss L_loc on squared L2 distances"),
+        ("margin", "margin α of the triplet loss L_loc"),
+        ("mining", "negatives of L_loc: `all` (hinge averaged over every negative) or `hardest` (the paper's hardest pair; collapses here, see gpl::train)"),
+        ("squared_distances", "L_loc on squared L2 distances (the paper's equation) instead of L2 distances"),
         ("lr", "Adam learning rate"),
         ("kmeans_features", "local features sampled for the k-means initialization of the centroids"),
         ("augment_yaw", "A(q): random circular column shift (yaw) of each training positive"),
@@ -216,8 +224,8 @@ impl Sequential {
                 continue;
             }
             let b = make_batch(&frames, &rows, &self.train, pos_r, neg_r, &mut ctx.rng);
-            let margin = self.train.margin;
-            let loss = ctx.time("optimization", |_| triplet_step(&mut self.net, &mut self.adam, &b, margin));
+            let (margin, squared) = (self.train.margin, self.train.squared);
+            let loss = ctx.time("optimization", |_| triplet_step(&mut self.net, &mut self.adam, &b, margin, squared));
             if !loss.is_finite() {
                 return Err(Error::learner(
                     self.name,

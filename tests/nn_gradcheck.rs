@@ -152,8 +152,11 @@ fn losses_triplet_l1_bce_gather_concat() {
             let c = g.concat(&[x, y]);
             let sel = g.gather(c, &[0, 1, 2, 3, 4, 5, 7]);
             let sel = g.gather(sel, &[0, 1, 2, 3, 4, 5]);
-            let t = g.triplet(sel, &tuples, 3.0);
+            let t = g.triplet(sel, &tuples, 3.0, true);
             let lt = g.mean(t);
+            let t2 = g.triplet(sel, &tuples, 1.5, false);
+            let lt2 = g.mean(t2);
+            let lt = g.add(lt, lt2);
             let l1 = g.l1(x, y);
             let bce = g.bce_with_logits(y, 0.3);
             let s1 = g.add(lt, l1);
@@ -176,11 +179,14 @@ fn triplet_loss_values_by_hand() {
     let tu = vec![Tuple { anchor: 0, positives: vec![1, 2], negatives: vec![3, 4] }];
     // Hardest positive: p2 (d² = 4); hardest negative: n2 (d² = 2.25); margin 0.5:
     // 4 + 0.5 − 2.25 = 2.25.
-    let l = g.triplet(x, &tu, 0.5);
+    let l = g.triplet(x, &tu, 0.5, true);
     assert!((g.value(l).item() - 2.25).abs() < 1e-6);
+    // L2 distances: 2 + 0.5 − 1.5 = 1.
+    let l = g.triplet(x, &tu, 0.5, false);
+    assert!((g.value(l).item() - 1.0).abs() < 1e-6);
     // Far enough negatives give zero.
     let tu = vec![Tuple { anchor: 0, positives: vec![1], negatives: vec![3] }];
-    let l = g.triplet(x, &tu, 0.5);
+    let l = g.triplet(x, &tu, 0.5, true);
     assert_eq!(g.value(l).item(), 0.0);
 }
 

@@ -75,7 +75,7 @@ pub fn run(spherical: bool, batch: usize, steps: usize, infer_runs: usize) -> Tr
     let mut step_ms = Vec::new();
     for i in 0..steps + 2 {
         let t = Instant::now();
-        super::train::triplet_step(&mut net, &mut adam, &batch_frames, 0.5);
+        super::train::triplet_step(&mut net, &mut adam, &batch_frames, 0.5, false);
         if i >= 2 {
             step_ms.push(t.elapsed().as_secs_f64() * 1e3);
         }

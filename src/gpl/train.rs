@@ -5,9 +5,19 @@
 //! one positive (a frame within the positive radius, from another visit when there is
 //! one). Every row of the batch is then an anchor of a tuple whose positives are the rows
 //! within the positive radius and whose negatives are the rows beyond the negative radius
-//! (in-batch hard mining); L_loc takes the farthest positive and the nearest negative
-//! under squared L2 distance, margin α (paper eq. 7 uses squared distances). An epoch is
-//! ⌈frames / batch⌉ steps.
+//! (in-batch mining). An epoch is ⌈frames / batch⌉ steps.
+//!
+//! Mining ([`Mining`]): the paper's L_loc (eq. 7) takes, per query, the hardest pair (the
+//! farthest positive and the nearest negative). Measured on synthetic-city (first area1
+//! segment, batch 30, Adam 1e-3, `examples/train_probe.rs`), that objective collapses the
+//! descriptor to a constant within a few epochs (loss → margin, spread of the descriptors
+//! → 0), as batch-hard losses with two views per place are known to: for a barely trained
+//! embedding the nearest of 28 negatives is closer than the farthest positive, and
+//! shrinking every distance lowers the loss. The default is therefore `all`: the hinge of
+//! the hardest positive against every negative, averaged (the NetVLAD/PointNetVLAD form
+//! of the same triplet loss), which learns in the same setting. `hardest` keeps the
+//! paper's form and the per-query L_loc is always available for rewards
+//! ([`crate::nn::Graph::triplet`] on hardest tuples).
 use super::Gpl;
 use crate::data::{Frame, FrameMeta, FrameShape};
 use crate::nn::graph::Tuple;
@@ -73,14 +83,28 @@ pub fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
     (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
 }
 
+/// Which negatives enter L_loc (see the module documentation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mining {
+    /// The paper's eq. 7: the hardest positive and the hardest negative of each query.
+    Hardest,
+    /// The hardest positive against each negative, hinge averaged over all of them.
+    All,
+}
+
 /// Training hyper-parameters shared by the learned methods.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
     /// Frames per step (anchors and their positives).
     pub batch: usize,
-    /// Margin α of L_loc on squared L2 distances.
+    /// Margin α of L_loc.
     pub margin: f32,
+    /// Distances of L_loc: squared L2 (the paper's equation) or L2.
+    pub squared: bool,
+    /// Negatives of L_loc during training.
+    pub mining: Mining,
     /// Adam learning rate.
     pub lr: f32,
     /// Local features sampled for the k-means initialization of the NetVLAD centroids.
@@ -91,7 +115,7 @@ pub struct TrainConfig {
 
 impl Default for TrainConfig {
     fn default() -> Self {
-        TrainConfig { batch: 30, margin: 0.5, lr: 1e-3, kmeans_features: 20_000, augment: Augment::default() }
+        TrainConfig { batch: 30, margin: 0.5, squared: false, mining: Mining::All, lr: 1e-3, kmeans_features: 20_000, augment: Augment::default() }
     }
 }
 
@@ -170,6 +194,24 @@ pub fn plan_epoch(positives: &[Vec<usize>], batch: usize, rng: &mut ChaCha8Rng) 
     out
 }
 
+/// The tuples L_loc is computed on for `mining`: the query tuples themselves (`hardest`)
+/// or one tuple per (query, negative) (`all`, whose mean is the averaged hinge).
+pub fn mined(tuples: Vec<Tuple>, mining: Mining) -> Vec<Tuple> {
+    match mining {
+        Mining::Hardest => tuples,
+        Mining::All => tuples
+            .into_iter()
+            .filter(|t| !t.positives.is_empty())
+            .flat_map(|t| {
+                t.negatives
+                    .iter()
+                    .map(|&n| Tuple { anchor: t.anchor, positives: t.positives.clone(), negatives: vec![n] })
+                    .collect::<Vec<_>>()
+            })
+            .collect(),
+    }
+}
+
 /// In-batch tuples: every row is an anchor; positives within `pos_r`, negatives beyond `neg_r`.
 pub fn batch_tuples(metas: &[&FrameMeta], pos_r: f64, neg_r: f64) -> Vec<Tuple> {
     (0..metas.len())
@@ -221,22 +263,22 @@ pub fn make_batch(
         })
         .collect();
     let metas: Vec<&FrameMeta> = rows.iter().map(|&i| &frames[i].meta).collect();
-    Batch { inputs, tuples: batch_tuples(&metas, pos_r, neg_r) }
+    Batch { inputs, tuples: mined(batch_tuples(&metas, pos_r, neg_r), cfg.mining) }
 }
 
 /// The localization loss of a batch on a training graph: mean over tuples of L_loc.
-pub fn loc_loss(net: &Gpl, g: &mut Graph, batch: &Batch, margin: f32) -> Var {
+pub fn loc_loss(net: &Gpl, g: &mut Graph, batch: &Batch, margin: f32, squared: bool) -> Var {
     let refs: Vec<&[f32]> = batch.inputs.iter().map(|v| v.as_slice()).collect();
     let x = net.input(g, &refs);
     let f = net.describe(g, x);
-    let per = g.triplet(f, &batch.tuples, margin);
+    let per = g.triplet(f, &batch.tuples, margin, squared);
     g.mean(per)
 }
 
 /// One Adam step on L_loc; returns the loss before the step.
-pub fn triplet_step(net: &mut Gpl, adam: &mut Adam, batch: &Batch, margin: f32) -> f32 {
+pub fn triplet_step(net: &mut Gpl, adam: &mut Adam, batch: &Batch, margin: f32, squared: bool) -> f32 {
     let mut g = Graph::new(true);
-    let l = loc_loss(net, &mut g, batch, margin);
+    let l = loc_loss(net, &mut g, batch, margin, squared);
     let loss = g.value(l).item();
     if loss.is_finite() {
         let grads = g.backward(l, net.store.len());
@@ -272,6 +314,22 @@ mod tests {
         assert_eq!(p[1], vec![2, 4]);
         assert_eq!(p[2], vec![0, 1]);
         assert!(p[3].is_empty());
+    }
+
+    #[test]
+    fn all_mining_averages_the_hinge_over_negatives() {
+        use crate::nn::{Graph, Tensor};
+        // a = 0, p = 1 (d = 1), negatives at 1.2 and 3 (L2, margin 0.5): hinges 0.3 and 0.
+        let mut g = Graph::new(false);
+        let x = g.input(Tensor::new(&[4, 1], vec![0.0, 1.0, 1.2, 3.0]));
+        let t = vec![Tuple { anchor: 0, positives: vec![1], negatives: vec![2, 3] }];
+        let all = mined(t.clone(), Mining::All);
+        assert_eq!(all.len(), 2);
+        let l = g.triplet(x, &all, 0.5, false);
+        let m = g.mean(l);
+        assert!((g.value(m).item() - 0.15).abs() < 1e-6);
+        let h = g.triplet(x, &mined(t, Mining::Hardest), 0.5, false);
+        assert!((g.value(h).item() - 0.3).abs() < 1e-6);
     }
 
     #[test]

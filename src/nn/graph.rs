@@ -12,6 +12,9 @@ use super::tensor::Tensor;
 use rayon::prelude::*;
 use std::sync::Arc;
 
+/// Added under the square root of L2 distances (finite gradient at zero distance).
+const TRIPLET_EPS: f32 = 1e-12;
+
 /// A node of the graph (cheap handle).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Var(usize);
@@ -76,7 +79,7 @@ enum Op {
     Scale(Var, f32),
     Sum(Var),
     Mean(Var),
-    Triplet { x: Var, chosen: Vec<Option<(usize, usize, usize)>> },
+    Triplet { x: Var, chosen: Vec<Option<(usize, usize, usize)>>, squared: bool },
     L1(Var, Var),
     Mse(Var, Var),
     Bce { x: Var, target: f32 },
@@ -260,17 +263,13 @@ impl Graph {
         let (xv, wv) = (&self.value(x).data, &self.value(w).data);
         let mut out = vec![0.0f32; n * o * nc];
         out.par_chunks_mut(o * nc).zip(xv.par_chunks(c * nc)).for_each(|(yo, xi)| {
-            for oo in 0..o {
-                let yr = &mut yo[oo * nc..(oo + 1) * nc];
-                for cc in 0..c {
-                    let xr = &xi[cc * nc..(cc + 1) * nc];
-                    for l in 0..l_count {
-                        let wl = wv[(l * o + oo) * c + cc];
-                        for j in l * l..(l + 1) * (l + 1) {
-                            yr[j] += wl * xr[j];
-                        }
-                    }
-                }
+            let (mut xl, mut yl) = (Vec::new(), Vec::new());
+            for l in 0..l_count {
+                let m = 2 * l + 1;
+                gather_cols(xi, c, nc, l * l, m, &mut xl);
+                yl.resize(o * m, 0.0);
+                kernels::gemm(&mut yl, o, m, c, &wv[l * o * c..(l + 1) * o * c], false, &xl, false, false);
+                scatter_cols(&yl, o, nc, l * l, m, yo);
             }
         });
         let grad = self.g(x) || self.g(w);
@@ -432,13 +431,21 @@ impl Graph {
     }
 
     /// Hardest-pair triplet loss per tuple over the rows of x [N,D] (paper eq. L_loc):
-    /// max(‖x_a − x_p‖² + margin − ‖x_a − x_n‖², 0) with the farthest positive and the
-    /// nearest negative. A tuple without positive or negative scores 0. Output [T].
-    pub fn triplet(&mut self, x: Var, tuples: &[Tuple], margin: f32) -> Var {
+    /// max(d(x_a, x_p) + margin − d(x_a, x_n), 0) with the farthest positive and the
+    /// nearest negative, d the squared L2 distance (`squared`, as the paper's equation) or
+    /// the L2 distance. A tuple without positive or negative scores 0. Output [T].
+    pub fn triplet(&mut self, x: Var, tuples: &[Tuple], margin: f32, squared: bool) -> Var {
         let t = self.value(x);
         let d = t.shape[1];
         let row = |i: usize| &t.data[i * d..(i + 1) * d];
-        let dist = |a: usize, b: usize| row(a).iter().zip(row(b)).map(|(x, y)| (x - y) * (x - y)).sum::<f32>();
+        let dist = |a: usize, b: usize| {
+            let s = row(a).iter().zip(row(b)).map(|(x, y)| (x - y) * (x - y)).sum::<f32>();
+            if squared {
+                s
+            } else {
+                (s + TRIPLET_EPS).sqrt()
+            }
+        };
         let mut losses = Vec::with_capacity(tuples.len());
         let mut chosen = Vec::with_capacity(tuples.len());
         for tu in tuples {
@@ -456,7 +463,7 @@ impl Graph {
             }
         }
         let grad = self.g(x);
-        self.push(Tensor::new(&[tuples.len()], losses), Op::Triplet { x, chosen }, grad)
+        self.push(Tensor::new(&[tuples.len()], losses), Op::Triplet { x, chosen, squared }, grad)
     }
 
     /// Mean absolute difference → [1].
@@ -618,16 +625,14 @@ impl Graph {
                         .zip(xv.par_chunks(IMG_CHUNK * c * nc))
                         .map(|(gc, xc)| {
                             let mut dw = vec![0.0f32; l_count * o * c];
+                            let (mut gl, mut xl) = (Vec::new(), Vec::new());
                             for (g, xi) in gc.chunks(o * nc).zip(xc.chunks(c * nc)) {
-                                for oo in 0..o {
-                                    for cc in 0..c {
-                                        let (gr, xr) = (&g[oo * nc..(oo + 1) * nc], &xi[cc * nc..(cc + 1) * nc]);
-                                        for l in 0..l_count {
-                                            let r = l * l..(l + 1) * (l + 1);
-                                            let s: f32 = gr[r.clone()].iter().zip(&xr[r]).map(|(a, b)| a * b).sum();
-                                            dw[(l * o + oo) * c + cc] += s;
-                                        }
-                                    }
+                                for l in 0..l_count {
+                                    let m = 2 * l + 1;
+                                    gather_cols(g, o, nc, l * l, m, &mut gl);
+                                    gather_cols(xi, c, nc, l * l, m, &mut xl);
+                                    let dwl = &mut dw[l * o * c..(l + 1) * o * c];
+                                    kernels::gemm(dwl, o, c, m, &gl, false, &xl, true, true);
                                 }
                             }
                             dw
@@ -639,17 +644,13 @@ impl Graph {
                 if self.g(*x) {
                     let mut dx = vec![0.0f32; self.value(*x).numel()];
                     dx.par_chunks_mut(c * nc).zip(gy.data.par_chunks(o * nc)).for_each(|(d, g)| {
-                        for oo in 0..o {
-                            for cc in 0..c {
-                                let dr = &mut d[cc * nc..(cc + 1) * nc];
-                                let gr = &g[oo * nc..(oo + 1) * nc];
-                                for l in 0..l_count {
-                                    let wl = wv[(l * o + oo) * c + cc];
-                                    for j in l * l..(l + 1) * (l + 1) {
-                                        dr[j] += wl * gr[j];
-                                    }
-                                }
-                            }
+                        let (mut gl, mut dl) = (Vec::new(), Vec::new());
+                        for l in 0..l_count {
+                            let m = 2 * l + 1;
+                            gather_cols(g, o, nc, l * l, m, &mut gl);
+                            dl.resize(c * m, 0.0);
+                            kernels::gemm(&mut dl, c, m, o, &wv[l * o * c..(l + 1) * o * c], true, &gl, false, false);
+                            scatter_cols(&dl, c, nc, l * l, m, d);
                         }
                     });
                     acc(*x, like(*x, dx));
@@ -778,17 +779,28 @@ impl Graph {
                 let g = gy.item() / n as f32;
                 acc(*x, like(*x, vec![g; self.value(*x).numel()]));
             }
-            Op::Triplet { x, chosen } => {
+            Op::Triplet { x, chosen, squared } => {
                 let t = self.value(*x);
                 let d = t.shape[1];
+                let row = |i: usize| &t.data[i * d..(i + 1) * d];
+                // ∂d/∂x_a = 2(x_a − x_b) for squared distances, (x_a − x_b)/d for L2.
+                let scale = |a: usize, b: usize| {
+                    if *squared {
+                        2.0
+                    } else {
+                        let s: f32 = row(a).iter().zip(row(b)).map(|(x, y)| (x - y) * (x - y)).sum();
+                        1.0 / (s + TRIPLET_EPS).sqrt()
+                    }
+                };
                 let mut dx = vec![0.0f32; t.numel()];
                 for (g, ch) in gy.data.iter().zip(chosen) {
                     let Some((a, p, q)) = *ch else { continue };
+                    let (sp, sq) = (g * scale(a, p), g * scale(a, q));
                     for j in 0..d {
                         let (xa, xp, xq) = (t.data[a * d + j], t.data[p * d + j], t.data[q * d + j]);
-                        dx[a * d + j] += g * 2.0 * (xq - xp);
-                        dx[p * d + j] -= g * 2.0 * (xa - xp);
-                        dx[q * d + j] += g * 2.0 * (xa - xq);
+                        dx[a * d + j] += sp * (xa - xp) - sq * (xa - xq);
+                        dx[p * d + j] -= sp * (xa - xp);
+                        dx[q * d + j] += sq * (xa - xq);
                     }
                 }
                 acc(*x, like(*x, dx));
@@ -844,6 +856,21 @@ fn sign(v: f32) -> f32 {
         -1.0
     } else {
         0.0
+    }
+}
+
+/// Columns `start..start+m` of a rows×stride row-major matrix, as a contiguous rows×m one.
+fn gather_cols(src: &[f32], rows: usize, stride: usize, start: usize, m: usize, out: &mut Vec<f32>) {
+    out.clear();
+    for r in 0..rows {
+        out.extend_from_slice(&src[r * stride + start..r * stride + start + m]);
+    }
+}
+
+/// Writes a contiguous rows×m matrix into columns `start..start+m` of a rows×stride one.
+fn scatter_cols(src: &[f32], rows: usize, stride: usize, start: usize, m: usize, dst: &mut [f32]) {
+    for r in 0..rows {
+        dst[r * stride + start..r * stride + start + m].copy_from_slice(&src[r * m..(r + 1) * m]);
     }
 }
 
