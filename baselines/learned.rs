@@ -142,7 +142,8 @@ pub struct Sequential {
 impl Sequential {
     fn build(name: &'static str, scheme: Scheme, params: GplParams, ctx: &BuildCtx) -> Result<Self> {
         let (netcfg, train) = params.configs(scheme != Scheme::NetVlad);
-        let net = Gpl::new(&netcfg, ctx.shape, ctx.seed).map_err(|e| Error::Method { method: name.into(), message: e.to_string() })?;
+        let net = Gpl::new(&netcfg, ctx.shape, ctx.seed)
+            .map_err(|e| Error::Method { method: name.into(), message: e.to_string() })?;
         let adam = Adam::new(AdamConfig { lr: train.lr, ..AdamConfig::default() }, &net.store);
         Ok(Sequential {
             name,
@@ -230,7 +231,10 @@ impl Sequential {
                 return Err(Error::learner(
                     self.name,
                     "train_epoch",
-                    format!("loss is {loss} in segment {} (epoch {} of the segment)", segment.index, ctx.epoch_in_segment),
+                    format!(
+                        "loss is {loss} in segment {} (epoch {} of the segment)",
+                        segment.index, ctx.epoch_in_segment
+                    ),
                 ));
             }
             total += loss as f64;
@@ -269,7 +273,8 @@ impl Sequential {
                 h
             })
             .collect();
-        let json = serde_json::to_string(&headers).map_err(|e| Error::learner(self.name, "save_state", e.to_string()))?;
+        let json =
+            serde_json::to_string(&headers).map_err(|e| Error::learner(self.name, "save_state", e.to_string()))?;
         meta.push(("kept", json));
         let tensors: Vec<(String, Tensor)> = self
             .kept
@@ -286,7 +291,8 @@ impl Sequential {
 
     fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
         let err = |m: String| Error::learner(self.name, "load_state", m);
-        let loaded = checkpoint::load(bytes, &mut self.net.store, Some(&mut self.adam)).map_err(|e| err(e.to_string()))?;
+        let loaded =
+            checkpoint::load(bytes, &mut self.net.store, Some(&mut self.adam)).map_err(|e| err(e.to_string()))?;
         if loaded.meta.get("method").map(String::as_str) != Some(self.name) {
             return Err(err(format!("checkpoint is of method {:?}", loaded.meta.get("method"))));
         }
@@ -295,7 +301,8 @@ impl Sequential {
             .map_err(|e| err(format!("kept segments: {e}")))?;
         self.kept.clear();
         for (i, mut seg) in headers.into_iter().enumerate() {
-            let t = loaded.extra.get(&format!("kept{i}")).ok_or_else(|| err(format!("kept segment {i} has no pixels")))?;
+            let t =
+                loaded.extra.get(&format!("kept{i}")).ok_or_else(|| err(format!("kept segment {i} has no pixels")))?;
             if t.shape != [seg.frames.len(), self.shape.len()] {
                 return Err(err(format!("kept segment {i} has pixels of shape {:?}", t.shape)));
             }
@@ -357,7 +364,12 @@ macro_rules! sequential_method {
     };
 }
 
-sequential_method!(NetVladMethod, "netvlad", Scheme::NetVlad, "E + NetVLAD, triplet loss, naive sequential fine-tuning");
+sequential_method!(
+    NetVladMethod,
+    "netvlad",
+    Scheme::NetVlad,
+    "E + NetVLAD, triplet loss, naive sequential fine-tuning"
+);
 sequential_method!(
     Finetune,
     "finetune",

@@ -79,7 +79,8 @@ impl ShSpectrum {
         let mut out = Vec::with_capacity(s.channels * self.degrees());
         for c in 0..s.channels {
             let ch = &f.data[c * plane..(c + 1) * plane];
-            let grid = if s.height == n && s.width == n { ch.to_vec() } else { area_resample(ch, s.height, s.width, n, n) };
+            let grid =
+                if s.height == n && s.width == n { ch.to_vec() } else { area_resample(ch, s.height, s.width, n, n) };
             let power = degree_power(&self.sht.analyze(&grid), self.sht.bandwidth);
             let skip = usize::from(self.params.drop_dc);
             out.extend(power[skip..].iter().map(|&p| {

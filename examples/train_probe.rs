@@ -17,17 +17,36 @@ fn main() -> anyhow::Result<()> {
     let epochs: usize = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(20);
     let seg = &ctx.stream[0];
     let frames = ctx.dataset.load_frames(&seg.frames)?;
-    let segment = Segment { index: 0, index_in_trajectory: 0, domain: seg.domain.clone(), trajectory: seg.trajectory.clone(), frames, positive_radius_m: 3.0, negative_radius_m: 10.0 };
+    let segment = Segment {
+        index: 0,
+        index_in_trajectory: 0,
+        domain: seg.domain.clone(),
+        trajectory: seg.trajectory.clone(),
+        frames,
+        positive_radius_m: 3.0,
+        negative_radius_m: 10.0,
+    };
     let alpha: f32 = std::env::var("ALPHA").ok().and_then(|s| s.parse().ok()).unwrap_or(10.0);
     let clusters: usize = std::env::var("K").ok().and_then(|s| s.parse().ok()).unwrap_or(16);
-    let mut net = Gpl::new(&GplConfig { spherical, alpha, clusters, ..GplConfig::default() }, segment.frames[0].shape, 0)?;
+    let mut net =
+        Gpl::new(&GplConfig { spherical, alpha, clusters, ..GplConfig::default() }, segment.frames[0].shape, 0)?;
     let refs: Vec<&[f32]> = segment.frames.iter().map(|f| f.data.as_slice()).collect();
     net.init_centroids(&refs, 20000, 0);
     let mut cfg = TrainConfig { lr, ..TrainConfig::default() };
-    if std::env::var("NOAUG").is_ok() { cfg.augment.yaw = false; cfg.augment.noise = 0.0; cfg.augment.jitter_rows = 0; }
-    if std::env::var("SQ").is_ok() { cfg.squared = true; }
-    if std::env::var("HARDEST").is_ok() { cfg.mining = lifelong_bench::gpl::train::Mining::Hardest; }
-    if std::env::var("NOYAW").is_ok() { cfg.augment.yaw = false; }
+    if std::env::var("NOAUG").is_ok() {
+        cfg.augment.yaw = false;
+        cfg.augment.noise = 0.0;
+        cfg.augment.jitter_rows = 0;
+    }
+    if std::env::var("SQ").is_ok() {
+        cfg.squared = true;
+    }
+    if std::env::var("HARDEST").is_ok() {
+        cfg.mining = lifelong_bench::gpl::train::Mining::Hardest;
+    }
+    if std::env::var("NOYAW").is_ok() {
+        cfg.augment.yaw = false;
+    }
     let mut adam = Adam::new(AdamConfig { lr, ..AdamConfig::default() }, &net.store);
     let metas: Vec<_> = segment.frames.iter().map(|f| &f.meta).collect();
     let lists = positive_lists(&metas, 3.0);
@@ -39,7 +58,17 @@ fn main() -> anyhow::Result<()> {
         for rows in &plan {
             let mut b = make_batch(&segment.frames.iter().collect::<Vec<_>>(), rows, &cfg, 3.0, 10.0, &mut rng);
             if std::env::var("XXX").is_ok() {
-                b.tuples = b.tuples.iter().flat_map(|t| t.negatives.iter().map(move |&n| lifelong_bench::nn::Tuple { anchor: t.anchor, positives: t.positives.clone(), negatives: vec![n] })).collect();
+                b.tuples = b
+                    .tuples
+                    .iter()
+                    .flat_map(|t| {
+                        t.negatives.iter().map(move |&n| lifelong_bench::nn::Tuple {
+                            anchor: t.anchor,
+                            positives: t.positives.clone(),
+                            negatives: vec![n],
+                        })
+                    })
+                    .collect();
             }
             tot += triplet_step(&mut net, &mut adam, &b, cfg.margin, cfg.squared);
         }
@@ -47,8 +76,14 @@ fn main() -> anyhow::Result<()> {
         let dim = net.descriptor_dim();
         let n = refs.len();
         let mut mean = vec![0.0f32; dim];
-        for r in d.chunks(dim) { for (m, v) in mean.iter_mut().zip(r) { *m += v / n as f32; } }
-        let spread: f32 = d.chunks(dim).map(|r| r.iter().zip(&mean).map(|(a, b)| (a - b) * (a - b)).sum::<f32>()).sum::<f32>() / n as f32;
+        for r in d.chunks(dim) {
+            for (m, v) in mean.iter_mut().zip(r) {
+                *m += v / n as f32;
+            }
+        }
+        let spread: f32 =
+            d.chunks(dim).map(|r| r.iter().zip(&mean).map(|(a, b)| (a - b) * (a - b)).sum::<f32>()).sum::<f32>()
+                / n as f32;
         let z = net.codes(&refs[..8]);
         let zpos = z.iter().filter(|v| **v > 0.0).count() as f32 / z.len() as f32;
         println!("epoch {e}: loss {:.4} spread {spread:.5} z>0 {zpos:.3}", tot / plan.len() as f32);

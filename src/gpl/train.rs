@@ -115,7 +115,15 @@ pub struct TrainConfig {
 
 impl Default for TrainConfig {
     fn default() -> Self {
-        TrainConfig { batch: 30, margin: 0.5, squared: false, mining: Mining::All, lr: 1e-3, kmeans_features: 20_000, augment: Augment::default() }
+        TrainConfig {
+            batch: 30,
+            margin: 0.5,
+            squared: false,
+            mining: Mining::All,
+            lr: 1e-3,
+            kmeans_features: 20_000,
+            augment: Augment::default(),
+        }
     }
 }
 

@@ -17,7 +17,12 @@ fn bytes_of(t: &Tensor) -> Vec<u8> {
 
 /// Serializes `store` (and `adam` when given) with string metadata and extra tensors
 /// (stored under `extra/<name>`: e.g. the kept frames of `joint`).
-pub fn save(store: &ParamStore, adam: Option<&Adam>, meta: &[(&str, String)], extra: &[(String, &Tensor)]) -> Result<Vec<u8>> {
+pub fn save(
+    store: &ParamStore,
+    adam: Option<&Adam>,
+    meta: &[(&str, String)],
+    extra: &[(String, &Tensor)],
+) -> Result<Vec<u8>> {
     let mut owned: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
     for (name, t) in extra {
         owned.push((format!("extra/{name}"), t.shape.clone(), bytes_of(t)));

@@ -202,9 +202,9 @@ impl Graph {
         self.push(t, op, grad)
     }
 
-    /// max(x, 0).
+    /// max(x, 0); NaN stays NaN (`f32::max` would turn it into 0 and hide bad input).
     pub fn relu(&mut self, x: Var) -> Var {
-        self.map_unary(x, |v| v.max(0.0), Op::Relu(x))
+        self.map_unary(x, |v| if v < 0.0 { 0.0 } else { v }, Op::Relu(x))
     }
 
     /// x for x > 0, slope·x otherwise.
@@ -452,6 +452,11 @@ impl Graph {
             let pos = tu.positives.iter().map(|&p| (dist(tu.anchor, p), p)).max_by(|a, b| a.0.total_cmp(&b.0));
             let neg = tu.negatives.iter().map(|&q| (dist(tu.anchor, q), q)).min_by(|a, b| a.0.total_cmp(&b.0));
             match (pos, neg) {
+                // NaN propagates (the caller stops on a non-finite loss).
+                (Some((dp, _)), Some((dn, _))) if (dp + margin - dn).is_nan() => {
+                    losses.push(f32::NAN);
+                    chosen.push(None);
+                }
                 (Some((dp, p)), Some((dn, q))) if dp + margin - dn > 0.0 => {
                     losses.push(dp + margin - dn);
                     chosen.push(Some((tu.anchor, p, q)));
@@ -696,7 +701,8 @@ impl Graph {
                     .zip(gy.data.par_chunks(IMG_CHUNK * k * d))
                     .map(|(((dxc, xc), ac), gc)| {
                         let (mut dw, mut db, mut dc) = zero();
-                        let items = dxc.chunks_mut(p * d).zip(xc.chunks(p * d)).zip(ac.chunks(p * k)).zip(gc.chunks(k * d));
+                        let items =
+                            dxc.chunks_mut(p * d).zip(xc.chunks(p * d)).zip(ac.chunks(p * k)).zip(gc.chunks(k * d));
                         for (((dxi, xi), a), g) in items {
                             // dc, and e_k = Σ_d g[k,d]·c[k,d]
                             let mut e = vec![0.0f32; k];

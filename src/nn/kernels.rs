@@ -169,10 +169,14 @@ pub fn conv_backward(
             (dw, db)
         })
         .collect();
-    let (dw, db) = sum_partials(partials, || (vec![0.0f32; g.o * ckk], vec![0.0f32; g.o]), |a, b| {
-        add_into(&mut a.0, &b.0);
-        add_into(&mut a.1, &b.1);
-    });
+    let (dw, db) = sum_partials(
+        partials,
+        || (vec![0.0f32; g.o * ckk], vec![0.0f32; g.o]),
+        |a, b| {
+            add_into(&mut a.0, &b.0);
+            add_into(&mut a.1, &b.1);
+        },
+    );
     let dx = want_dx.then(|| {
         let mut dx = vec![0.0f32; n * in_len];
         dx.par_chunks_mut(in_len).zip(dy.par_chunks(g.o * howo)).for_each_init(

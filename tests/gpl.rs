@@ -1,0 +1,195 @@
+//! The GPL network's generative pair (G, D) and its losses, the learned methods' error
+//! paths, and checkpoint round-trips through the `Learner` trait.
+use lifelong_bench::data::{Frame, FrameId, FrameMeta, FrameShape, Segment};
+use lifelong_bench::gpl::{Gpl, GplConfig};
+use lifelong_bench::learner::TrainCtx;
+use lifelong_bench::methods::{BuildCtx, Registry};
+use lifelong_bench::nn::optim::{Adam, AdamConfig};
+use lifelong_bench::nn::{gradcheck, Graph, ParamStore, Tensor};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const SHAPE: FrameShape = FrameShape { channels: 3, height: 16, width: 16 };
+
+fn frames(n: usize, seed: u64) -> Vec<Vec<f32>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n)
+        .map(|i| {
+            // Smooth images: a few column stripes whose phase depends on the frame.
+            (0..SHAPE.len())
+                .map(|k| {
+                    let x = (k % 16) as f32;
+                    let y = ((k / 16) % 16) as f32;
+                    (0.5 + 0.4 * ((x + i as f32) * 0.7).sin() * (y * 0.3).cos() + 0.05 * rng.random::<f32>())
+                        .clamp(0.0, 1.0)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+fn generative() -> Gpl {
+    Gpl::new(&GplConfig { generative: true, clusters: 4, ..GplConfig::default() }, SHAPE, 3).unwrap()
+}
+
+#[test]
+fn decoder_and_discriminator_shapes_and_ranges() {
+    let net = generative();
+    let data = frames(2, 1);
+    let refs: Vec<&[f32]> = data.iter().map(|v| v.as_slice()).collect();
+    let mut g = Graph::new(false);
+    let x = net.input(&mut g, &refs);
+    let z = net.encode(&mut g, x);
+    assert_eq!(g.value(z).shape, vec![2, 64, 4, 4]);
+    let q = net.decode(&mut g, z).unwrap();
+    assert_eq!(g.value(q).shape, vec![2, 3, 16, 16]);
+    assert!(g.value(q).data.iter().all(|v| (0.0..=1.0).contains(v)), "G ends in a sigmoid");
+    let d = net.discriminate(&mut g, q).unwrap();
+    assert_eq!(g.value(d).shape, vec![2, 1]);
+    // A network built without the pair says so instead of panicking.
+    let plain = Gpl::new(&GplConfig::default(), SHAPE, 3).unwrap();
+    let mut g = Graph::new(false);
+    let x = plain.input(&mut g, &refs);
+    let z = plain.encode(&mut g, x);
+    assert!(plain.decode(&mut g, z).is_err());
+}
+
+/// L1 reconstruction ‖G(E(q)) − q‖₁ + latent consistency ‖E(G(z)) − z‖ (as MSE) + the
+/// non-saturating GAN losses: the gradient of their sum matches finite differences.
+#[test]
+fn generative_losses_have_correct_gradients() {
+    let net = generative();
+    let data = frames(2, 2);
+    let x_t = Tensor::new(&[2, 3, 16, 16], data.concat());
+    let mut store: ParamStore = net.store.clone();
+    let err = gradcheck(
+        &mut store,
+        &|g, s| {
+            let mut n = net.clone();
+            n.store = s.clone();
+            let x = g.input(x_t.clone());
+            let z = n.encode(g, x);
+            let q = n.decode(g, z).unwrap();
+            let rec = g.l1(q, x);
+            let z2 = n.encode(g, q);
+            let lat = g.mse(z2, z);
+            let dr = n.discriminate(g, x).unwrap();
+            let df = n.discriminate(g, q).unwrap();
+            let d_real = g.bce_with_logits(dr, 1.0);
+            let d_fake = g.bce_with_logits(df, 0.0);
+            let g_gan = g.bce_with_logits(df, 1.0);
+            let a = g.add(rec, lat);
+            let b = g.add(d_real, d_fake);
+            let c = g.add(a, b);
+            g.add(c, g_gan)
+        },
+        2e-3,
+        6,
+        5e-2,
+    );
+    assert!(err < 5e-2, "relative error {err}");
+}
+
+#[test]
+fn autoencoder_reconstruction_improves_with_adam() {
+    let mut net = generative();
+    let data = frames(8, 4);
+    let refs: Vec<&[f32]> = data.iter().map(|v| v.as_slice()).collect();
+    let mut adam = Adam::new(AdamConfig::default(), &net.store);
+    let loss = |net: &Gpl, g: &mut Graph| {
+        let x = net.input(g, &refs);
+        let z = net.encode(g, x);
+        let q = net.decode(g, z).unwrap();
+        g.l1(q, x)
+    };
+    let first = {
+        let mut g = Graph::new(false);
+        let l = loss(&net, &mut g);
+        g.value(l).item()
+    };
+    for _ in 0..60 {
+        let mut g = Graph::new(true);
+        let l = loss(&net, &mut g);
+        let grads = g.backward(l, net.store.len());
+        adam.step(&mut net.store, &grads);
+    }
+    let mut g = Graph::new(false);
+    let l = loss(&net, &mut g);
+    let last = g.value(l).item();
+    assert!(last < 0.7 * first, "L1 reconstruction {first} → {last}");
+}
+
+fn segment(data: Vec<Vec<f32>>) -> Segment {
+    let frames = data
+        .into_iter()
+        .enumerate()
+        .map(|(i, d)| Frame {
+            meta: FrameMeta {
+                id: FrameId(i as u32),
+                domain: "a".into(),
+                trajectory: "t".into(),
+                visit: (i % 2) as u32,
+                index: (i / 2) as u32,
+                position: [(i / 2) as f64 * 4.0, 0.0, 0.0],
+                yaw: 0.0,
+                timestamp: 0.0,
+            },
+            shape: SHAPE,
+            data: d,
+        })
+        .collect();
+    Segment {
+        index: 3,
+        index_in_trajectory: 0,
+        domain: "a".into(),
+        trajectory: "t".into(),
+        frames,
+        positive_radius_m: 3.0,
+        negative_radius_m: 10.0,
+    }
+}
+
+#[test]
+fn nan_input_stops_a_learned_method_with_a_clear_error() {
+    let reg = Registry::builtin();
+    for name in ["finetune", "netvlad", "joint"] {
+        let mut l = reg.get(name).unwrap().build(&toml::Table::new(), &BuildCtx { seed: 0, shape: SHAPE }).unwrap();
+        let mut data = frames(16, 5);
+        data[3][7] = f32::NAN;
+        let seg = segment(data);
+        let mut ctx = TrainCtx::new(0, 3, 1, 1, 3.0, 10.0);
+        let err = l.train_epoch(&seg, &mut ctx).expect_err("NaN pixels must stop training").to_string();
+        assert!(err.contains(name) && err.contains("segment 3") && err.contains("epoch 1"), "{name}: {err}");
+    }
+}
+
+#[test]
+fn learned_methods_train_checkpoint_and_resume_identically() {
+    let reg = Registry::builtin();
+    let seg = segment(frames(16, 6));
+    let probe: Vec<Frame> = seg.frames.clone();
+    for name in ["finetune", "joint"] {
+        let spec = reg.get(name).unwrap();
+        let build = || spec.build(&toml::Table::new(), &BuildCtx { seed: 1, shape: SHAPE }).unwrap();
+        let mut a = build();
+        a.train_epoch(&seg, &mut TrainCtx::new(1, 3, 1, 1, 3.0, 10.0)).unwrap();
+        let state = a.save_state().unwrap().expect("learned methods checkpoint");
+        let mut b = build();
+        b.load_state(&state).unwrap();
+        a.train_epoch(&seg, &mut TrainCtx::new(1, 3, 2, 2, 3.0, 10.0)).unwrap();
+        b.train_epoch(&seg, &mut TrainCtx::new(1, 3, 2, 2, 3.0, 10.0)).unwrap();
+        assert_eq!(a.describe(&probe).unwrap(), b.describe(&probe).unwrap(), "{name}: resumed training differs");
+        // A checkpoint of another method is refused with a message.
+        let other = reg.get(if name == "finetune" { "joint" } else { "finetune" }).unwrap();
+        let mut c = other.build(&toml::Table::new(), &BuildCtx { seed: 1, shape: SHAPE }).unwrap();
+        assert!(c.load_state(&state).is_err());
+        assert!(c.load_state(b"not a checkpoint").is_err());
+    }
+    // joint reports the frames it keeps.
+    let mut j = reg.get("joint").unwrap().build(&toml::Table::new(), &BuildCtx { seed: 1, shape: SHAPE }).unwrap();
+    j.train_epoch(&seg, &mut TrainCtx::new(1, 3, 1, 1, 3.0, 10.0)).unwrap();
+    assert!(j.keeps_raw_frames());
+    let m = j.memory().unwrap();
+    assert_eq!(m.static_traces, 16);
+    assert_eq!(m.store_bytes, (16 * SHAPE.len() * 4) as u64);
+}
