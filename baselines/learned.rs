@@ -160,14 +160,7 @@ impl Sequential {
     }
 
     fn check_frames(&self, frames: &[Frame], call: &str) -> Result<()> {
-        match frames.iter().find(|f| f.shape != self.shape) {
-            Some(f) => Err(Error::learner(
-                self.name,
-                call,
-                format!("frame of shape {} given to a learner built for {}", f.shape, self.shape),
-            )),
-            None => Ok(()),
-        }
+        super::check_shapes(self.name, call, self.shape, frames)
     }
 
     fn train_epoch(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<EpochStats> {

@@ -13,6 +13,18 @@ use crate::error::{Error, Result};
 use crate::learner::Descriptors;
 use rayon::prelude::*;
 
+/// An error naming the method and call when a frame does not have the learner's shape.
+pub(crate) fn check_shapes(method: &str, call: &str, shape: FrameShape, frames: &[Frame]) -> Result<()> {
+    match frames.iter().find(|f| f.shape != shape) {
+        Some(f) => Err(Error::learner(
+            method,
+            call,
+            format!("frame of shape {} given to a learner built for {shape}", f.shape),
+        )),
+        None => Ok(()),
+    }
+}
+
 /// Describes every frame independently (in parallel) with `one`, after checking that the
 /// frames have the shape the learner was built for.
 pub(crate) fn describe_each(
@@ -22,13 +34,7 @@ pub(crate) fn describe_each(
     frames: &[Frame],
     one: impl Fn(&Frame) -> Vec<f32> + Sync + Send,
 ) -> Result<Descriptors> {
-    if let Some(f) = frames.iter().find(|f| f.shape != shape) {
-        return Err(Error::learner(
-            method,
-            "describe",
-            format!("frame of shape {} given to a learner built for {shape}", f.shape),
-        ));
-    }
+    check_shapes(method, "describe", shape, frames)?;
     let rows: Vec<Vec<f32>> = frames.par_iter().map(&one).collect();
     Descriptors::from_vec(frames.len(), dim, rows.concat())
 }

@@ -7,13 +7,13 @@
 //!
 //! Frames whose side is not 2B are area-resampled to 2B×2B first (exact invariance then
 //! holds for shifts by whole resampled columns); the default B = W/2 uses the frame as is.
-use super::describe_each;
 use crate::data::{Frame, FrameShape};
 use crate::error::Result;
 use crate::learner::{Descriptors, Learner};
 use crate::methods::{BuildCtx, Method, MethodParams};
 use crate::nn::sht::{degree_power, Sht};
 use crate::resample::area_resample;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Parameters of `sh-spectrum`.
@@ -72,27 +72,46 @@ impl ShSpectrum {
         self.sht.bandwidth - usize::from(self.params.drop_dc)
     }
 
-    fn describe_one(&self, f: &Frame) -> Vec<f32> {
-        let s = f.shape;
-        let n = 2 * self.sht.bandwidth;
-        let plane = s.height * s.width;
-        let mut out = Vec::with_capacity(s.channels * self.degrees());
-        for c in 0..s.channels {
-            let ch = &f.data[c * plane..(c + 1) * plane];
-            let grid =
-                if s.height == n && s.width == n { ch.to_vec() } else { area_resample(ch, s.height, s.width, n, n) };
-            let power = degree_power(&self.sht.analyze(&grid), self.sht.bandwidth);
-            let skip = usize::from(self.params.drop_dc);
-            out.extend(power[skip..].iter().map(|&p| {
-                let e = p.max(0.0).sqrt();
-                if self.params.log {
-                    (1.0 + 10.0 * e).ln()
+    /// Descriptors of a chunk of frames: every channel's grid stacked into one matrix, one
+    /// matrix product with the analysis matrix (a GEMM, not one GEMV per channel).
+    fn describe_chunk(&self, frames: &[Frame]) -> Vec<f32> {
+        let b = self.sht.bandwidth;
+        let n = 2 * b;
+        let (g, nc) = (n * n, b * b);
+        let mut grids = Vec::with_capacity(frames.len() * self.shape.channels * g);
+        for f in frames {
+            let s = f.shape;
+            let plane = s.height * s.width;
+            for c in 0..s.channels {
+                let ch = &f.data[c * plane..(c + 1) * plane];
+                if s.height == n && s.width == n {
+                    grids.extend_from_slice(ch);
                 } else {
-                    e
+                    grids.extend(area_resample(ch, s.height, s.width, n, n));
                 }
-            }));
+            }
         }
-        crate::learner::normalize_l2(&mut out);
+        let rows = grids.len() / g;
+        let mut coeffs = vec![0.0f32; rows * nc];
+        crate::nn::kernels::gemm(&mut coeffs, rows, nc, g, &grids, false, &self.sht.analysis.data, false, false);
+        let skip = usize::from(self.params.drop_dc);
+        let mut out = Vec::with_capacity(frames.len() * self.descriptor_dim());
+        for per_frame in coeffs.chunks(self.shape.channels * nc) {
+            let mut d = Vec::with_capacity(self.descriptor_dim());
+            for ch in per_frame.chunks(nc) {
+                let power = degree_power(ch, b);
+                d.extend(power[skip..].iter().map(|&p| {
+                    let e = p.max(0.0).sqrt();
+                    if self.params.log {
+                        (1.0 + 10.0 * e).ln()
+                    } else {
+                        e
+                    }
+                }));
+            }
+            crate::learner::normalize_l2(&mut d);
+            out.extend(d);
+        }
         out
     }
 }
@@ -107,7 +126,9 @@ impl Learner for ShSpectrum {
     }
 
     fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
-        describe_each(Self::NAME, self.shape, self.descriptor_dim(), frames, |f| self.describe_one(f))
+        super::check_shapes(Self::NAME, "describe", self.shape, frames)?;
+        let rows: Vec<Vec<f32>> = frames.par_chunks(32).map(|c| self.describe_chunk(c)).collect();
+        Descriptors::from_vec(frames.len(), self.descriptor_dim(), rows.concat())
     }
 
     fn save_state(&self) -> Result<Option<Vec<u8>>> {

@@ -1,5 +1,8 @@
 //! Diagnostic: train the GPL network on the first segments of a protocol and print the
 //! loss and descriptor spread per epoch. `cargo run --release --example train_probe -- protocols/city.toml`
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use lifelong_bench::data::Segment;
 use lifelong_bench::gpl::train::{make_batch, plan_epoch, positive_lists, triplet_step, TrainConfig};
 use lifelong_bench::gpl::{Gpl, GplConfig};
@@ -53,6 +56,7 @@ fn main() -> anyhow::Result<()> {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     println!("{} frames, {} with positives", segment.frames.len(), lists.iter().filter(|l| !l.is_empty()).count());
     for e in 0..epochs {
+        let t0 = std::time::Instant::now();
         let plan = plan_epoch(&lists, cfg.batch, &mut rng);
         let mut tot = 0.0;
         for rows in &plan {
@@ -72,6 +76,7 @@ fn main() -> anyhow::Result<()> {
             }
             tot += triplet_step(&mut net, &mut adam, &b, cfg.margin, cfg.squared);
         }
+        let step_ms = t0.elapsed().as_secs_f64() * 1e3 / plan.len() as f64;
         let d = net.descriptors(&refs);
         let dim = net.descriptor_dim();
         let n = refs.len();
@@ -86,7 +91,10 @@ fn main() -> anyhow::Result<()> {
                 / n as f32;
         let z = net.codes(&refs[..8]);
         let zpos = z.iter().filter(|v| **v > 0.0).count() as f32 / z.len() as f32;
-        println!("epoch {e}: loss {:.4} spread {spread:.5} z>0 {zpos:.3}", tot / plan.len() as f32);
+        println!(
+            "epoch {e}: loss {:.4} spread {spread:.5} z>0 {zpos:.3} step {step_ms:.1} ms",
+            tot / plan.len() as f32
+        );
     }
     Ok(())
 }

@@ -18,7 +18,6 @@ use crate::output::write_atomic;
 use crate::protocol::Protocol;
 use cell::{build_learner, run_cell, CellId, CellProgress, CellResults, CellStop};
 use indicatif::{ProgressBar, ProgressStyle};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -275,13 +274,26 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
     );
     bar.set_message(format!("{} cells of `{}`", cells.len(), p.name));
     let cache = EvalCache::new(&ctx);
-    let jobs = ctx.options.jobs.unwrap_or_else(rayon::current_num_threads).max(1);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs)
-        .build()
-        .map_err(|e| Error::Invalid(format!("cannot start {jobs} worker threads: {e}")))?;
+    // Cells run on `jobs` plain threads taking cells from a shared counter; the learners'
+    // own parallel kernels run on rayon's global pool. (Cells as rayon tasks in the same
+    // pool nest: a worker waiting inside one cell's kernel steals another whole cell and
+    // runs it on top of its stack, which serializes the cells.)
+    let jobs = ctx.options.jobs.unwrap_or_else(rayon::current_num_threads).clamp(1, cells.len().max(1));
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let slots: Vec<Mutex<Option<std::result::Result<CellResults, CellStop>>>> =
+        cells.iter().map(|_| Mutex::new(None)).collect();
+    std::thread::scope(|scope| {
+        for _ in 0..jobs {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                let Some(id) = cells.get(i) else { break };
+                let r = run_one(&ctx, &cache, &dir, id, &bar);
+                *slots[i].lock().expect("cell result slot") = Some(r);
+            });
+        }
+    });
     let results: Vec<std::result::Result<CellResults, CellStop>> =
-        pool.install(|| cells.par_iter().map(|id| run_one(&ctx, &cache, &dir, id, &bar)).collect());
+        slots.into_iter().map(|m| m.into_inner().expect("cell result slot").expect("every cell ran")).collect();
     bar.finish_and_clear();
 
     let mut done = Vec::new();
