@@ -60,6 +60,34 @@ fn conv_with_circular_padding_and_stride() {
 }
 
 #[test]
+fn fused_conv_relu_equals_conv_then_relu() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut store = ParamStore::new();
+    let conv = Conv::new(&mut store, "c", 3, 4, 3, 2, PadMode::Replicate, &mut rng);
+    let x = rand_tensor(&[2, 3, 8, 8], &mut rng);
+    let run = |fused: bool| {
+        let mut g = Graph::new(true);
+        let xi = g.input(x.clone());
+        let y = if fused {
+            conv.forward_act(&mut g, &store, xi, true)
+        } else {
+            let y = conv.forward(&mut g, &store, xi);
+            g.relu(y)
+        };
+        let value = g.value(y).clone();
+        let l = project(&mut g, y, 5);
+        (value, g.backward(l, store.len()))
+    };
+    let (yf, gf) = run(true);
+    let (yc, gc) = run(false);
+    assert_eq!(yf, yc);
+    assert!(yf.data.iter().any(|v| *v == 0.0) && yf.data.iter().any(|v| *v > 0.0), "both sides of the kink");
+    for (a, b) in gf.iter().zip(&gc) {
+        assert_eq!(a, b);
+    }
+}
+
+#[test]
 fn padding_modes_relu_upsample_pool_linear() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let mut store = ParamStore::new();

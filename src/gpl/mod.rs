@@ -166,8 +166,7 @@ impl Gpl {
     pub fn encode(&self, g: &mut Graph, x: Var) -> Var {
         let mut h = x;
         for c in &self.encoder {
-            h = c.forward(g, &self.store, h);
-            h = g.relu(h);
+            h = c.forward_act(g, &self.store, h, true);
         }
         h
     }
@@ -200,8 +199,10 @@ impl Gpl {
             if i < 2 {
                 h = g.upsample2(h);
             }
-            h = c.forward(g, &self.store, h);
-            h = if i < 2 { g.relu(h) } else { g.sigmoid(h) };
+            h = c.forward_act(g, &self.store, h, i < 2);
+            if i == 2 {
+                h = g.sigmoid(h);
+            }
         }
         Ok(h)
     }

@@ -59,7 +59,7 @@ pub struct Tuple {
 enum Op {
     Leaf,
     Param(ParamId),
-    Conv { x: Var, w: Var, b: Var, geom: ConvGeom, n: usize, cols: Vec<f32> },
+    Conv { x: Var, w: Var, b: Var, geom: ConvGeom, n: usize, cols: Vec<f32>, relu: bool },
     Pad { x: Var, map: Vec<Option<usize>>, in_plane: usize },
     Relu(Var),
     LeakyRelu(Var, f32),
@@ -145,16 +145,25 @@ impl Graph {
 
     /// Convolution (no padding) of x [N,C,H,W] with w [O,C,k,k] and bias b [O].
     pub fn conv2d(&mut self, x: Var, w: Var, b: Var, stride: usize) -> Var {
+        self.conv2d_act(x, w, b, stride, false)
+    }
+
+    /// [`Graph::conv2d`] followed by a ReLU when `relu`, in one op (one pass less over
+    /// the output, one tensor less on the tape).
+    pub fn conv2d_act(&mut self, x: Var, w: Var, b: Var, stride: usize, relu: bool) -> Var {
         let (xs, ws) = (&self.value(x).shape, &self.value(w).shape);
         assert!(xs.len() == 4 && ws.len() == 4 && ws[1] == xs[1] && ws[2] == ws[3], "conv2d {xs:?} with {ws:?}");
         let geom = ConvGeom { c: xs[1], h: xs[2], w: xs[3], o: ws[0], k: ws[2], stride };
         let n = xs[0];
         let grad = self.g(x) || self.g(w) || self.g(b);
         let keep = grad && self.train;
-        let (out, cols) =
+        let (mut out, cols) =
             kernels::conv_forward(&geom, n, &self.value(x).data, &self.value(w).data, &self.value(b).data, keep);
+        if relu {
+            out.par_chunks_mut(4096).for_each(|c| c.iter_mut().for_each(|v| *v = if *v < 0.0 { 0.0 } else { *v }));
+        }
         let t = Tensor::new(&[n, geom.o, geom.ho(), geom.wo()], out);
-        self.push(t, Op::Conv { x, w, b, geom, n, cols }, grad)
+        self.push(t, Op::Conv { x, w, b, geom, n, cols, relu }, grad)
     }
 
     /// Padding of an NCHW map.
@@ -562,7 +571,17 @@ impl Graph {
                 Some(t) => t.add_assign(&gy),
                 slot => *slot = Some(gy),
             },
-            Op::Conv { x, w, b, geom, n, cols } => {
+            Op::Conv { x, w, b, geom, n, cols, relu } => {
+                let mut gy = gy;
+                if *relu {
+                    gy.data.par_chunks_mut(4096).zip(y.data.par_chunks(4096)).for_each(|(g, v)| {
+                        g.iter_mut().zip(v).for_each(|(g, v)| {
+                            if *v <= 0.0 {
+                                *g = 0.0
+                            }
+                        })
+                    });
+                }
                 let wv = &self.value(*w).data;
                 let (dw, db, dx) = kernels::conv_backward(geom, *n, &gy.data, cols, wv, self.g(*x));
                 acc(*w, like(*w, dw));

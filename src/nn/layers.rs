@@ -35,9 +35,14 @@ impl Conv {
     }
 
     pub fn forward(&self, g: &mut Graph, store: &ParamStore, x: Var) -> Var {
+        self.forward_act(g, store, x, false)
+    }
+
+    /// The convolution followed by a ReLU when `relu` (fused).
+    pub fn forward_act(&self, g: &mut Graph, store: &ParamStore, x: Var, relu: bool) -> Var {
         let (w, b) = (g.param(store, self.w), g.param(store, self.b));
         let xp = g.pad(x, self.pad);
-        g.conv2d(xp, w, b, self.stride)
+        g.conv2d_act(xp, w, b, self.stride, relu)
     }
 }
 
