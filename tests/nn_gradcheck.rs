@@ -81,7 +81,7 @@ fn fused_conv_relu_equals_conv_then_relu() {
     let (yf, gf) = run(true);
     let (yc, gc) = run(false);
     assert_eq!(yf, yc);
-    assert!(yf.data.iter().any(|v| *v == 0.0) && yf.data.iter().any(|v| *v > 0.0), "both sides of the kink");
+    assert!(yf.data.contains(&0.0) && yf.data.iter().any(|v| *v > 0.0), "both sides of the kink");
     for (a, b) in gf.iter().zip(&gc) {
         assert_eq!(a, b);
     }
