@@ -1,0 +1,403 @@
+//! BioSLAM's bio-inspired lifelong memory (paper §V): memory traces m = (z, p, R, n), the
+//! static memory M_S of clusters with consolidation (Algorithm 1) and forgetting
+//! (Algorithm 2), and the dynamic memory M_D refreshed from it and replayed from by
+//! importance sampling with weights w = γ^n · R (eq. 15, "Algorithm 3" in METHODS.md).
+//!
+//! Choices the paper leaves open (documented defaults):
+//! - downsampling inside a cluster (eq. 13) keeps N_max traces drawn uniformly without
+//!   replacement (seeded): the cluster's spread is kept, and rewards act later, in sampling;
+//! - forgetting removes, of the closest centroid pair, the cluster with the lower mean
+//!   reward (METHODS.md);
+//! - refreshing draws M_d distinct traces (weighted sampling without replacement,
+//!   Efraimidis–Spirakis keys u^{1/w}); replay draws with replacement and increments n of
+//!   the drawn trace both in M_D and in M_S;
+//! - the feature-spatial code is c = [z/‖z‖, λ·p]: λ (per metre) weighs metres against a
+//!   unit-norm feature; a weight of 0 everywhere falls back to uniform sampling.
+use crate::nn::kmeans::kmeans;
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// One memory trace m_k = (z_k, p_k, R_k) with its replay count n_k and provenance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Trace {
+    /// Unique id within the learner (stable across consolidation and refresh).
+    pub id: u64,
+    /// Memory code z = E(q), flattened.
+    pub z: Vec<f32>,
+    /// Position p (metres).
+    pub p: [f64; 3],
+    /// Reward R = R_ex + R_in (or one of them under an ablation).
+    pub reward: f32,
+    /// Times the trace was replayed, n.
+    pub replays: u32,
+    pub domain: String,
+    pub trajectory: String,
+}
+
+/// A cluster of the static memory: its centroid in code space and its traces.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Cluster {
+    pub centroid: Vec<f32>,
+    pub traces: Vec<Trace>,
+}
+
+impl Cluster {
+    /// Mean reward of the cluster's traces.
+    pub fn mean_reward(&self) -> f32 {
+        if self.traces.is_empty() {
+            return 0.0;
+        }
+        self.traces.iter().map(|t| t.reward).sum::<f32>() / self.traces.len() as f32
+    }
+}
+
+/// Parameters of the memory operations.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MemoryConfig {
+    /// k-means clusters per consolidation, K.
+    pub clusters: usize,
+    /// Traces kept per cluster, N_max.
+    pub per_cluster: usize,
+    /// Clusters kept in static memory, K_max.
+    pub max_clusters: usize,
+    /// Traces in dynamic memory, M_d.
+    pub dynamic: usize,
+    /// Decay γ of the sampling weight per replay (1: no decay).
+    pub gamma: f32,
+    /// λ of the feature-spatial code (per metre).
+    pub lambda: f32,
+    /// Store every trace without clustering or downsampling (`no-cluster`).
+    pub no_cluster: bool,
+}
+
+/// The feature-spatial code c = [z/‖z‖, λ·p] of a trace.
+pub fn code(t: &Trace, lambda: f32) -> Vec<f32> {
+    let n = t.z.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12);
+    let mut c: Vec<f32> = t.z.iter().map(|v| v / n).collect();
+    c.extend(t.p.iter().map(|v| lambda * *v as f32));
+    c
+}
+
+/// Sampling weight w = γ^n · R (negative rewards count as 0).
+pub fn weight(t: &Trace, gamma: f32) -> f64 {
+    (gamma as f64).powi(t.replays as i32) * (t.reward.max(0.0) as f64)
+}
+
+/// Index drawn with probability proportional to `w` (uniform when all weights are 0).
+pub fn draw_weighted(w: &[f64], rng: &mut ChaCha8Rng) -> Option<usize> {
+    if w.is_empty() {
+        return None;
+    }
+    let total: f64 = w.iter().sum();
+    if total <= 0.0 || !total.is_finite() {
+        return Some(rng.random_range(0..w.len()));
+    }
+    let mut r = rng.random::<f64>() * total;
+    for (i, &v) in w.iter().enumerate() {
+        r -= v;
+        if r < 0.0 {
+            return Some(i);
+        }
+    }
+    Some(w.len() - 1)
+}
+
+/// `m` distinct indices drawn with probabilities proportional to `w` (Efraimidis–Spirakis:
+/// the m largest keys u^{1/w}); zero weights come last, in random order.
+pub fn sample_without_replacement(w: &[f64], m: usize, rng: &mut ChaCha8Rng) -> Vec<usize> {
+    let mut keys: Vec<(f64, f64, usize)> = w
+        .iter()
+        .enumerate()
+        .map(|(i, &wi)| {
+            let u: f64 = rng.random_range(f64::EPSILON..1.0);
+            if wi > 0.0 {
+                (1.0, u.ln() / wi, i)
+            } else {
+                (0.0, u, i)
+            }
+        })
+        .collect();
+    keys.sort_by(|a, b| b.0.total_cmp(&a.0).then(b.1.total_cmp(&a.1)).then(a.2.cmp(&b.2)));
+    keys.into_iter().take(m).map(|k| k.2).collect()
+}
+
+/// Static memory M_S.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct StaticMemory {
+    pub clusters: Vec<Cluster>,
+}
+
+impl StaticMemory {
+    /// Number of traces.
+    pub fn traces(&self) -> usize {
+        self.clusters.iter().map(|c| c.traces.len()).sum()
+    }
+
+    /// Bytes held by the traces' codes and the centroids.
+    pub fn bytes(&self) -> u64 {
+        self.clusters
+            .iter()
+            .map(|c| 4 * c.centroid.len() + c.traces.iter().map(|t| 4 * t.z.len() + 3 * 8 + 8).sum::<usize>())
+            .sum::<usize>() as u64
+    }
+
+    /// Algorithm 1 (memory consolidation): k-means of the new traces' feature-spatial codes
+    /// into K clusters, downsampling of each to at most N_max traces, append, then
+    /// Algorithm 2 when more than K_max clusters are held. Returns the number of clusters
+    /// forgotten. With `no_cluster`, every trace becomes its own cluster (and forgetting
+    /// is off: the memory grows without bound, as the ablation intends).
+    pub fn consolidate(&mut self, traces: Vec<Trace>, cfg: &MemoryConfig, rng: &mut ChaCha8Rng) -> usize {
+        if traces.is_empty() {
+            return 0;
+        }
+        if cfg.no_cluster {
+            for t in traces {
+                let centroid = code(&t, cfg.lambda);
+                self.clusters.push(Cluster { centroid, traces: vec![t] });
+            }
+            return 0;
+        }
+        let codes: Vec<Vec<f32>> = traces.iter().map(|t| code(t, cfg.lambda)).collect();
+        let dim = codes[0].len();
+        let flat: Vec<f32> = codes.concat();
+        let km = kmeans(&flat, dim, cfg.clusters, 25, rng);
+        let mut groups: Vec<Vec<Trace>> = vec![Vec::new(); km.k];
+        for (t, &l) in traces.into_iter().zip(&km.labels) {
+            groups[l].push(t);
+        }
+        for (i, mut g) in groups.into_iter().enumerate() {
+            if g.is_empty() {
+                continue;
+            }
+            // Downsampling (eq. 13): N_max traces uniformly without replacement.
+            while g.len() > cfg.per_cluster.max(1) {
+                let j = rng.random_range(0..g.len());
+                g.swap_remove(j);
+            }
+            self.clusters.push(Cluster { centroid: km.centroids[i * dim..(i + 1) * dim].to_vec(), traces: g });
+        }
+        self.forget(cfg.max_clusters)
+    }
+
+    /// Algorithm 2 (memory forgetting): while more than `max_clusters` clusters are held,
+    /// find the closest pair of centroids (eq. 16–17) and remove the one with the lower
+    /// mean reward. Returns the number of clusters removed.
+    pub fn forget(&mut self, max_clusters: usize) -> usize {
+        let mut removed = 0;
+        while self.clusters.len() > max_clusters.max(1) {
+            let Some((i, j)) = closest_pair(&self.clusters) else { break };
+            let drop = if self.clusters[i].mean_reward() <= self.clusters[j].mean_reward() { i } else { j };
+            self.clusters.remove(drop);
+            removed += 1;
+        }
+        removed
+    }
+
+    /// Increments the replay count of trace `id`.
+    pub fn mark_replayed(&mut self, id: u64) {
+        for c in &mut self.clusters {
+            for t in &mut c.traces {
+                if t.id == id {
+                    t.replays += 1;
+                }
+            }
+        }
+    }
+
+    /// Dynamic memory refresh: M_d traces importance-sampled from the static memory with
+    /// w = γ^n · R (without replacement).
+    pub fn refresh(&self, cfg: &MemoryConfig, rng: &mut ChaCha8Rng) -> Vec<Trace> {
+        let all: Vec<&Trace> = self.clusters.iter().flat_map(|c| &c.traces).collect();
+        let w: Vec<f64> = all.iter().map(|t| weight(t, cfg.gamma)).collect();
+        sample_without_replacement(&w, cfg.dynamic, rng).into_iter().map(|i| all[i].clone()).collect()
+    }
+}
+
+/// The closest pair (i < j) of centroids by Euclidean distance, ties to the lowest indices.
+pub fn closest_pair(clusters: &[Cluster]) -> Option<(usize, usize)> {
+    let mut best: Option<(f32, usize, usize)> = None;
+    for i in 0..clusters.len() {
+        for j in i + 1..clusters.len() {
+            let d: f32 = clusters[i].centroid.iter().zip(&clusters[j].centroid).map(|(a, b)| (a - b) * (a - b)).sum();
+            if best.is_none_or(|(bd, _, _)| d < bd) {
+                best = Some((d, i, j));
+            }
+        }
+    }
+    best.map(|(_, i, j)| (i, j))
+}
+
+/// Dynamic memory M_D and replay from it.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct DynamicMemory {
+    pub traces: Vec<Trace>,
+    /// Replayed samples drawn so far.
+    pub replays: u64,
+}
+
+impl DynamicMemory {
+    /// Draws `batch` traces with replacement by importance sampling (w = γ^n · R),
+    /// incrementing n of every drawn trace here and in `statics`. Returns their indices.
+    pub fn replay(&mut self, batch: usize, gamma: f32, statics: &mut StaticMemory, rng: &mut ChaCha8Rng) -> Vec<usize> {
+        let mut out = Vec::with_capacity(batch);
+        for _ in 0..batch {
+            let w: Vec<f64> = self.traces.iter().map(|t| weight(t, gamma)).collect();
+            let Some(i) = draw_weighted(&w, rng) else { break };
+            self.traces[i].replays += 1;
+            statics.mark_replayed(self.traces[i].id);
+            self.replays += 1;
+            out.push(i);
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn trace(id: u64, z: Vec<f32>, p: [f64; 3], reward: f32) -> Trace {
+        Trace { id, z, p, reward, replays: 0, domain: "d".into(), trajectory: "t".into() }
+    }
+
+    fn cfg() -> MemoryConfig {
+        MemoryConfig {
+            clusters: 4,
+            per_cluster: 3,
+            max_clusters: 6,
+            dynamic: 5,
+            gamma: 0.5,
+            lambda: 0.1,
+            no_cluster: false,
+        }
+    }
+
+    fn random_traces(n: usize, rng: &mut ChaCha8Rng) -> Vec<Trace> {
+        (0..n as u64)
+            .map(|i| {
+                let z = (0..8).map(|_| rng.random_range(0.0f32..1.0)).collect();
+                trace(i, z, [rng.random_range(0.0..100.0), 0.0, 0.0], rng.random_range(0.0..1.0))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn consolidation_bounds_clusters_and_traces_per_cluster() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut m = StaticMemory::default();
+        for round in 0..5 {
+            let ts = random_traces(40, &mut rng);
+            m.consolidate(ts, &cfg(), &mut rng);
+            assert!(m.clusters.len() <= 6, "round {round}: {} clusters", m.clusters.len());
+            assert!(m.clusters.iter().all(|c| !c.traces.is_empty() && c.traces.len() <= 3));
+        }
+        // `no-cluster` keeps every trace.
+        let mut all = StaticMemory::default();
+        let ts = random_traces(40, &mut rng);
+        all.consolidate(ts, &MemoryConfig { no_cluster: true, ..cfg() }, &mut rng);
+        assert_eq!(all.traces(), 40);
+    }
+
+    #[test]
+    fn forgetting_removes_a_member_of_the_closest_pair() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        for _ in 0..20 {
+            let clusters: Vec<Cluster> = (0..8)
+                .map(|i| Cluster {
+                    centroid: (0..3).map(|_| rng.random_range(-1.0f32..1.0)).collect(),
+                    traces: vec![trace(i, vec![0.0], [0.0; 3], rng.random_range(0.0..1.0))],
+                })
+                .collect();
+            // Brute force: every pair's distance, the minimum pair.
+            let mut best = (f32::INFINITY, 0, 0);
+            for i in 0..8 {
+                for j in 0..8 {
+                    if i != j {
+                        let d: f32 =
+                            clusters[i].centroid.iter().zip(&clusters[j].centroid).map(|(a, b)| (a - b).powi(2)).sum();
+                        if d < best.0 {
+                            best = (d, i.min(j), i.max(j));
+                        }
+                    }
+                }
+            }
+            let mut m = StaticMemory { clusters: clusters.clone() };
+            assert_eq!(m.forget(7), 1);
+            let gone: Vec<usize> = (0..8).filter(|&i| !m.clusters.contains(&clusters[i])).collect();
+            assert_eq!(gone.len(), 1);
+            assert!(gone[0] == best.1 || gone[0] == best.2, "removed {} not in closest pair {:?}", gone[0], best);
+            // The lower mean reward of the pair is the one removed.
+            let (ri, rj) = (clusters[best.1].mean_reward(), clusters[best.2].mean_reward());
+            assert_eq!(gone[0], if ri <= rj { best.1 } else { best.2 });
+        }
+    }
+
+    #[test]
+    fn replay_frequencies_follow_the_weights() {
+        // Chi-square goodness of fit, γ = 1 (no decay): rewards 1, 2, 3, 4.
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut d = DynamicMemory {
+            traces: (0..4).map(|i| trace(i, vec![0.0], [0.0; 3], (i + 1) as f32)).collect(),
+            replays: 0,
+        };
+        let mut s = StaticMemory::default();
+        let n = 20_000;
+        let mut counts = [0usize; 4];
+        for i in d.replay(n, 1.0, &mut s, &mut rng) {
+            counts[i] += 1;
+        }
+        let chi2: f64 = (0..4)
+            .map(|i| {
+                let e = n as f64 * (i + 1) as f64 / 10.0;
+                (counts[i] as f64 - e).powi(2) / e
+            })
+            .sum();
+        // 3 degrees of freedom: P(χ² > 16.27) = 0.001.
+        assert!(chi2 < 16.27, "χ² = {chi2}, counts {counts:?}");
+        assert_eq!(d.replays, n as u64);
+    }
+
+    #[test]
+    fn decay_divides_the_weight_by_gamma_per_replay() {
+        let mut t = trace(0, vec![0.0], [0.0; 3], 2.0);
+        t.replays = 3;
+        assert!((weight(&t, 0.5) - 2.0 * 0.125).abs() < 1e-12);
+        // no-decay: γ = 1.
+        assert_eq!(weight(&t, 1.0), 2.0);
+        // Two equal traces, one replayed twice with γ = 0.5: drawn 4× less often.
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut a = trace(0, vec![0.0], [0.0; 3], 1.0);
+        a.replays = 2;
+        let b = trace(1, vec![0.0], [0.0; 3], 1.0);
+        let w = [weight(&a, 0.5), weight(&b, 0.5)];
+        let mut ca = 0;
+        for _ in 0..50_000 {
+            if draw_weighted(&w, &mut rng) == Some(0) {
+                ca += 1;
+            }
+        }
+        let ratio = ca as f64 / 50_000.0;
+        assert!((ratio - 0.2).abs() < 0.01, "share of the replayed trace {ratio}, expected 0.2");
+    }
+
+    #[test]
+    fn refresh_draws_distinct_traces_preferring_high_weights() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut m = StaticMemory::default();
+        m.consolidate(random_traces(60, &mut rng), &MemoryConfig { no_cluster: true, ..cfg() }, &mut rng);
+        let d = m.refresh(&cfg(), &mut rng);
+        assert_eq!(d.len(), 5);
+        let mut ids: Vec<u64> = d.iter().map(|t| t.id).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        assert_eq!(ids.len(), 5, "refresh draws without replacement");
+        // A trace with weight 0 is never drawn while others remain.
+        let mut only = StaticMemory::default();
+        let ts = vec![trace(0, vec![1.0], [0.0; 3], 0.0), trace(1, vec![1.0], [0.0; 3], 1.0)];
+        only.consolidate(ts, &MemoryConfig { no_cluster: true, ..cfg() }, &mut rng);
+        let d = only.refresh(&MemoryConfig { dynamic: 1, ..cfg() }, &mut rng);
+        assert_eq!(d[0].id, 1);
+    }
+}

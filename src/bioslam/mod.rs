@@ -1,0 +1,5 @@
+//! BioSLAM (paper §IV–V). So far: the bio-inspired lifelong memory (`memory`: traces,
+//! static memory with consolidation and forgetting, dynamic memory with refresh and
+//! replay). The `bioslam` learner that trains the GPL network with replay is not built
+//! yet (issue 5).
+pub mod memory;
