@@ -64,12 +64,24 @@ pub fn kmeans(points: &[f32], dim: usize, k: usize, iterations: usize, rng: &mut
         centroids.extend_from_slice(&c);
     }
     let mut labels = vec![0usize; n];
+    // ‖x‖² of every point, for the matrix-product form of the assignment step.
+    let norms: Vec<f32> = (0..n).map(|i| row(i).iter().map(|v| v * v).sum()).collect();
+    let mut dots = vec![0.0f32; n * k];
     for _ in 0..iterations.max(1) {
         let mut changed = false;
+        // Assignment: argmin_c ‖x‖² − 2 x·c + ‖c‖², all dot products in one matrix product.
+        crate::nn::kernels::gemm(&mut dots, n, k, dim, points, false, &centroids, true, false);
+        let cn: Vec<f32> = centroids.chunks(dim).map(|c| c.iter().map(|v| v * v).sum()).collect();
         for (i, l) in labels.iter_mut().enumerate() {
-            let (c, _) = nearest(&centroids, dim, row(i));
-            changed |= *l != c;
-            *l = c;
+            let mut best = (0usize, f32::INFINITY);
+            for (c, &cc) in cn.iter().enumerate() {
+                let d = norms[i] - 2.0 * dots[i * k + c] + cc;
+                if d < best.1 {
+                    best = (c, d);
+                }
+            }
+            changed |= *l != best.0;
+            *l = best.0;
         }
         let mut sums = vec![0.0f64; k * dim];
         let mut counts = vec![0usize; k];
