@@ -1,0 +1,118 @@
+//! BioSLAM's behaviour configurator (paper §V-A): per-frame rewards after a segment.
+//!
+//! - External reward R_ex(q) = L_loc(q) (eq. 10): the paper's hardest-pair triplet loss of
+//!   q against the segment's frames (positives within the positive radius, negatives
+//!   beyond the negative radius), on the current descriptors F.
+//! - Internal reward R_in(q) = 1 − cos(E(q), E(A(q))) (eq. 11) on the flattened memory codes.
+use crate::data::{Frame, FrameMeta};
+use crate::gpl::train::{batch_tuples, Augment};
+use crate::gpl::Gpl;
+use crate::nn::Graph;
+use rand_chacha::ChaCha8Rng;
+
+/// R_ex of every frame: its hardest-pair L_loc over the other frames of `frames`.
+pub fn external(net: &Gpl, frames: &[&Frame], pos_r: f64, neg_r: f64, margin: f32, squared: bool) -> Vec<f32> {
+    let refs: Vec<&[f32]> = frames.iter().map(|f| f.data.as_slice()).collect();
+    let desc = net.descriptors(&refs);
+    let metas: Vec<&FrameMeta> = frames.iter().map(|f| &f.meta).collect();
+    let tuples = batch_tuples(&metas, pos_r, neg_r);
+    let mut g = Graph::new(false);
+    let x = g.input(crate::nn::Tensor::new(&[frames.len(), net.descriptor_dim()], desc));
+    let l = g.triplet(x, &tuples, margin, squared);
+    g.value(l).data.clone()
+}
+
+/// Cosine similarity of two vectors (0 when either is zero).
+pub fn cosine(a: &[f32], b: &[f32]) -> f32 {
+    let (mut ab, mut aa, mut bb) = (0.0f64, 0.0f64, 0.0f64);
+    for (x, y) in a.iter().zip(b) {
+        ab += (*x as f64) * (*y as f64);
+        aa += (*x as f64) * (*x as f64);
+        bb += (*y as f64) * (*y as f64);
+    }
+    if aa == 0.0 || bb == 0.0 {
+        return 0.0;
+    }
+    (ab / (aa.sqrt() * bb.sqrt())) as f32
+}
+
+/// R_in of every frame and its memory code z = E(q) (kept for the trace).
+pub fn internal(net: &Gpl, frames: &[&Frame], aug: &Augment, rng: &mut ChaCha8Rng) -> (Vec<f32>, Vec<Vec<f32>>) {
+    let refs: Vec<&[f32]> = frames.iter().map(|f| f.data.as_slice()).collect();
+    let augmented: Vec<Vec<f32>> = frames.iter().map(|f| aug.apply(&f.data, f.shape, rng)).collect();
+    let arefs: Vec<&[f32]> = augmented.iter().map(|v| v.as_slice()).collect();
+    let (z, za) = (net.codes(&refs), net.codes(&arefs));
+    let dim = z.len() / frames.len().max(1);
+    let codes: Vec<Vec<f32>> = z.chunks(dim).map(|c| c.to_vec()).collect();
+    let r = codes.iter().zip(za.chunks(dim)).map(|(a, b)| 1.0 - cosine(a, b)).collect();
+    (r, codes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::{FrameId, FrameShape};
+    use crate::gpl::GplConfig;
+    use rand::{Rng, SeedableRng};
+
+    fn frame(i: usize, x: f64, rng: &mut ChaCha8Rng) -> Frame {
+        let shape = FrameShape { channels: 3, height: 16, width: 16 };
+        Frame {
+            meta: FrameMeta {
+                id: FrameId(i as u32),
+                domain: "d".into(),
+                trajectory: "t".into(),
+                visit: 0,
+                index: i as u32,
+                position: [x, 0.0, 0.0],
+                yaw: 0.0,
+                timestamp: 0.0,
+            },
+            shape,
+            data: (0..shape.len()).map(|_| rng.random::<f32>()).collect(),
+        }
+    }
+
+    #[test]
+    fn internal_reward_is_zero_when_augmentation_changes_nothing() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let net = Gpl::new(&GplConfig::default(), FrameShape { channels: 3, height: 16, width: 16 }, 0).unwrap();
+        let frames: Vec<Frame> = (0..3).map(|i| frame(i, i as f64 * 20.0, &mut rng)).collect();
+        let refs: Vec<&Frame> = frames.iter().collect();
+        let identity = Augment { yaw: false, jitter_rows: 0, noise: 0.0 };
+        let (r, codes) = internal(&net, &refs, &identity, &mut rng);
+        assert_eq!(codes.len(), 3);
+        assert!(r.iter().all(|v| v.abs() < 1e-6), "{r:?}");
+        // A real augmentation changes the code of random frames.
+        let (r, _) = internal(&net, &refs, &Augment::default(), &mut rng);
+        assert!(r.iter().all(|v| *v > 1e-4), "{r:?}");
+    }
+
+    #[test]
+    fn external_reward_is_the_hardest_pair_loss() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let net = Gpl::new(&GplConfig::default(), FrameShape { channels: 3, height: 16, width: 16 }, 0).unwrap();
+        // Frames 0 and 1 at the same place, 2 and 3 far away.
+        let frames: Vec<Frame> =
+            [0.0, 1.0, 50.0, 80.0].iter().enumerate().map(|(i, &x)| frame(i, x, &mut rng)).collect();
+        let refs: Vec<&Frame> = frames.iter().collect();
+        let r = external(&net, &refs, 3.0, 10.0, 0.5, false);
+        // By hand from the descriptors: frame 0's loss = max(d(0,1) + 0.5 − min(d(0,2), d(0,3)), 0).
+        let raw: Vec<&[f32]> = frames.iter().map(|f| f.data.as_slice()).collect();
+        let d = net.descriptors(&raw);
+        let dim = net.descriptor_dim();
+        let dist = |a: usize, b: usize| {
+            d[a * dim..(a + 1) * dim]
+                .iter()
+                .zip(&d[b * dim..(b + 1) * dim])
+                .map(|(x, y)| (x - y).powi(2))
+                .sum::<f32>()
+                .sqrt()
+        };
+        let expect = (dist(0, 1) + 0.5 - dist(0, 2).min(dist(0, 3))).max(0.0);
+        assert!((r[0] - expect).abs() < 1e-5, "{} vs {expect}", r[0]);
+        // Frames without positives score 0.
+        assert_eq!(r[2], 0.0);
+        assert_eq!(r[3], 0.0);
+    }
+}
