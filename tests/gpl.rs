@@ -68,26 +68,40 @@ fn generative_losses_have_correct_gradients() {
             let mut n = net.clone();
             n.store = s.clone();
             let x = g.input(x_t.clone());
+            let rec = n.reconstruction_loss(g, x).unwrap();
             let z = n.encode(g, x);
+            let lat = n.latent_loss(g, z).unwrap();
             let q = n.decode(g, z).unwrap();
-            let rec = g.l1(q, x);
-            let z2 = n.encode(g, q);
-            let lat = g.mse(z2, z);
-            let dr = n.discriminate(g, x).unwrap();
-            let df = n.discriminate(g, q).unwrap();
-            let d_real = g.bce_with_logits(dr, 1.0);
-            let d_fake = g.bce_with_logits(df, 0.0);
-            let g_gan = g.bce_with_logits(df, 1.0);
+            let (gen, disc) = n.gan_losses(g, x, q).unwrap();
             let a = g.add(rec, lat);
-            let b = g.add(d_real, d_fake);
-            let c = g.add(a, b);
-            g.add(c, g_gan)
+            let b = g.add(gen, disc);
+            g.add(a, b)
         },
         2e-3,
         6,
         5e-2,
     );
     assert!(err < 5e-2, "relative error {err}");
+}
+
+#[test]
+fn gan_losses_by_hand() {
+    // With D's head zeroed, every logit is 0: D = 1/2, so −log D = log 2 for the generator
+    // and 2·log 2 for the discriminator.
+    let mut net = generative();
+    let head = net.discriminator.as_ref().unwrap().head.clone();
+    net.store.value_mut(head.w).data.fill(0.0);
+    net.store.value_mut(head.b).data.fill(0.0);
+    let data = frames(2, 9);
+    let refs: Vec<&[f32]> = data.iter().map(|v| v.as_slice()).collect();
+    let mut g = Graph::new(false);
+    let x = net.input(&mut g, &refs);
+    let z = net.encode(&mut g, x);
+    let q = net.decode(&mut g, z).unwrap();
+    let (gen, disc) = net.gan_losses(&mut g, x, q).unwrap();
+    let ln2 = std::f32::consts::LN_2;
+    assert!((g.value(gen).item() - ln2).abs() < 1e-6);
+    assert!((g.value(disc).item() - 2.0 * ln2).abs() < 1e-6);
 }
 
 #[test]
@@ -98,9 +112,7 @@ fn autoencoder_reconstruction_improves_with_adam() {
     let mut adam = Adam::new(AdamConfig::default(), &net.store);
     let loss = |net: &Gpl, g: &mut Graph| {
         let x = net.input(g, &refs);
-        let z = net.encode(g, x);
-        let q = net.decode(g, z).unwrap();
-        g.l1(q, x)
+        net.reconstruction_loss(g, x).unwrap()
     };
     let first = {
         let mut g = Graph::new(false);

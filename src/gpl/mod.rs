@@ -220,6 +220,34 @@ impl Gpl {
         Ok(d.head.forward(g, &self.store, m))
     }
 
+    /// L1 image reconstruction ‖G(E(q)) − q‖₁ (mean over values) of frames x.
+    pub fn reconstruction_loss(&self, g: &mut Graph, x: Var) -> Result<Var> {
+        let z = self.encode(g, x);
+        let q = self.decode(g, z)?;
+        Ok(g.l1(q, x))
+    }
+
+    /// Latent consistency L_rec = ‖E(G(z')) − z'‖ (mean squared) of memory codes z'.
+    pub fn latent_loss(&self, g: &mut Graph, z: Var) -> Result<Var> {
+        let q = self.decode(g, z)?;
+        let z2 = self.encode(g, q);
+        Ok(g.mse(z2, z))
+    }
+
+    /// Non-saturating GAN losses (Goodfellow et al. 2014) of real frames and generated
+    /// ones: (generator loss −log D(G(z)), discriminator loss −log D(q) − log(1 − D(G(z)))).
+    /// The discriminator loss must only update D: pass generated frames built on a graph
+    /// where they are inputs (detached), or apply its gradient to D's parameters only.
+    pub fn gan_losses(&self, g: &mut Graph, real: Var, fake: Var) -> Result<(Var, Var)> {
+        let df = self.discriminate(g, fake)?;
+        let gen = g.bce_with_logits(df, 1.0);
+        let dr = self.discriminate(g, real)?;
+        let d_real = g.bce_with_logits(dr, 1.0);
+        let d_fake = g.bce_with_logits(df, 0.0);
+        let disc = g.add(d_real, d_fake);
+        Ok((gen, disc))
+    }
+
     /// A batch of frames as an input node.
     pub fn input(&self, g: &mut Graph, frames: &[&[f32]]) -> Var {
         let s = self.shape;
