@@ -348,9 +348,7 @@ impl Graph {
                     }
                     let mut s = 0.0;
                     for v in row.iter_mut() {
-                        // Clamped: exp of a large negative number takes libm's slow path and
-                        // underflows to 0 anyway (e^−80 ≈ 1.8e−35).
-                        *v = (*v - mx).max(-80.0).exp();
+                        *v = exp_nonpositive(*v - mx);
                         s += *v;
                     }
                     row.iter_mut().for_each(|v| *v /= s);
@@ -874,6 +872,25 @@ impl Graph {
     }
 }
 
+/// e^x for x ≤ 0 (softmax after subtracting the maximum): range reduction x = n·ln2 + r,
+/// |r| ≤ ln2/2 (Cody–Waite), a degree-6 Taylor polynomial of e^r and 2^n from the exponent bits.
+/// Relative error below 3e−7 (tested against `f32::exp`); 0 below −87 (f32 underflow).
+/// Measured: libm's `expf` took ~10 % of a training step in NetVLAD's soft assignment.
+#[inline]
+pub fn exp_nonpositive(x: f32) -> f32 {
+    if x < -87.0 {
+        return 0.0;
+    }
+    // Cody–Waite split of ln 2: n·LN2_HI is exact in f32 for |n| ≤ 128.
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    let n = (x * std::f32::consts::LOG2_E).round();
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    let bits = ((n as i32 + 127) as u32) << 23;
+    p * f32::from_bits(bits)
+}
+
 fn sign(v: f32) -> f32 {
     if v > 0.0 {
         1.0
@@ -896,6 +913,23 @@ fn gather_cols(src: &[f32], rows: usize, stride: usize, start: usize, m: usize, 
 fn scatter_cols(src: &[f32], rows: usize, stride: usize, start: usize, m: usize, dst: &mut [f32]) {
     for r in 0..rows {
         dst[r * stride + start..r * stride + start + m].copy_from_slice(&src[r * m..(r + 1) * m]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn fast_exp_matches_libm() {
+        let mut worst = 0.0f32;
+        let mut x = 0.0f32;
+        while x > -87.0 {
+            let (a, b) = (super::exp_nonpositive(x), x.exp());
+            worst = worst.max((a - b).abs() / b);
+            x -= 0.0137;
+        }
+        assert!(worst < 3e-7, "relative error {worst}");
+        assert_eq!(super::exp_nonpositive(0.0), 1.0);
+        assert_eq!(super::exp_nonpositive(-100.0), 0.0);
     }
 }
 
