@@ -916,6 +916,20 @@ fn scatter_cols(src: &[f32], rows: usize, stride: usize, start: usize, m: usize,
     }
 }
 
+/// `out (b×a) = inᵀ` for `inp` a×b row-major.
+fn transpose(inp: &[f32], a: usize, b: usize, out: &mut [f32]) {
+    const T: usize = 16;
+    for i0 in (0..a).step_by(T) {
+        for j0 in (0..b).step_by(T) {
+            for i in i0..(i0 + T).min(a) {
+                for j in j0..(j0 + T).min(b) {
+                    out[j * a + i] = inp[i * b + j];
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #[test]
@@ -930,19 +944,5 @@ mod tests {
         assert!(worst < 3e-7, "relative error {worst}");
         assert_eq!(super::exp_nonpositive(0.0), 1.0);
         assert_eq!(super::exp_nonpositive(-100.0), 0.0);
-    }
-}
-
-/// `out (b×a) = inᵀ` for `inp` a×b row-major.
-fn transpose(inp: &[f32], a: usize, b: usize, out: &mut [f32]) {
-    const T: usize = 16;
-    for i0 in (0..a).step_by(T) {
-        for j0 in (0..b).step_by(T) {
-            for i in i0..(i0 + T).min(a) {
-                for j in j0..(j0 + T).min(b) {
-                    out[j * a + i] = inp[i * b + j];
-                }
-            }
-        }
     }
 }
