@@ -254,43 +254,37 @@ impl Gpl {
         g.input(batch_tensor(frames, s.channels, s.height, s.width))
     }
 
-    /// Descriptors of frames (inference, batches of [`DESCRIBE_BATCH`]), row-major.
-    pub fn descriptors(&self, frames: &[&[f32]]) -> Vec<f32> {
-        let mut out = Vec::with_capacity(frames.len() * self.descriptor_dim());
-        for chunk in frames.chunks(DESCRIBE_BATCH) {
-            let mut g = Graph::new(false);
-            let x = self.input(&mut g, chunk);
-            let f = self.describe(&mut g, x);
-            out.extend_from_slice(&g.value(f).data);
-        }
-        out
-    }
-
-    /// Memory codes z of frames (inference), row-major [N, 64·H/4·W/4].
-    pub fn codes(&self, frames: &[&[f32]]) -> Vec<f32> {
+    /// `f` of frames on inference graphs, batches of [`DESCRIBE_BATCH`], concatenated.
+    fn infer(&self, frames: &[&[f32]], f: impl Fn(&Self, &mut Graph, Var) -> Var) -> Vec<f32> {
         let mut out = Vec::new();
         for chunk in frames.chunks(DESCRIBE_BATCH) {
             let mut g = Graph::new(false);
             let x = self.input(&mut g, chunk);
-            let z = self.encode(&mut g, x);
-            out.extend_from_slice(&g.value(z).data);
+            let y = f(self, &mut g, x);
+            out.extend_from_slice(&g.value(y).data);
         }
         out
+    }
+
+    /// Descriptors of frames (inference), row-major.
+    pub fn descriptors(&self, frames: &[&[f32]]) -> Vec<f32> {
+        self.infer(frames, |n, g, x| n.describe(g, x))
+    }
+
+    /// Memory codes z of frames (inference), row-major [N, 64·H/4·W/4].
+    pub fn codes(&self, frames: &[&[f32]]) -> Vec<f32> {
+        self.infer(frames, |n, g, x| n.encode(g, x))
     }
 
     /// Initializes the NetVLAD centroids by k-means on the normalized local features of
     /// `frames` (at most `max_features` of them, sampled evenly).
     pub fn init_centroids(&mut self, frames: &[&[f32]], max_features: usize, seed: u64) {
         let d = self.config.channels[2];
-        let mut feats = Vec::new();
-        for chunk in frames.chunks(DESCRIBE_BATCH) {
-            let mut g = Graph::new(false);
-            let x = self.input(&mut g, chunk);
-            let z = self.encode(&mut g, x);
-            let f = self.features(&mut g, z);
-            let local = self.vlad.local_features(&mut g, f);
-            feats.extend_from_slice(&g.value(local).data);
-        }
+        let feats = self.infer(frames, |n, g, x| {
+            let z = n.encode(g, x);
+            let f = n.features(g, z);
+            n.vlad.local_features(g, f)
+        });
         let n = feats.len() / d;
         let step = n.div_ceil(max_features.max(1)).max(1);
         let sample: Vec<f32> = feats.chunks(d).step_by(step).flatten().copied().collect();
