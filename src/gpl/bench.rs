@@ -21,10 +21,11 @@ pub struct TrainBench {
     pub parameters: usize,
 }
 
-fn median(v: &[f64]) -> f64 {
+/// "median M (min m, n <unit>)" of a list of timings.
+fn stats(v: &[f64], unit: &str) -> String {
     let mut s = v.to_vec();
     s.sort_by(|a, b| a.total_cmp(b));
-    s[s.len() / 2]
+    format!("median {:.1} (min {:.1}, {} {unit})", s[s.len() / 2], s[0], s.len())
 }
 
 impl std::fmt::Display for TrainBench {
@@ -34,20 +35,8 @@ impl std::fmt::Display for TrainBench {
             "network {} ({} parameters), batch {}, {} threads",
             self.network, self.parameters, self.batch, self.threads
         )?;
-        writeln!(
-            f,
-            "train_step_ms median {:.1} (min {:.1}, {} steps)",
-            median(&self.step_ms),
-            self.step_ms.iter().cloned().fold(f64::INFINITY, f64::min),
-            self.step_ms.len()
-        )?;
-        write!(
-            f,
-            "infer_200_ms median {:.1} (min {:.1}, {} runs)",
-            median(&self.infer_200_ms),
-            self.infer_200_ms.iter().cloned().fold(f64::INFINITY, f64::min),
-            self.infer_200_ms.len()
-        )
+        writeln!(f, "train_step_ms {}", stats(&self.step_ms, "steps"))?;
+        write!(f, "infer_200_ms {}", stats(&self.infer_200_ms, "runs"))
     }
 }
 

@@ -18,16 +18,6 @@ fn dist2(a: &[f32], b: &[f32]) -> f32 {
     a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
 }
 
-/// Nearest centroid of `p` and its squared distance.
-pub fn nearest(centroids: &[f32], dim: usize, p: &[f32]) -> (usize, f32) {
-    centroids
-        .chunks(dim)
-        .enumerate()
-        .map(|(i, c)| (i, dist2(c, p)))
-        .min_by(|a, b| a.1.total_cmp(&b.1))
-        .unwrap_or((0, f32::INFINITY))
-}
-
 /// k-means of the `points.len() / dim` rows of `points` into `k` clusters (k is lowered to
 /// the number of points). Deterministic for a given generator state. Empty clusters are
 /// re-seeded with the point farthest from its centroid.
