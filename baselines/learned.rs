@@ -27,9 +27,11 @@ use crate::nn::Tensor;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-/// Parameters of the learned baselines (`netvlad`, `finetune`, `joint`).
+/// Parameters of the learned baselines (`netvlad`, `finetune`, `joint`), shared (flattened)
+/// by every method on the GPL network. Unknown keys are refused by the registry against
+/// [`gpl_docs!`]'s names (serde's `deny_unknown_fields` cannot be combined with `flatten`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(default)]
 pub struct GplParams {
     pub channels: [usize; 3],
     pub clusters: usize,
@@ -91,8 +93,11 @@ impl GplParams {
     }
 }
 
-impl MethodParams for GplParams {
-    const DOCS: &'static [(&'static str, &'static str)] = &[
+/// The documentation of [`GplParams`]' fields, followed by those of a method's own
+/// (`gpl_docs!(("gamma", "..."), ...)`): the `DOCS` of every method on the GPL network.
+macro_rules! gpl_docs {
+    ($($extra:expr),* $(,)?) => {
+        &[
         ("channels", "channels of the three 3×3 encoder convolutions (strides 1, 2, 2)"),
         ("clusters", "NetVLAD clusters K (descriptor length K × channels[2])"),
         ("alpha", "NetVLAD assignment sharpness at initialization from the k-means centroids"),
@@ -106,7 +111,14 @@ impl MethodParams for GplParams {
         ("augment_yaw", "A(q): random circular column shift (yaw) of each training positive"),
         ("jitter_rows", "A(q): vertical jitter of up to this many rows"),
         ("noise", "A(q): standard deviation of additive Gaussian noise"),
-    ];
+            $($extra),*
+        ]
+    };
+}
+pub(crate) use gpl_docs;
+
+impl MethodParams for GplParams {
+    const DOCS: &'static [(&'static str, &'static str)] = gpl_docs!();
 
     fn check(&self) -> std::result::Result<(), String> {
         let (n, t) = self.configs(true);

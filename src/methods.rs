@@ -1,6 +1,6 @@
 //! The method registry: name → constructor from the method's TOML section.
 //!
-//! Each method has a parameter struct (serde, `deny_unknown_fields`, documented defaults,
+//! Each method has a parameter struct (serde, unknown keys refused against its `DOCS`, documented defaults,
 //! a `check()` run before any training, as linfa's `ParamGuard`). Registering a method is
 //! one line in [`Registry::builtin`] (or `Registry::builtin().with::<M>()` from outside).
 use crate::data::FrameShape;
@@ -60,6 +60,12 @@ pub struct MethodSpec {
 }
 
 fn parse_params<P: MethodParams>(table: &toml::Table) -> std::result::Result<P, String> {
+    // Unknown keys are refused here, from the documented names, so that parameter structs
+    // can share fields through `#[serde(flatten)]` (which `deny_unknown_fields` forbids).
+    if let Some(k) = table.keys().find(|k| !P::DOCS.iter().any(|(name, _)| name == k)) {
+        let known: Vec<String> = P::DOCS.iter().map(|(name, _)| format!("`{name}`")).collect();
+        return Err(format!("unknown field `{k}`, expected one of {}", known.join(", ")));
+    }
     let p: P = table.clone().try_into().map_err(|e: toml::de::Error| e.message().to_string())?;
     p.check()?;
     Ok(p)
@@ -128,6 +134,7 @@ impl Registry {
                 MethodSpec::of::<baselines::learned::NetVladMethod>(),
                 MethodSpec::of::<baselines::learned::Finetune>(),
                 MethodSpec::of::<baselines::learned::Joint>(),
+                MethodSpec::of::<crate::bioslam::learner::Bioslam>(),
             ],
         }
     }

@@ -132,17 +132,22 @@ fn autoencoder_reconstruction_improves_with_adam() {
 }
 
 fn segment(data: Vec<Vec<f32>>) -> Segment {
+    segment_at(data, 3, "a", "t", 0.0)
+}
+
+/// Frames of two visits along a line starting at `x0`, 4 m apart.
+fn segment_at(data: Vec<Vec<f32>>, index: usize, domain: &str, trajectory: &str, x0: f64) -> Segment {
     let frames = data
         .into_iter()
         .enumerate()
         .map(|(i, d)| Frame {
             meta: FrameMeta {
                 id: FrameId(i as u32),
-                domain: "a".into(),
-                trajectory: "t".into(),
+                domain: domain.into(),
+                trajectory: trajectory.into(),
                 visit: (i % 2) as u32,
                 index: (i / 2) as u32,
-                position: [(i / 2) as f64 * 4.0, 0.0, 0.0],
+                position: [x0 + (i / 2) as f64 * 4.0, 0.0, 0.0],
                 yaw: 0.0,
                 timestamp: 0.0,
             },
@@ -151,10 +156,10 @@ fn segment(data: Vec<Vec<f32>>) -> Segment {
         })
         .collect();
     Segment {
-        index: 3,
+        index,
         index_in_trajectory: 0,
-        domain: "a".into(),
-        trajectory: "t".into(),
+        domain: domain.into(),
+        trajectory: trajectory.into(),
         frames,
         positive_radius_m: 3.0,
         negative_radius_m: 10.0,
@@ -164,7 +169,7 @@ fn segment(data: Vec<Vec<f32>>) -> Segment {
 #[test]
 fn nan_input_stops_a_learned_method_with_a_clear_error() {
     let reg = Registry::builtin();
-    for name in ["finetune", "netvlad", "joint"] {
+    for name in ["finetune", "netvlad", "joint", "bioslam"] {
         let mut l = reg.get(name).unwrap().build(&toml::Table::new(), &BuildCtx { seed: 0, shape: SHAPE }).unwrap();
         let mut data = frames(16, 5);
         data[3][7] = f32::NAN;
@@ -204,4 +209,85 @@ fn learned_methods_train_checkpoint_and_resume_identically() {
     let m = j.memory().unwrap();
     assert_eq!(m.static_traces, 16);
     assert_eq!(m.store_bytes, (16 * SHAPE.len() * 4) as u64);
+}
+
+fn small(extra: &str) -> toml::Table {
+    format!("clusters = 4\nbatch = 8\nmemory_clusters = 3\nper_cluster = 2\nmax_clusters = 4\ndynamic = 5\n{extra}")
+        .parse()
+        .unwrap()
+}
+
+#[test]
+fn bioslam_consolidates_replays_and_resumes_identically() {
+    let reg = Registry::builtin();
+    let spec = reg.get("bioslam").unwrap();
+    let build = |p: &toml::Table| spec.build(p, &BuildCtx { seed: 2, shape: SHAPE }).unwrap();
+    let s1 = segment_at(frames(16, 7), 0, "a", "t1", 0.0);
+    let s2 = segment_at(frames(16, 8), 1, "b", "t2", 1000.0);
+    let probe: Vec<Frame> = s1.frames.iter().chain(&s2.frames).cloned().collect();
+    let mut a = build(&small(""));
+    a.train_epoch(&s1, &mut TrainCtx::new(2, 0, 1, 1, 3.0, 10.0)).unwrap();
+    let m = a.memory().unwrap();
+    assert_eq!((m.static_traces, m.dynamic_traces, m.replays), (0, 0, 0), "nothing is stored before a segment ends");
+    a.end_segment(&s1, &mut TrainCtx::new(2, 0, 1, 0, 3.0, 10.0)).unwrap();
+    let m = a.memory().unwrap();
+    // Algorithm 1: 3 clusters of at most 2 traces (16 frames); Algorithm 3: M_d ≤ traces.
+    assert!(m.clusters <= 3 && m.static_traces <= 6 && m.static_traces >= 3, "{m:?}");
+    assert_eq!(m.dynamic_traces, m.static_traces.min(5));
+    let zdim = 64 * (SHAPE.height / 4) * (SHAPE.width / 4);
+    let centroid_bytes = m.clusters * 4 * (zdim + 3);
+    assert_eq!(m.store_bytes as usize, (m.static_traces + m.dynamic_traces) * (4 * zdim + 32) + centroid_bytes);
+    // The second segment replays (one replay batch = batch / 2 = 4 traces per step).
+    a.train_epoch(&s2, &mut TrainCtx::new(2, 1, 2, 1, 3.0, 10.0)).unwrap();
+    let replays = a.memory().unwrap().replays;
+    assert_eq!(replays, 4 * 2, "two steps of 4 replayed traces");
+    let state = a.save_state().unwrap().expect("bioslam checkpoints");
+    let mut b = build(&small(""));
+    b.load_state(&state).unwrap();
+    assert_eq!(a.memory(), b.memory());
+    for l in [&mut a, &mut b] {
+        l.train_epoch(&s2, &mut TrainCtx::new(2, 1, 3, 2, 3.0, 10.0)).unwrap();
+        l.end_segment(&s2, &mut TrainCtx::new(2, 1, 3, 0, 3.0, 10.0)).unwrap();
+    }
+    assert_eq!(a.describe(&probe).unwrap(), b.describe(&probe).unwrap(), "resumed training differs");
+    let m = a.memory().unwrap();
+    assert_eq!(m, b.memory().unwrap());
+    // Algorithm 2: two consolidations of 3 clusters, K_max = 4.
+    assert!(m.clusters <= 4, "{m:?}");
+    m.check().unwrap();
+    for kind in ["trajectory", "domain"] {
+        let groups: Vec<_> = m.shares.iter().filter(|s| s.kind == kind).collect();
+        assert_eq!(groups.len(), 2, "{kind}: {groups:?}");
+        assert!(groups.iter().all(|s| s.reward_ratio.is_some()));
+    }
+    assert!(c_refuses(&state));
+}
+
+fn c_refuses(state: &[u8]) -> bool {
+    let reg = Registry::builtin();
+    let mut c = reg.get("finetune").unwrap().build(&toml::Table::new(), &BuildCtx { seed: 2, shape: SHAPE }).unwrap();
+    c.load_state(state).is_err()
+}
+
+#[test]
+fn bioslam_ablations_change_what_is_stored() {
+    let reg = Registry::builtin();
+    let spec = reg.get("bioslam").unwrap();
+    let s1 = segment_at(frames(16, 9), 0, "a", "t1", 0.0);
+    let run = |extra: &str| {
+        let mut l = spec.build(&small(extra), &BuildCtx { seed: 4, shape: SHAPE }).unwrap();
+        l.train_epoch(&s1, &mut TrainCtx::new(4, 0, 1, 1, 3.0, 10.0)).unwrap();
+        l.end_segment(&s1, &mut TrainCtx::new(4, 0, 1, 0, 3.0, 10.0)).unwrap();
+        l.memory().unwrap()
+    };
+    // no-cluster keeps every trace (and, as the ablation intends, forgets nothing).
+    let m = run("clustering = false");
+    assert_eq!((m.static_traces, m.clusters), (16, 16));
+    // Unknown parameters and bad values are refused with the parameter's name.
+    let bad = |t: &str| {
+        spec.build(&t.parse::<toml::Table>().unwrap(), &BuildCtx { seed: 4, shape: SHAPE }).err().unwrap().to_string()
+    };
+    assert!(bad("gama = 0.5").contains("unknown field `gama`"));
+    assert!(bad("gamma = 1.5").contains("gamma"));
+    assert!(bad("rewards = \"neither\"").contains("rewards") || bad("rewards = \"neither\"").contains("neither"));
 }

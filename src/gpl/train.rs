@@ -220,7 +220,10 @@ pub fn mined(tuples: Vec<Tuple>, mining: Mining) -> Vec<Tuple> {
     }
 }
 
-/// In-batch tuples: every row is an anchor; positives within `pos_r`, negatives beyond `neg_r`.
+/// In-batch tuples: every row is an anchor; positives are rows of the same domain within
+/// `pos_r`, negatives rows (of any domain) beyond `neg_r`. (Rows of one segment share a
+/// domain; replay batches mix domains, whose frames at one place are not positives: a
+/// LiDAR scan and a night image of it are different sensing domains.)
 pub fn batch_tuples(metas: &[&FrameMeta], pos_r: f64, neg_r: f64) -> Vec<Tuple> {
     (0..metas.len())
         .map(|i| {
@@ -232,7 +235,9 @@ pub fn batch_tuples(metas: &[&FrameMeta], pos_r: f64, neg_r: f64) -> Vec<Tuple> 
                 }
                 let d = metas[i].distance(metas[j]);
                 if d <= pos_r {
-                    positives.push(j);
+                    if metas[i].domain == metas[j].domain {
+                        positives.push(j);
+                    }
                 } else if d > neg_r {
                     negatives.push(j);
                 }

@@ -1,0 +1,611 @@
+//! The `bioslam` learner: the GPL network with generative memory replay from the BiLM dual
+//! memory (paper §IV–V, Algorithms 1–3), named after the paper's steps.
+//!
+//! Per segment, for each of its epochs, each Adam step:
+//! 1. **Replay** (eq. 18–19): `replay_batch` traces drawn from the dynamic memory M_D by
+//!    importance sampling, w = γ^n · R (n incremented on draw, in M_D and M_S), decoded
+//!    q̂ = G(z').
+//! 2. **Joint loss** (eq. 8–9, 12): L_joint = L_loc + L_rec + L_gan on the real batch and the
+//!    replayed samples:
+//!    - L_loc: the triplet loss of the shared building blocks over one batch holding the
+//!      real rows (anchors, augmented positives) and the replayed rows (each q̂ and an
+//!      augmented copy A(q̂) as its positive). Positives are rows of the same domain within
+//!      the positive radius (so other replayed traces near the same place count too);
+//!      negatives are rows beyond the negative radius, real or replayed (hard negatives
+//!      from the segment and from the replay). The replayed images enter L_loc detached
+//!      from G: L_loc trains F; G is trained by the generative terms (a choice: otherwise
+//!      G could learn to produce easy tuples).
+//!    - generative terms: the L1 image reconstruction ‖G(E(q)) − q‖₁ of the real rows (what
+//!      teaches G to decode memory codes at all), the latent consistency
+//!      L_rec = ‖E(G(z')) − z'‖² (mean squared) of the replayed codes, and the
+//!      non-saturating GAN generator loss −log D(·) of the generated images (reconstructions
+//!      of the real rows and q̂). Weights `w_image`, `w_latent`, `w_gan` (default 1: the
+//!      paper's unweighted sum).
+//!    - D is trained in the same step on −log D(q) − log(1 − D(fake)) with the generated
+//!      images detached; each loss's gradient reaches only its own side (the generator
+//!      loss never updates D, the discriminator loss only updates D).
+//! 3. One Adam step on all parameters.
+//!
+//! After the segment's epochs (`end_segment`, once):
+//! 4. **Rewards** (eq. 10–11) per frame: R_ex = L_loc(q) (hardest pair within the segment),
+//!    R_in = 1 − cos(E(q), E(A(q))); R = R_ex + R_in (`rewards = "internal"`: R = R_in, the
+//!    `no-rex` ablation; `"external"`: R = R_ex, `no-rin`). Trace m = (z, p, R), n = 0.
+//! 5. **Consolidation** (Algorithm 1) of the new traces into the static memory M_S:
+//!    k-means (K = `memory_clusters`) of c = [z/‖z‖, λ·p], at most N_max = `per_cluster`
+//!    traces per cluster (`clustering = false`: every trace kept, the `no-cluster`
+//!    ablation).
+//! 6. **Forgetting** (Algorithm 2) while more than K_max = `max_clusters` clusters are held.
+//! 7. **Refresh** (Algorithm 3 / eq. 15): M_D ← M_d = `dynamic` traces importance-sampled
+//!    from M_S. `gamma = 1` is the `no-decay` ablation.
+//!
+//! Memory traces hold (z, p, R, n) and their provenance, never raw frames. Reported every
+//! epoch: static-memory clusters, traces and bytes; dynamic-memory traces; replays; per
+//! trajectory and per domain the share of M_D's traces and the normalized reward ratio
+//! R̄_i / Σ_j R̄_j of the paper's §VII-D, with R̄_i the mean reward of group i's traces in
+//! M_S (rewards are computed once, when a segment ends: the paper does not say that they
+//! are re-evaluated later).
+//!
+//! λ default: 0.01 per metre, i.e. 100 m of travel weigh as much as the largest distance
+//! between two unit-norm codes / 2: on a 500 m segment the clusters are places of similar
+//! appearance within ≈ 30–100 m.
+use super::memory::{DynamicMemory, MemoryConfig, StaticMemory, Trace};
+use super::rewards;
+use crate::baselines::learned::{gpl_docs, GplParams};
+use crate::data::{Frame, FrameId, FrameMeta, FrameShape, Segment};
+use crate::error::{Error, Result};
+use crate::gpl::train::{batch_tuples, make_batch, mined, plan_epoch, positive_lists, Batch, TrainConfig};
+use crate::gpl::Gpl;
+use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, MemoryShare, TrainCtx};
+use crate::methods::{BuildCtx, Method, MethodParams};
+use crate::nn::checkpoint;
+use crate::nn::graph::Grads;
+use crate::nn::optim::{add_grads, Adam, AdamConfig};
+use crate::nn::{Graph, Tensor};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Which rewards make up R.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Rewards {
+    /// R = R_ex + R_in (the paper).
+    Both,
+    /// R = R_ex (`no-rin`).
+    External,
+    /// R = R_in (`no-rex`).
+    Internal,
+}
+
+/// Parameters of `bioslam`: the GPL network's and training's (shared with the learned
+/// baselines) and the memory's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct BioslamParams {
+    #[serde(flatten)]
+    pub net: GplParams,
+    pub memory_clusters: usize,
+    pub per_cluster: usize,
+    pub max_clusters: usize,
+    pub dynamic: usize,
+    pub gamma: f32,
+    pub lambda: f32,
+    pub rewards: Rewards,
+    pub clustering: bool,
+    pub replay_batch: usize,
+    pub w_image: f32,
+    pub w_latent: f32,
+    pub w_gan: f32,
+}
+
+impl Default for BioslamParams {
+    fn default() -> Self {
+        let net = GplParams::default();
+        BioslamParams {
+            replay_batch: 0,
+            net,
+            memory_clusters: 16,
+            per_cluster: 8,
+            max_clusters: 64,
+            dynamic: 64,
+            gamma: 0.9,
+            lambda: 0.01,
+            rewards: Rewards::Both,
+            clustering: true,
+            w_image: 1.0,
+            w_latent: 1.0,
+            w_gan: 1.0,
+        }
+    }
+}
+
+impl BioslamParams {
+    /// The memory operations' configuration.
+    pub fn memory(&self) -> MemoryConfig {
+        MemoryConfig {
+            clusters: self.memory_clusters,
+            per_cluster: self.per_cluster,
+            max_clusters: self.max_clusters,
+            dynamic: self.dynamic,
+            gamma: self.gamma,
+            lambda: self.lambda,
+            no_cluster: !self.clustering,
+        }
+    }
+}
+
+impl MethodParams for BioslamParams {
+    const DOCS: &'static [(&'static str, &'static str)] = gpl_docs!(
+        ("memory_clusters", "K: k-means clusters of each consolidation (Algorithm 1)"),
+        ("per_cluster", "N_max: traces kept per cluster after downsampling (eq. 13)"),
+        ("max_clusters", "K_max: clusters kept in static memory (Algorithm 2 forgets beyond)"),
+        ("dynamic", "M_d: traces of the dynamic memory, refreshed from the static one after each segment"),
+        ("gamma", "γ: sampling weight decay per replay, w = γ^n · R (1 = the `no-decay` ablation)"),
+        ("lambda", "λ (per metre) of the feature-spatial code c = [z/‖z‖, λ·p]"),
+        ("rewards", "R = `both` (R_ex + R_in), `external` (the `no-rin` ablation) or `internal` (`no-rex`)"),
+        ("clustering", "consolidate by k-means and downsampling (false: keep every trace, the `no-cluster` ablation)"),
+        ("replay_batch", "traces replayed per Adam step, each with an augmented copy as positive (0: batch / 2, as many rows as the real batch)"),
+        ("w_image", "weight of the L1 image reconstruction ‖G(E(q)) − q‖₁ of the real rows"),
+        ("w_latent", "weight of the latent consistency L_rec = ‖E(G(z')) − z'‖² of the replayed codes"),
+        ("w_gan", "weight of the GAN generator loss"),
+    );
+
+    fn check(&self) -> std::result::Result<(), String> {
+        self.net.check()?;
+        if self.memory_clusters == 0 || self.per_cluster == 0 || self.max_clusters == 0 {
+            return Err("memory_clusters, per_cluster and max_clusters must be at least 1".into());
+        }
+        if !(0.0..=1.0).contains(&self.gamma) {
+            return Err(format!("gamma must be in [0, 1], got {}", self.gamma));
+        }
+        if !(self.lambda >= 0.0 && self.lambda.is_finite()) {
+            return Err(format!("lambda must be finite and ≥ 0, got {}", self.lambda));
+        }
+        for (name, w) in [("w_image", self.w_image), ("w_latent", self.w_latent), ("w_gan", self.w_gan)] {
+            if !(w >= 0.0 && w.is_finite()) {
+                return Err(format!("{name} must be finite and ≥ 0, got {w}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// BioSLAM (see the module documentation).
+pub struct Bioslam {
+    params: BioslamParams,
+    memcfg: MemoryConfig,
+    shape: FrameShape,
+    train: TrainConfig,
+    net: Gpl,
+    adam: Adam,
+    /// Per parameter: true for the discriminator's.
+    is_disc: Vec<bool>,
+    seed: u64,
+    initialized: bool,
+    statics: StaticMemory,
+    dynamic: DynamicMemory,
+    next_id: u64,
+    current: Option<(usize, Vec<Vec<usize>>)>,
+}
+
+/// Replayed samples of one step.
+struct Replay {
+    /// Codes z' [R, zdim], row-major.
+    codes: Vec<f32>,
+    /// Metadata of the traces (position, domain, trajectory).
+    metas: Vec<FrameMeta>,
+}
+
+/// Losses of one step.
+struct StepLosses {
+    total: f32,
+}
+
+impl Method for Bioslam {
+    type Params = BioslamParams;
+    const NAME: &'static str = "bioslam";
+    const SUMMARY: &'static str =
+        "BioSLAM: GPL network + generative replay from the BiLM dual memory (rewards, consolidation, forgetting)";
+
+    fn build(params: BioslamParams, ctx: &BuildCtx) -> Result<Self> {
+        let (mut netcfg, train) = params.net.configs(true);
+        netcfg.generative = true;
+        let net = Gpl::new(&netcfg, ctx.shape, ctx.seed)
+            .map_err(|e| Error::Method { method: Self::NAME.into(), message: e.to_string() })?;
+        let adam = Adam::new(AdamConfig { lr: train.lr, ..AdamConfig::default() }, &net.store);
+        let is_disc = net.store.ids().map(|id| net.store.name(id).starts_with("disc.")).collect();
+        Ok(Bioslam {
+            memcfg: params.memory(),
+            params,
+            shape: ctx.shape,
+            train,
+            net,
+            adam,
+            is_disc,
+            seed: ctx.seed,
+            initialized: false,
+            statics: StaticMemory::default(),
+            dynamic: DynamicMemory::default(),
+            next_id: 0,
+            current: None,
+        })
+    }
+}
+
+impl Bioslam {
+    fn err(&self, call: &str, message: impl Into<String>) -> Error {
+        Error::learner(Self::NAME, call, message.into())
+    }
+
+    /// Shape of a memory code z: [channels[2], H/4, W/4].
+    fn code_shape(&self) -> [usize; 3] {
+        [self.net.config.channels[2], self.shape.height / 4, self.shape.width / 4]
+    }
+
+    /// Step 1: importance-sampled replay from M_D (None while M_D is empty).
+    fn draw_replay(&mut self, rng: &mut ChaCha8Rng) -> Option<Replay> {
+        if self.dynamic.traces.is_empty() {
+            return None;
+        }
+        let n = if self.params.replay_batch == 0 { (self.train.batch / 2).max(1) } else { self.params.replay_batch };
+        let idx = self.dynamic.replay(n, self.memcfg.gamma, &mut self.statics, rng);
+        let mut codes = Vec::with_capacity(idx.len() * self.code_shape().iter().product::<usize>());
+        let mut metas = Vec::with_capacity(idx.len());
+        for &i in &idx {
+            let t = &self.dynamic.traces[i];
+            codes.extend_from_slice(&t.z);
+            metas.push(FrameMeta {
+                id: FrameId(u32::MAX),
+                domain: t.domain.clone(),
+                trajectory: t.trajectory.clone(),
+                visit: u32::MAX,
+                index: 0,
+                position: t.p,
+                yaw: 0.0,
+                timestamp: 0.0,
+            });
+        }
+        Some(Replay { codes, metas })
+    }
+
+    /// Steps 2–3: the joint loss on the real batch and the replay, one Adam step.
+    fn step(
+        &mut self,
+        real: Batch,
+        real_metas: Vec<&FrameMeta>,
+        replay: Option<Replay>,
+        ctx: &mut TrainCtx,
+    ) -> StepLosses {
+        let (pos_r, neg_r) = (ctx.positive_radius_m, ctx.negative_radius_m);
+        let (w_image, w_latent, w_gan) = (self.params.w_image, self.params.w_latent, self.params.w_gan);
+        let n_real = real.inputs.len();
+        let mut g = Graph::new(true);
+        // Generated images: q̂ = G(z') first, so that their values can enter L_loc detached.
+        let mut metas: Vec<FrameMeta> = real_metas.into_iter().cloned().collect();
+        let mut inputs = real.inputs;
+        let mut l_lat = None;
+        let mut q_rep = None;
+        if let Some(r) = &replay {
+            let [c, h, w] = self.code_shape();
+            let zc = g.input(Tensor::new(&[r.metas.len(), c, h, w], r.codes.clone()));
+            let q = self.net.decode(&mut g, zc).expect("bioslam builds G");
+            let z2 = self.net.encode(&mut g, q);
+            l_lat = Some(g.mse(z2, zc));
+            let flen = self.shape.len();
+            let values = g.value(q).data.clone();
+            for (k, m) in r.metas.iter().enumerate() {
+                let img = &values[k * flen..(k + 1) * flen];
+                inputs.push(img.to_vec());
+                inputs.push(self.train.augment.apply(img, self.shape, &mut ctx.rng));
+                metas.push(m.clone());
+                metas.push(m.clone());
+            }
+            q_rep = Some(q);
+        }
+        let meta_refs: Vec<&FrameMeta> = metas.iter().collect();
+        let tuples = mined(batch_tuples(&meta_refs, pos_r, neg_r), self.train.mining);
+        let refs: Vec<&[f32]> = inputs.iter().map(|v| v.as_slice()).collect();
+        let x = self.net.input(&mut g, &refs);
+        let z = self.net.encode(&mut g, x);
+        let f = self.net.describe_code(&mut g, z);
+        let per = g.triplet(f, &tuples, self.train.margin, self.train.squared);
+        let l_loc = g.mean(per);
+        // Generative terms.
+        let real_rows: Vec<usize> = (0..n_real).collect();
+        let z_real = g.gather(z, &real_rows);
+        let x_real = g.gather(x, &real_rows);
+        let q_real = self.net.decode(&mut g, z_real).expect("bioslam builds G");
+        let l_img = g.l1(q_real, x_real);
+        let fake = match q_rep {
+            Some(q) => g.concat(&[q_real, q]),
+            None => q_real,
+        };
+        let d_fake = self.net.discriminate(&mut g, fake).expect("bioslam builds D");
+        let l_gen = g.bce_with_logits(d_fake, 1.0);
+        let mut total = l_loc;
+        for (term, w) in [(Some(l_img), w_image), (l_lat, w_latent), (Some(l_gen), w_gan)] {
+            if let (Some(t), true) = (term, w > 0.0) {
+                let s = g.scale(t, w);
+                total = g.add(total, s);
+            }
+        }
+        let loss = g.value(total).item();
+        if !loss.is_finite() {
+            return StepLosses { total: loss };
+        }
+        let mut grads = g.backward(total, self.net.store.len());
+        self.only(&mut grads, false);
+        // The discriminator's step, on detached real and generated images.
+        let fake_t = g.value(fake).clone();
+        let real_t = g.value(x_real).clone();
+        drop(g);
+        let mut gd = Graph::new(true);
+        let (xr, xf) = (gd.input(real_t), gd.input(fake_t));
+        let dr = self.net.discriminate(&mut gd, xr).expect("bioslam builds D");
+        let df = self.net.discriminate(&mut gd, xf).expect("bioslam builds D");
+        let (lr, lf) = (gd.bce_with_logits(dr, 1.0), gd.bce_with_logits(df, 0.0));
+        let l_disc = gd.add(lr, lf);
+        let scaled = gd.scale(l_disc, w_gan);
+        if w_gan > 0.0 && gd.value(scaled).item().is_finite() {
+            let mut dg = gd.backward(scaled, self.net.store.len());
+            self.only(&mut dg, true);
+            add_grads(&mut grads, &dg, 1.0);
+        }
+        self.adam.step(&mut self.net.store, &grads);
+        StepLosses { total: loss }
+    }
+
+    /// Keeps the gradients of the discriminator's parameters (`disc`) or of the others.
+    fn only(&self, grads: &mut Grads, disc: bool) {
+        for (g, &d) in grads.iter_mut().zip(&self.is_disc) {
+            if d != disc {
+                *g = None;
+            }
+        }
+    }
+
+    /// Per group (trajectory or domain): share of M_D's traces and normalized reward ratio
+    /// over M_S (see the module documentation).
+    fn shares(&self) -> Vec<MemoryShare> {
+        let mut out = Vec::new();
+        for kind in ["trajectory", "domain"] {
+            let key = |t: &Trace| if kind == "trajectory" { t.trajectory.clone() } else { t.domain.clone() };
+            let mut groups: BTreeMap<String, (usize, f64, usize)> = BTreeMap::new();
+            for t in self.statics.clusters.iter().flat_map(|c| &c.traces) {
+                let e = groups.entry(key(t)).or_default();
+                e.1 += t.reward.max(0.0) as f64;
+                e.2 += 1;
+            }
+            for t in &self.dynamic.traces {
+                groups.entry(key(t)).or_default().0 += 1;
+            }
+            let n_dyn = self.dynamic.traces.len();
+            let mean = |e: &(usize, f64, usize)| if e.2 > 0 { e.1 / e.2 as f64 } else { 0.0 };
+            let total_mean: f64 = groups.values().map(mean).sum();
+            for (group, e) in &groups {
+                out.push(MemoryShare {
+                    kind: kind.into(),
+                    group: group.clone(),
+                    share: if n_dyn > 0 { e.0 as f64 / n_dyn as f64 } else { 0.0 },
+                    reward_ratio: (total_mean > 0.0).then(|| (mean(e) / total_mean).clamp(0.0, 1.0)),
+                });
+            }
+        }
+        out
+    }
+
+    /// Metadata and codes of a set of traces, for checkpoints.
+    fn pack(traces: &[&Trace], zdim: usize) -> (Vec<Trace>, Tensor) {
+        let headers = traces.iter().map(|t| Trace { z: Vec::new(), ..(*t).clone() }).collect();
+        let data: Vec<f32> = traces.iter().flat_map(|t| t.z.iter().copied()).collect();
+        (headers, Tensor::new(&[traces.len(), zdim], data))
+    }
+
+    fn unpack(&self, mut headers: Vec<Trace>, t: Option<&Tensor>, what: &str) -> Result<Vec<Trace>> {
+        let zdim: usize = self.code_shape().iter().product();
+        let t = match t {
+            Some(t) => t,
+            None if headers.is_empty() => return Ok(headers),
+            None => return Err(self.err("load_state", format!("{what} has traces but no codes"))),
+        };
+        if t.shape != [headers.len(), zdim] {
+            return Err(self.err("load_state", format!("{what} codes have shape {:?}", t.shape)));
+        }
+        for (h, z) in headers.iter_mut().zip(t.data.chunks(zdim)) {
+            h.z = z.to_vec();
+        }
+        Ok(headers)
+    }
+}
+
+impl Learner for Bioslam {
+    fn name(&self) -> &str {
+        Self::NAME
+    }
+
+    fn descriptor_dim(&self) -> usize {
+        self.net.descriptor_dim()
+    }
+
+    fn train_epoch(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<EpochStats> {
+        crate::baselines::check_shapes(Self::NAME, "train_epoch", self.shape, &segment.frames)?;
+        if segment.frames.is_empty() {
+            return Ok(EpochStats::default());
+        }
+        if !self.initialized {
+            let refs: Vec<&[f32]> = segment.frames.iter().map(|f| f.data.as_slice()).collect();
+            let (k, seed) = (self.train.kmeans_features, self.seed);
+            ctx.time("init", |_| self.net.init_centroids(&refs, k, seed));
+            self.initialized = true;
+        }
+        if self.current.as_ref().map(|c| c.0) != Some(segment.index) {
+            let metas: Vec<_> = segment.frames.iter().map(|f| &f.meta).collect();
+            self.current = Some((segment.index, positive_lists(&metas, segment.positive_radius_m)));
+        }
+        let frames: Vec<&Frame> = segment.frames.iter().collect();
+        let plan = plan_epoch(&self.current.as_ref().expect("set above").1, self.train.batch, &mut ctx.rng);
+        let (mut total, mut done) = (0.0f64, 0usize);
+        let steps = plan.len();
+        for rows in plan {
+            let b = make_batch(&frames, &rows, &self.train, ctx.positive_radius_m, ctx.negative_radius_m, &mut ctx.rng);
+            let metas: Vec<&FrameMeta> = rows.iter().map(|&i| &frames[i].meta).collect();
+            let replay = ctx.time("replay", |c| self.draw_replay(&mut c.rng));
+            let replayed = replay.as_ref().map_or(0, |r| r.metas.len());
+            let losses = ctx.time("optimization", |c| self.step(b, metas, replay, c));
+            if !losses.total.is_finite() {
+                return Err(self.err(
+                    "train_epoch",
+                    format!(
+                        "loss is {} in segment {} (epoch {} of the segment)",
+                        losses.total, segment.index, ctx.epoch_in_segment
+                    ),
+                ));
+            }
+            total += losses.total as f64;
+            done += rows.len() + replayed;
+        }
+        Ok(EpochStats { loss: Some(if steps > 0 { total / steps as f64 } else { 0.0 }), samples: done })
+    }
+
+    fn end_segment(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<()> {
+        crate::baselines::check_shapes(Self::NAME, "end_segment", self.shape, &segment.frames)?;
+        if segment.frames.is_empty() {
+            return Ok(());
+        }
+        let frames: Vec<&Frame> = segment.frames.iter().collect();
+        // Step 4: rewards.
+        let (r_in, codes) =
+            ctx.time("rewards", |c| rewards::internal(&self.net, &frames, &self.train.augment, &mut c.rng));
+        let r_ex = ctx.time("rewards", |c| {
+            rewards::external(
+                &self.net,
+                &frames,
+                c.positive_radius_m,
+                c.negative_radius_m,
+                self.train.margin,
+                self.train.squared,
+            )
+        });
+        let mut traces = Vec::with_capacity(frames.len());
+        for (k, (f, z)) in frames.iter().zip(codes).enumerate() {
+            let reward = match self.params.rewards {
+                Rewards::Both => r_ex[k] + r_in[k],
+                Rewards::External => r_ex[k],
+                Rewards::Internal => r_in[k],
+            };
+            if !reward.is_finite() {
+                return Err(self.err("end_segment", format!("reward of frame {} is {reward}", f.meta.id.0)));
+            }
+            traces.push(Trace {
+                id: self.next_id,
+                z,
+                p: f.meta.position,
+                reward,
+                replays: 0,
+                domain: f.meta.domain.clone(),
+                trajectory: f.meta.trajectory.clone(),
+            });
+            self.next_id += 1;
+        }
+        // Steps 5–7: consolidation (with forgetting), refresh.
+        let cfg = self.memcfg;
+        ctx.time("consolidation", |c| self.statics.consolidate(traces, &cfg, &mut c.rng));
+        self.dynamic.traces = ctx.time("consolidation", |c| self.statics.refresh(&cfg, &mut c.rng));
+        Ok(())
+    }
+
+    fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
+        crate::baselines::check_shapes(Self::NAME, "describe", self.shape, frames)?;
+        let refs: Vec<&[f32]> = frames.iter().map(|f| f.data.as_slice()).collect();
+        Descriptors::from_vec(frames.len(), self.net.descriptor_dim(), self.net.descriptors(&refs))
+    }
+
+    fn memory(&self) -> Option<MemoryActivity> {
+        let dyn_bytes: usize = self.dynamic.traces.iter().map(|t| 4 * t.z.len() + 32).sum();
+        Some(MemoryActivity {
+            store_bytes: self.statics.bytes() + dyn_bytes as u64,
+            static_traces: self.statics.traces(),
+            clusters: self.statics.clusters.len(),
+            dynamic_traces: self.dynamic.traces.len(),
+            replays: self.dynamic.replays,
+            shares: self.shares(),
+        })
+    }
+
+    fn parameter_count(&self) -> usize {
+        self.net.store.numel()
+    }
+
+    fn save_state(&self) -> Result<Option<Vec<u8>>> {
+        let zdim: usize = self.code_shape().iter().product();
+        let all: Vec<&Trace> = self.statics.clusters.iter().flat_map(|c| &c.traces).collect();
+        let (static_headers, static_z) = Self::pack(&all, zdim);
+        let dynamic: Vec<&Trace> = self.dynamic.traces.iter().collect();
+        let (dyn_headers, dyn_z) = Self::pack(&dynamic, zdim);
+        let sizes: Vec<usize> = self.statics.clusters.iter().map(|c| c.traces.len()).collect();
+        let cdim = self.statics.clusters.first().map_or(0, |c| c.centroid.len());
+        let cents: Vec<f32> = self.statics.clusters.iter().flat_map(|c| c.centroid.iter().copied()).collect();
+        let centroids = Tensor::new(&[sizes.len(), cdim], cents);
+        let json = |v: serde_json::Result<String>| v.map_err(|e| self.err("save_state", e.to_string()));
+        let meta = vec![
+            ("method", Self::NAME.to_string()),
+            ("initialized", self.initialized.to_string()),
+            ("next_id", self.next_id.to_string()),
+            ("replays", self.dynamic.replays.to_string()),
+            ("static_traces", json(serde_json::to_string(&static_headers))?),
+            ("cluster_sizes", json(serde_json::to_string(&sizes))?),
+            ("dynamic_traces", json(serde_json::to_string(&dyn_headers))?),
+        ];
+        let extra = vec![
+            ("static_z".to_string(), &static_z),
+            ("dynamic_z".to_string(), &dyn_z),
+            ("centroids".into(), &centroids),
+        ];
+        Ok(Some(checkpoint::save(&self.net.store, Some(&self.adam), &meta, &extra)?))
+    }
+
+    fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let loaded = checkpoint::load(bytes, &mut self.net.store, Some(&mut self.adam))
+            .map_err(|e| self.err("load_state", e.to_string()))?;
+        let lerr = |m: String| Error::learner(Self::NAME, "load_state", m);
+        let get = |k: &str| loaded.meta.get(k).cloned().ok_or_else(|| lerr(format!("no `{k}`")));
+        if get("method")? != Self::NAME {
+            return Err(self.err("load_state", format!("checkpoint is of method {:?}", loaded.meta.get("method"))));
+        }
+        let parse =
+            |k: &str| -> Result<u64> { get(k)?.parse().map_err(|e| self.err("load_state", format!("`{k}`: {e}"))) };
+        let from_json = |k: &str| -> Result<serde_json::Value> {
+            serde_json::from_str(&get(k)?).map_err(|e| self.err("load_state", format!("`{k}`: {e}")))
+        };
+        let traces = |k: &str| -> Result<Vec<Trace>> {
+            serde_json::from_value(from_json(k)?).map_err(|e| self.err("load_state", format!("`{k}`: {e}")))
+        };
+        let sizes: Vec<usize> = serde_json::from_value(from_json("cluster_sizes")?)
+            .map_err(|e| self.err("load_state", format!("`cluster_sizes`: {e}")))?;
+        let static_traces = self.unpack(traces("static_traces")?, loaded.extra.get("static_z"), "static memory")?;
+        let dynamic_traces = self.unpack(traces("dynamic_traces")?, loaded.extra.get("dynamic_z"), "dynamic memory")?;
+        if sizes.iter().sum::<usize>() != static_traces.len() {
+            return Err(self.err("load_state", "cluster sizes do not add up to the static traces"));
+        }
+        let cents = loaded.extra.get("centroids").ok_or_else(|| self.err("load_state", "no centroids"))?;
+        if cents.shape.first() != Some(&sizes.len()) {
+            return Err(self.err("load_state", format!("centroids of shape {:?}", cents.shape)));
+        }
+        let cdim = cents.shape.get(1).copied().unwrap_or(0);
+        let (replays, next_id, initialized) = (parse("replays")?, parse("next_id")?, get("initialized")? == "true");
+        let mut it = static_traces.into_iter();
+        self.statics.clusters = sizes
+            .iter()
+            .enumerate()
+            .map(|(i, &n)| super::memory::Cluster {
+                centroid: cents.data[i * cdim..(i + 1) * cdim].to_vec(),
+                traces: it.by_ref().take(n).collect(),
+            })
+            .collect();
+        self.dynamic = DynamicMemory { traces: dynamic_traces, replays };
+        self.next_id = next_id;
+        self.initialized = initialized;
+        self.current = None;
+        Ok(())
+    }
+}
