@@ -15,15 +15,18 @@
 //!   not comparable in general.
 //! - State (weights, Adam moments, and for `joint` the kept frames) is checkpointed as
 //!   safetensors bytes.
-use crate::data::{Frame, FrameShape, Segment};
+use super::continual::{Continual, Ewc, EwcParams, Si, SiParams};
+use crate::data::{DomainInfo, Frame, FrameShape, Segment};
 use crate::error::{Error, Result};
-use crate::gpl::train::{make_batch, plan_epoch, positive_lists, triplet_step, Augment, Mining, TrainConfig};
+use crate::gpl::train::{
+    loc_loss, make_batch, plan_epoch, positive_lists, triplet_step, Augment, Batch, Mining, TrainConfig,
+};
 use crate::gpl::{Gpl, GplConfig, HeightPad};
 use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, TrainCtx};
 use crate::methods::{BuildCtx, Method, MethodParams};
 use crate::nn::checkpoint;
 use crate::nn::optim::{Adam, AdamConfig};
-use crate::nn::Tensor;
+use crate::nn::{Graph, Tensor};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -127,12 +130,44 @@ impl MethodParams for GplParams {
     }
 }
 
-/// Which naive scheme a [`Sequential`] learner follows.
+/// Which scheme a [`Sequential`] learner follows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Scheme {
     NetVlad,
     Finetune,
     Joint,
+    /// `finetune` plus a regularizer (`si`, `ewc`).
+    Regularized,
+}
+
+/// The regularizer (if any) a method's parameters ask for.
+pub(crate) enum Reg {
+    None,
+    Si { c: f32, xi: f32 },
+    Ewc { lambda: f32, decay: f32 },
+}
+
+/// Parameters of a [`Sequential`] method: the network's and the regularizer's.
+pub(crate) trait SequentialParams: MethodParams {
+    fn split(self) -> (GplParams, Reg);
+}
+
+impl SequentialParams for GplParams {
+    fn split(self) -> (GplParams, Reg) {
+        (self, Reg::None)
+    }
+}
+
+impl SequentialParams for SiParams {
+    fn split(self) -> (GplParams, Reg) {
+        (self.net, Reg::Si { c: self.c, xi: self.xi })
+    }
+}
+
+impl SequentialParams for EwcParams {
+    fn split(self) -> (GplParams, Reg) {
+        (self.net, Reg::Ewc { lambda: self.lambda, decay: self.decay })
+    }
 }
 
 /// Sequentially fine-tuned GPL network (optionally keeping every segment: `joint`).
@@ -149,14 +184,23 @@ pub struct Sequential {
     kept: Vec<(Segment, Vec<Vec<usize>>)>,
     /// Positive lists of the current segment (index, lists).
     current: Option<(usize, Vec<Vec<usize>>)>,
+    /// `si`, `ewc`: the regularizer, and the last domain begun (its end is the next one's
+    /// beginning).
+    reg: Option<Continual>,
+    last_domain: Option<String>,
 }
 
 impl Sequential {
-    fn build(name: &'static str, scheme: Scheme, params: GplParams, ctx: &BuildCtx) -> Result<Self> {
+    fn build(name: &'static str, scheme: Scheme, params: GplParams, reg: Reg, ctx: &BuildCtx) -> Result<Self> {
         let (netcfg, train) = params.configs(scheme != Scheme::NetVlad);
         let net = Gpl::new(&netcfg, ctx.shape, ctx.seed)
             .map_err(|e| Error::Method { method: name.into(), message: e.to_string() })?;
         let adam = Adam::new(AdamConfig { lr: train.lr, ..AdamConfig::default() }, &net.store);
+        let reg = match reg {
+            Reg::None => None,
+            Reg::Si { c, xi } => Some(Continual::Si { state: Si::new(&net.store, xi), c }),
+            Reg::Ewc { lambda, decay } => Some(Continual::Ewc { state: Ewc::new(&net.store, decay), lambda }),
+        };
         Ok(Sequential {
             name,
             scheme,
@@ -168,7 +212,50 @@ impl Sequential {
             initialized: false,
             kept: Vec::new(),
             current: None,
+            reg,
+            last_domain: None,
         })
+    }
+
+    /// A new domain begins: the previous one ended (SI and EWC consolidate their importances).
+    fn begin_domain(&mut self, domain: &DomainInfo) {
+        if let Some(reg) = &mut self.reg {
+            if self.last_domain.as_ref().is_some_and(|d| *d != domain.name) {
+                reg.consolidate(&self.net.store);
+            }
+        }
+        self.last_domain = Some(domain.name.clone());
+    }
+
+    fn end_segment(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<()> {
+        self.check_frames(&segment.frames, "end_segment")?;
+        if let Some(reg) = &mut self.reg {
+            let (net, train) = (&self.net, &self.train);
+            ctx.time("consolidation", |c| reg.end_segment(net, segment, train, &mut c.rng));
+        }
+        Ok(())
+    }
+
+    /// One Adam step on L_loc plus the regularizer's penalty; returns the total loss.
+    fn step(&mut self, b: &Batch) -> f32 {
+        let (margin, squared) = (self.train.margin, self.train.squared);
+        let Some(reg) = &mut self.reg else {
+            return triplet_step(&mut self.net, &mut self.adam, b, margin, squared);
+        };
+        let mut g = Graph::new(true);
+        let l = loc_loss(&self.net, &mut g, b, margin, squared);
+        let loss = g.value(l).item();
+        if !loss.is_finite() {
+            return loss;
+        }
+        let task = g.backward(l, self.net.store.len());
+        let mut total = task.clone();
+        let penalty = reg.penalize(&self.net.store, &mut total);
+        let before: Vec<Vec<f32>> =
+            if reg.needs_before() { self.net.store.iter().map(|(_, t)| t.data.clone()).collect() } else { Vec::new() };
+        self.adam.step(&mut self.net.store, &total);
+        reg.after_step(&task, &before, &self.net.store);
+        loss + penalty as f32
     }
 
     fn check_frames(&self, frames: &[Frame], call: &str) -> Result<()> {
@@ -230,8 +317,7 @@ impl Sequential {
                 continue;
             }
             let b = make_batch(&frames, &rows, &self.train, pos_r, neg_r, &mut ctx.rng);
-            let (margin, squared) = (self.train.margin, self.train.squared);
-            let loss = ctx.time("optimization", |_| triplet_step(&mut self.net, &mut self.adam, &b, margin, squared));
+            let loss = ctx.time("optimization", |_| self.step(&b));
             if !loss.is_finite() {
                 return Err(Error::learner(
                     self.name,
@@ -290,6 +376,14 @@ impl Sequential {
                 (format!("kept{i}"), Tensor::new(&[s.frames.len(), self.shape.len()], data))
             })
             .collect();
+        let mut tensors = tensors;
+        if let Some(reg) = &self.reg {
+            tensors.extend(reg.tensors(&self.net.store));
+            meta.push(("regularizer", reg.meta()));
+        }
+        if let Some(d) = &self.last_domain {
+            meta.push(("last_domain", d.clone()));
+        }
         let extra: Vec<(String, &Tensor)> = tensors.iter().map(|(n, t)| (n.clone(), t)).collect();
         Ok(Some(checkpoint::save(&self.net.store, Some(&self.adam), &meta, &extra)?))
     }
@@ -318,22 +412,28 @@ impl Sequential {
             let lists = positive_lists(&metas, seg.positive_radius_m);
             self.kept.push((seg, lists));
         }
+        if let Some(reg) = &mut self.reg {
+            let m = loaded.meta.get("regularizer").map(String::as_str).unwrap_or_default();
+            reg.restore(&self.net.store, &loaded.extra, m).map_err(err)?;
+        }
+        self.last_domain = loaded.meta.get("last_domain").cloned();
         self.current = None;
         Ok(())
     }
 }
 
 macro_rules! sequential_method {
-    ($ty:ident, $name:literal, $scheme:expr, $summary:literal) => {
+    ($ty:ident, $name:literal, $scheme:expr, $params:ty, $summary:literal) => {
         #[doc = $summary]
         pub struct $ty(Sequential);
 
         impl Method for $ty {
-            type Params = GplParams;
+            type Params = $params;
             const NAME: &'static str = $name;
             const SUMMARY: &'static str = $summary;
-            fn build(params: GplParams, ctx: &BuildCtx) -> Result<Self> {
-                Ok($ty(Sequential::build($name, $scheme, params, ctx)?))
+            fn build(params: $params, ctx: &BuildCtx) -> Result<Self> {
+                let (net, reg) = params.split();
+                Ok($ty(Sequential::build($name, $scheme, net, reg, ctx)?))
             }
         }
 
@@ -344,8 +444,15 @@ macro_rules! sequential_method {
             fn descriptor_dim(&self) -> usize {
                 self.0.net.descriptor_dim()
             }
+            fn begin_domain(&mut self, domain: &DomainInfo) -> Result<()> {
+                self.0.begin_domain(domain);
+                Ok(())
+            }
             fn train_epoch(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<EpochStats> {
                 self.0.train_epoch(segment, ctx)
+            }
+            fn end_segment(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<()> {
+                self.0.end_segment(segment, ctx)
             }
             fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
                 self.0.describe(frames)
@@ -373,17 +480,34 @@ sequential_method!(
     NetVladMethod,
     "netvlad",
     Scheme::NetVlad,
+    GplParams,
     "E + NetVLAD, triplet loss, naive sequential fine-tuning"
 );
 sequential_method!(
     Finetune,
     "finetune",
     Scheme::Finetune,
+    GplParams,
     "GPL network (E + spherical conv + NetVLAD) fine-tuned naively: the lower bound"
 );
 sequential_method!(
     Joint,
     "joint",
     Scheme::Joint,
+    GplParams,
     "GPL network trained on all segments seen so far: the upper bound (keeps raw frames)"
+);
+sequential_method!(
+    SiMethod,
+    "si",
+    Scheme::Regularized,
+    SiParams,
+    "GPL network fine-tuned with Synaptic Intelligence (path-integral importances, quadratic penalty)"
+);
+sequential_method!(
+    EwcMethod,
+    "ewc",
+    Scheme::Regularized,
+    EwcParams,
+    "GPL network fine-tuned with online Elastic Weight Consolidation (diagonal Fisher penalty)"
 );

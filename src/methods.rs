@@ -135,6 +135,8 @@ impl Registry {
                 MethodSpec::of::<baselines::learned::Finetune>(),
                 MethodSpec::of::<baselines::learned::Joint>(),
                 MethodSpec::of::<crate::bioslam::learner::Bioslam>(),
+                MethodSpec::of::<baselines::learned::SiMethod>(),
+                MethodSpec::of::<baselines::learned::EwcMethod>(),
             ],
         }
     }

@@ -1,6 +1,6 @@
 //! The GPL network's generative pair (G, D) and its losses, the learned methods' error
 //! paths, and checkpoint round-trips through the `Learner` trait.
-use lifelong_bench::data::{Frame, FrameId, FrameMeta, FrameShape, Segment};
+use lifelong_bench::data::{DomainInfo, Frame, FrameId, FrameMeta, FrameShape, Segment};
 use lifelong_bench::gpl::{Gpl, GplConfig};
 use lifelong_bench::learner::TrainCtx;
 use lifelong_bench::methods::{BuildCtx, Registry};
@@ -169,7 +169,7 @@ fn segment_at(data: Vec<Vec<f32>>, index: usize, domain: &str, trajectory: &str,
 #[test]
 fn nan_input_stops_a_learned_method_with_a_clear_error() {
     let reg = Registry::builtin();
-    for name in ["finetune", "netvlad", "joint", "bioslam"] {
+    for name in ["finetune", "netvlad", "joint", "bioslam", "si", "ewc"] {
         let mut l = reg.get(name).unwrap().build(&toml::Table::new(), &BuildCtx { seed: 0, shape: SHAPE }).unwrap();
         let mut data = frames(16, 5);
         data[3][7] = f32::NAN;
@@ -185,11 +185,16 @@ fn learned_methods_train_checkpoint_and_resume_identically() {
     let reg = Registry::builtin();
     let seg = segment(frames(16, 6));
     let probe: Vec<Frame> = seg.frames.clone();
-    for name in ["finetune", "joint"] {
+    let domain = |name: &str| DomainInfo { name: name.into(), modality: "lidar".into(), stream_index: 0 };
+    for name in ["finetune", "joint", "si", "ewc"] {
         let spec = reg.get(name).unwrap();
         let build = || spec.build(&toml::Table::new(), &BuildCtx { seed: 1, shape: SHAPE }).unwrap();
         let mut a = build();
+        a.begin_domain(&domain("a")).unwrap();
         a.train_epoch(&seg, &mut TrainCtx::new(1, 3, 1, 1, 3.0, 10.0)).unwrap();
+        a.end_segment(&seg, &mut TrainCtx::new(1, 3, 1, 0, 3.0, 10.0)).unwrap();
+        // A new domain: SI and EWC consolidate, so the next epoch carries their penalty.
+        a.begin_domain(&domain("b")).unwrap();
         let state = a.save_state().unwrap().expect("learned methods checkpoint");
         let mut b = build();
         b.load_state(&state).unwrap();
