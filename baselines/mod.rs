@@ -4,6 +4,7 @@
 //! `src/lib.rs`), so the arrows stay one-way: baselines use the harness's data model and
 //! trait; only the registry (`src/methods.rs`) names them.
 pub mod continual;
+pub mod gr;
 pub mod learned;
 pub mod raw;
 pub mod row_fft;

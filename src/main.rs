@@ -106,6 +106,16 @@ enum Command {
         #[arg(long)]
         no_spherical: bool,
     },
+    /// Time BioSLAM's phases at default sizes: a training step with replay, the rewards and
+    /// the consolidation + forgetting + refresh of a 200-frame segment.
+    BenchBioslam {
+        #[arg(long, default_value_t = 3)]
+        epochs: usize,
+        #[arg(long, default_value_t = 10)]
+        ends: usize,
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+    },
 }
 
 /// Which world to open, and at what scale.
@@ -254,6 +264,15 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
             let r = pool.install(|| lifelong_bench::gpl::bench::run(!no_spherical, batch, steps, 5));
+            println!("{r}");
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::BenchBioslam { epochs, ends, threads } => {
+            if epochs == 0 || ends == 0 || threads == 0 {
+                anyhow::bail!("--epochs, --ends and --threads must be ≥ 1");
+            }
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+            let r = pool.install(|| lifelong_bench::bioslam::bench::run(epochs, ends))?;
             println!("{r}");
             Ok(ExitCode::SUCCESS)
         }

@@ -137,6 +137,7 @@ impl Registry {
                 MethodSpec::of::<crate::bioslam::learner::Bioslam>(),
                 MethodSpec::of::<baselines::learned::SiMethod>(),
                 MethodSpec::of::<baselines::learned::EwcMethod>(),
+                MethodSpec::of::<baselines::gr::GenerativeReplay>(),
             ],
         }
     }

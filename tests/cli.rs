@@ -169,7 +169,7 @@ fn committed_protocols_parse() {
         let out = bench().arg("validate").arg(repo().join("protocols").join(p)).output().unwrap();
         let s = String::from_utf8_lossy(&out.stdout);
         assert!(out.status.success(), "{p}: {}", String::from_utf8_lossy(&out.stderr));
-        assert!(s.contains("13 method variants × 3 seeds") && s.contains("frames of 3x64x64"), "{s}");
+        assert!(s.contains("14 method variants × 3 seeds") && s.contains("frames of 3x64x64"), "{s}");
     }
 }
 

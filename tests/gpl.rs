@@ -169,7 +169,7 @@ fn segment_at(data: Vec<Vec<f32>>, index: usize, domain: &str, trajectory: &str,
 #[test]
 fn nan_input_stops_a_learned_method_with_a_clear_error() {
     let reg = Registry::builtin();
-    for name in ["finetune", "netvlad", "joint", "bioslam", "si", "ewc"] {
+    for name in ["finetune", "netvlad", "joint", "bioslam", "si", "ewc", "gr"] {
         let mut l = reg.get(name).unwrap().build(&toml::Table::new(), &BuildCtx { seed: 0, shape: SHAPE }).unwrap();
         let mut data = frames(16, 5);
         data[3][7] = f32::NAN;
@@ -186,7 +186,7 @@ fn learned_methods_train_checkpoint_and_resume_identically() {
     let seg = segment(frames(16, 6));
     let probe: Vec<Frame> = seg.frames.clone();
     let domain = |name: &str| DomainInfo { name: name.into(), modality: "lidar".into(), stream_index: 0 };
-    for name in ["finetune", "joint", "si", "ewc"] {
+    for name in ["finetune", "joint", "si", "ewc", "gr"] {
         let spec = reg.get(name).unwrap();
         let build = || spec.build(&toml::Table::new(), &BuildCtx { seed: 1, shape: SHAPE }).unwrap();
         let mut a = build();

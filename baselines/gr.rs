@@ -1,0 +1,397 @@
+//! `gr`: deep generative replay (Shin, Lee, Kim & Kim 2017) on the GPL network — the same
+//! network, decoder G and discriminator D as `bioslam`, with none of BioSLAM's memory: no
+//! traces, no rewards, no consolidation. It isolates what BioSLAM's rewards and memory add.
+//!
+//! - **Generator with a noise prior**: ε ~ N(0, I) of `noise_dim` values → linear layer →
+//!   ReLU → a code-shaped map [64, H/16, W/16] → two ×2 upsamplings → G (the decoder) →
+//!   image. It is trained as a GAN (non-saturating loss against D) on the current frames and,
+//!   from the second domain on, on the previous generator's replays (so that it keeps
+//!   generating the old domains), plus the L1 reconstruction ‖G(E(q)) − q‖₁ of the real rows
+//!   that teaches G (shared with the encoder's code space, as in `bioslam`) to draw frames.
+//! - **The scholar of the previous domain**: a frozen copy of every parameter, taken when a
+//!   new domain begins. From domain t = 2 on, each step draws `replay_batch` samples
+//!   x̂ = G_prev(ε) uniformly from its prior (no rewards, no memory zones).
+//! - **Solver loss**: r · L_loc(real batch) + (1 − r) · (L_loc(replay pseudo-tuples) +
+//!   ‖F(x̂) − F_prev(x̂)‖² (feature distillation, mean squared)), mixing ratio r = 1/t for
+//!   domain t (Shin et al.'s importance of the new task). Pseudo-tuples: each replayed x̂
+//!   with its augmented copy A(x̂) as positive and the other replays as negatives (their
+//!   places are unknown).
+//! - D is trained in the same step on the real rows and the replays (as "real") against
+//!   G(ε) (as "fake"), detached; each loss's gradient only reaches its own side.
+use super::learned::{gpl_docs, GplParams};
+use crate::data::{DomainInfo, Frame, FrameShape, Segment};
+use crate::error::{Error, Result};
+use crate::gpl::train::{gaussian, make_batch, plan_epoch, positive_lists, Batch, TrainConfig};
+use crate::gpl::Gpl;
+use crate::learner::{Descriptors, EpochStats, Learner, TrainCtx};
+use crate::methods::{BuildCtx, Method, MethodParams};
+use crate::nn::checkpoint;
+use crate::nn::graph::{Grads, Tuple};
+use crate::nn::layers::Linear;
+use crate::nn::optim::{add_grads, Adam, AdamConfig};
+use crate::nn::{Graph, Tensor, Var};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Parameters of `gr`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct GrParams {
+    #[serde(flatten)]
+    pub net: GplParams,
+    pub noise_dim: usize,
+    pub replay_batch: usize,
+    pub w_distill: f32,
+    pub w_image: f32,
+    pub w_gan: f32,
+}
+
+impl Default for GrParams {
+    fn default() -> Self {
+        GrParams { net: GplParams::default(), noise_dim: 32, replay_batch: 0, w_distill: 1.0, w_image: 1.0, w_gan: 1.0 }
+    }
+}
+
+impl MethodParams for GrParams {
+    const DOCS: &'static [(&'static str, &'static str)] = gpl_docs!(
+        ("noise_dim", "length of the generator's Gaussian noise ε"),
+        (
+            "replay_batch",
+            "samples replayed per Adam step from the previous generator (0: batch / 2), each with an augmented copy"
+        ),
+        ("w_distill", "weight of the feature distillation ‖F(x̂) − F_prev(x̂)‖² on the replays"),
+        ("w_image", "weight of the L1 image reconstruction ‖G(E(q)) − q‖₁ of the real rows"),
+        ("w_gan", "weight of the GAN losses"),
+    );
+
+    fn check(&self) -> std::result::Result<(), String> {
+        self.net.check()?;
+        if self.noise_dim == 0 {
+            return Err("noise_dim must be at least 1".into());
+        }
+        for (name, w) in [("w_distill", self.w_distill), ("w_image", self.w_image), ("w_gan", self.w_gan)] {
+            if !(w >= 0.0 && w.is_finite()) {
+                return Err(format!("{name} must be finite and ≥ 0, got {w}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Deep generative replay (see the module documentation).
+pub struct GenerativeReplay {
+    params: GrParams,
+    shape: FrameShape,
+    train: TrainConfig,
+    net: Gpl,
+    prior: Linear,
+    adam: Adam,
+    is_disc: Vec<bool>,
+    seed: u64,
+    initialized: bool,
+    /// The frozen scholar of the previous domain (parameters only).
+    previous: Option<Gpl>,
+    /// Domains begun so far (t), and the last one's name.
+    domains: u32,
+    last_domain: Option<String>,
+    current: Option<(usize, Vec<Vec<usize>>)>,
+}
+
+impl Method for GenerativeReplay {
+    type Params = GrParams;
+    const NAME: &'static str = "gr";
+    const SUMMARY: &'static str =
+        "deep generative replay on the GPL network: GAN generator with a noise prior, uniform replay, distillation";
+
+    fn build(params: GrParams, ctx: &BuildCtx) -> Result<Self> {
+        let err = |m: String| Error::Method { method: Self::NAME.into(), message: m };
+        if !ctx.shape.height.is_multiple_of(16) {
+            return Err(err(format!("gr needs frames whose side is a multiple of 16, got {}", ctx.shape)));
+        }
+        let (mut netcfg, train) = params.net.configs(true);
+        netcfg.generative = true;
+        let mut net = Gpl::new(&netcfg, ctx.shape, ctx.seed).map_err(|e| err(e.to_string()))?;
+        let mut rng = ChaCha8Rng::seed_from_u64(ctx.seed ^ 0x6772_5f70_7269_6f72);
+        let side = ctx.shape.height / 16;
+        let prior = Linear::new(&mut net.store, "prior", params.noise_dim, netcfg.channels[2] * side * side, &mut rng);
+        let adam = Adam::new(AdamConfig { lr: train.lr, ..AdamConfig::default() }, &net.store);
+        let is_disc = net.store.ids().map(|id| net.store.name(id).starts_with("disc.")).collect();
+        Ok(GenerativeReplay {
+            params,
+            shape: ctx.shape,
+            train,
+            net,
+            prior,
+            adam,
+            is_disc,
+            seed: ctx.seed,
+            initialized: false,
+            previous: None,
+            domains: 0,
+            last_domain: None,
+            current: None,
+        })
+    }
+}
+
+impl GenerativeReplay {
+    fn err(&self, call: &str, message: impl Into<String>) -> Error {
+        Error::learner(Self::NAME, call, message.into())
+    }
+
+    fn replay_count(&self) -> usize {
+        if self.params.replay_batch == 0 {
+            (self.train.batch / 2).max(1)
+        } else {
+            self.params.replay_batch
+        }
+    }
+
+    /// Images G(ε) of `net` (its prior head and decoder) for noise `eps` [n, noise_dim].
+    fn generate(net: &Gpl, prior: &Linear, g: &mut Graph, eps: Var) -> Var {
+        let n = g.value(eps).shape[0];
+        let c = net.config.channels[2];
+        let side = net.shape.height / 16;
+        let h = prior.forward(g, &net.store, eps);
+        let h = g.relu(h);
+        let h = g.reshape(h, &[n, c, side, side]);
+        let h = g.upsample2(h);
+        let h = g.upsample2(h);
+        net.decode(g, h).expect("gr builds G")
+    }
+
+    fn noise(&self, n: usize, rng: &mut ChaCha8Rng) -> Tensor {
+        Tensor::new(&[n, self.params.noise_dim], (0..n * self.params.noise_dim).map(|_| gaussian(rng)).collect())
+    }
+
+    /// Replays of the previous scholar: images and their augmented copies, interleaved, and
+    /// the previous model's descriptors of the images (distillation targets).
+    fn replays(&self, rng: &mut ChaCha8Rng) -> Option<(Vec<Vec<f32>>, Vec<f32>)> {
+        let prev = self.previous.as_ref()?;
+        let n = self.replay_count();
+        let mut g = Graph::new(false);
+        let eps = g.input(self.noise(n, rng));
+        let x = Self::generate(prev, &self.prior, &mut g, eps);
+        let targets = {
+            let f = prev.describe(&mut g, x);
+            g.value(f).data.clone()
+        };
+        let flen = self.shape.len();
+        let values = g.value(x).data.clone();
+        let mut rows = Vec::with_capacity(2 * n);
+        for k in 0..n {
+            let img = &values[k * flen..(k + 1) * flen];
+            rows.push(img.to_vec());
+            rows.push(self.train.augment.apply(img, self.shape, rng));
+        }
+        Some((rows, targets))
+    }
+
+    fn only(&self, grads: &mut Grads, disc: bool) {
+        for (g, &d) in grads.iter_mut().zip(&self.is_disc) {
+            if d != disc {
+                *g = None;
+            }
+        }
+    }
+
+    /// One Adam step; returns the total loss.
+    fn step(&mut self, real: Batch, replay: Option<(Vec<Vec<f32>>, Vec<f32>)>, rng: &mut ChaCha8Rng) -> f32 {
+        let t = self.domains.max(1) as f32;
+        let r = if replay.is_some() { 1.0 / t } else { 1.0 };
+        let (m, sq) = (self.train.margin, self.train.squared);
+        let n_real = real.inputs.len();
+        let mut inputs = real.inputs;
+        let mut tuples = real.tuples;
+        let n_rep = replay.as_ref().map_or(0, |(rows, _)| rows.len());
+        // Pseudo-tuples of the replays: rows n_real + 2k (x̂) and + 2k + 1 (A(x̂)).
+        let rep_tuples: Vec<Tuple> = (0..n_rep / 2)
+            .map(|k| Tuple {
+                anchor: n_real + 2 * k,
+                positives: vec![n_real + 2 * k + 1],
+                negatives: (0..n_rep).filter(|&j| j / 2 != k).map(|j| n_real + j).collect(),
+            })
+            .collect();
+        let mut targets = None;
+        if let Some((rows, tg)) = replay {
+            inputs.extend(rows);
+            targets = Some(tg);
+        }
+        let mut g = Graph::new(true);
+        let refs: Vec<&[f32]> = inputs.iter().map(|v| v.as_slice()).collect();
+        let x = self.net.input(&mut g, &refs);
+        let z = self.net.encode(&mut g, x);
+        let f = self.net.describe_code(&mut g, z);
+        let per = g.triplet(f, &tuples, m, sq);
+        let l_real = g.mean(per);
+        let mut total = g.scale(l_real, r);
+        if let Some(tg) = targets {
+            tuples = rep_tuples;
+            let per = g.triplet(f, &tuples, m, sq);
+            let l_rep = g.mean(per);
+            let anchors: Vec<usize> = (0..n_rep / 2).map(|k| n_real + 2 * k).collect();
+            let fa = g.gather(f, &anchors);
+            let dim = self.net.descriptor_dim();
+            let tgt = g.input(Tensor::new(&[anchors.len(), dim], tg));
+            let l_dist = g.mse(fa, tgt);
+            let l_dist = g.scale(l_dist, self.params.w_distill * dim as f32);
+            let rep = g.add(l_rep, l_dist);
+            let rep = g.scale(rep, 1.0 - r);
+            total = g.add(total, rep);
+        }
+        // Generator: L1 reconstruction of the real rows and the GAN loss of G(ε).
+        let real_rows: Vec<usize> = (0..n_real).collect();
+        let (z_real, x_real) = (g.gather(z, &real_rows), g.gather(x, &real_rows));
+        let q = self.net.decode(&mut g, z_real).expect("gr builds G");
+        let l_img = g.l1(q, x_real);
+        let l_img = g.scale(l_img, self.params.w_image);
+        total = g.add(total, l_img);
+        let eps = g.input(self.noise(n_real / 2 + 1, rng));
+        let fake = Self::generate(&self.net, &self.prior, &mut g, eps);
+        let df = self.net.discriminate(&mut g, fake).expect("gr builds D");
+        let l_gen = g.bce_with_logits(df, 1.0);
+        let l_gen = g.scale(l_gen, self.params.w_gan);
+        total = g.add(total, l_gen);
+        let loss = g.value(total).item();
+        if !loss.is_finite() {
+            return loss;
+        }
+        let mut grads = g.backward(total, self.net.store.len());
+        self.only(&mut grads, false);
+        // D: the current frames and the replays are "real", G(ε) is "fake".
+        let (real_t, fake_t) = (g.value(x).clone(), g.value(fake).clone());
+        drop(g);
+        let mut gd = Graph::new(true);
+        let (xr, xf) = (gd.input(real_t), gd.input(fake_t));
+        let dr = self.net.discriminate(&mut gd, xr).expect("gr builds D");
+        let df = self.net.discriminate(&mut gd, xf).expect("gr builds D");
+        let (a, b) = (gd.bce_with_logits(dr, 1.0), gd.bce_with_logits(df, 0.0));
+        let l_disc = gd.add(a, b);
+        let l_disc = gd.scale(l_disc, self.params.w_gan);
+        if self.params.w_gan > 0.0 && gd.value(l_disc).item().is_finite() {
+            let mut dg = gd.backward(l_disc, self.net.store.len());
+            self.only(&mut dg, true);
+            add_grads(&mut grads, &dg, 1.0);
+        }
+        self.adam.step(&mut self.net.store, &grads);
+        loss
+    }
+}
+
+impl Learner for GenerativeReplay {
+    fn name(&self) -> &str {
+        Self::NAME
+    }
+
+    fn descriptor_dim(&self) -> usize {
+        self.net.descriptor_dim()
+    }
+
+    fn begin_domain(&mut self, domain: &DomainInfo) -> Result<()> {
+        if self.last_domain.as_deref() != Some(domain.name.as_str()) {
+            if self.last_domain.is_some() {
+                self.previous = Some(self.net.clone());
+            }
+            self.domains += 1;
+            self.last_domain = Some(domain.name.clone());
+        }
+        Ok(())
+    }
+
+    fn train_epoch(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<EpochStats> {
+        super::check_shapes(Self::NAME, "train_epoch", self.shape, &segment.frames)?;
+        if segment.frames.is_empty() {
+            return Ok(EpochStats::default());
+        }
+        if !self.initialized {
+            let refs: Vec<&[f32]> = segment.frames.iter().map(|f| f.data.as_slice()).collect();
+            let (k, seed) = (self.train.kmeans_features, self.seed);
+            ctx.time("init", |_| self.net.init_centroids(&refs, k, seed));
+            self.initialized = true;
+        }
+        if self.current.as_ref().map(|c| c.0) != Some(segment.index) {
+            let metas: Vec<_> = segment.frames.iter().map(|f| &f.meta).collect();
+            self.current = Some((segment.index, positive_lists(&metas, segment.positive_radius_m)));
+        }
+        let frames: Vec<&Frame> = segment.frames.iter().collect();
+        let plan = plan_epoch(&self.current.as_ref().expect("set above").1, self.train.batch, &mut ctx.rng);
+        let (steps, mut total, mut done) = (plan.len(), 0.0f64, 0usize);
+        for rows in plan {
+            let b = make_batch(&frames, &rows, &self.train, ctx.positive_radius_m, ctx.negative_radius_m, &mut ctx.rng);
+            let replay = ctx.time("replay", |c| self.replays(&mut c.rng));
+            done += rows.len() + replay.as_ref().map_or(0, |r| r.0.len());
+            let loss = ctx.time("optimization", |c| self.step(b, replay, &mut c.rng));
+            if !loss.is_finite() {
+                return Err(self.err(
+                    "train_epoch",
+                    format!(
+                        "loss is {loss} in segment {} (epoch {} of the segment)",
+                        segment.index, ctx.epoch_in_segment
+                    ),
+                ));
+            }
+            total += loss as f64;
+        }
+        Ok(EpochStats { loss: Some(if steps > 0 { total / steps as f64 } else { 0.0 }), samples: done })
+    }
+
+    fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
+        super::check_shapes(Self::NAME, "describe", self.shape, frames)?;
+        let refs: Vec<&[f32]> = frames.iter().map(|f| f.data.as_slice()).collect();
+        Descriptors::from_vec(frames.len(), self.net.descriptor_dim(), self.net.descriptors(&refs))
+    }
+
+    fn parameter_count(&self) -> usize {
+        // The frozen previous scholar is a second copy of the same parameters.
+        self.net.store.numel() * if self.previous.is_some() { 2 } else { 1 }
+    }
+
+    fn save_state(&self) -> Result<Option<Vec<u8>>> {
+        let mut meta = vec![
+            ("method", Self::NAME.to_string()),
+            ("initialized", self.initialized.to_string()),
+            ("domains", self.domains.to_string()),
+        ];
+        if let Some(d) = &self.last_domain {
+            meta.push(("last_domain", d.clone()));
+        }
+        let prev: Vec<(String, Tensor)> = self
+            .previous
+            .iter()
+            .flat_map(|p| p.store.iter().map(|(name, t)| (format!("previous.{name}"), t.clone())))
+            .collect();
+        let extra: Vec<(String, &Tensor)> = prev.iter().map(|(n, t)| (n.clone(), t)).collect();
+        Ok(Some(checkpoint::save(&self.net.store, Some(&self.adam), &meta, &extra)?))
+    }
+
+    fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let loaded = checkpoint::load(bytes, &mut self.net.store, Some(&mut self.adam))
+            .map_err(|e| self.err("load_state", e.to_string()))?;
+        if loaded.meta.get("method").map(String::as_str) != Some(Self::NAME) {
+            return Err(self.err("load_state", format!("checkpoint is of method {:?}", loaded.meta.get("method"))));
+        }
+        let domains = loaded.meta.get("domains").and_then(|d| d.parse().ok());
+        let domains = domains.ok_or_else(|| self.err("load_state", "no domain count"))?;
+        let previous = if loaded.extra.keys().any(|k| k.starts_with("previous.")) {
+            let mut p = self.net.clone();
+            for id in p.store.ids().collect::<Vec<_>>() {
+                let name = format!("previous.{}", p.store.name(id));
+                let t = loaded.extra.get(&name).ok_or_else(|| self.err("load_state", format!("no `{name}`")))?;
+                if t.shape != p.store.value(id).shape {
+                    return Err(self.err("load_state", format!("`{name}` has shape {:?}", t.shape)));
+                }
+                *p.store.value_mut(id) = t.clone();
+            }
+            Some(p)
+        } else {
+            None
+        };
+        self.previous = previous;
+        self.domains = domains;
+        self.initialized = loaded.meta.get("initialized").map(String::as_str) == Some("true");
+        self.last_domain = loaded.meta.get("last_domain").cloned();
+        self.current = None;
+        Ok(())
+    }
+}
