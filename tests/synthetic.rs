@@ -181,8 +181,11 @@ fn a_corrupt_truncated_or_stale_cache_is_rendered_again_never_read() {
 
     // A manifest from another generator version: every file is rendered again.
     let manifest = cdir.join("manifest.json");
-    let text =
-        std::fs::read_to_string(&manifest).unwrap().replace("\"generator_version\": 1", "\"generator_version\": 0");
+    let version = lifelong_bench::synthetic::dataset::GENERATOR_VERSION;
+    let text = std::fs::read_to_string(&manifest)
+        .unwrap()
+        .replace(&format!("\"generator_version\": {version}"), &format!("\"generator_version\": {}", version + 1));
+    assert!(text.contains(&format!("\"generator_version\": {}", version + 1)), "the manifest names its version");
     std::fs::write(&manifest, text).unwrap();
     let mut stale = open(dir.path(), "tiny-city");
     let report = cache::ensure(&mut stale, true).unwrap();
