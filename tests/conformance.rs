@@ -97,3 +97,30 @@ fn impure_describe_is_caught() {
 fn nondeterminism_is_caught() {
     assert!(violations("nondeterministic").iter().any(|v| v.contains("not deterministic")));
 }
+
+/// Every method variant of the committed City and Campus protocols (parameters merged as
+/// the protocol loader merges them) passes the suite: the ablations too.
+#[test]
+fn every_protocol_variant_conforms() {
+    let reg = Registry::builtin();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("protocols");
+    let mut checked = 0;
+    for file in ["city.toml", "campus.toml"] {
+        let text = std::fs::read_to_string(root.join(file)).unwrap();
+        let doc: toml::Table = text.parse().unwrap();
+        for (label, section) in doc["methods"].as_table().unwrap() {
+            let mut base = section.as_table().unwrap().clone();
+            let kind = base.remove("kind").map(|k| k.as_str().unwrap().to_string()).unwrap_or(label.clone());
+            let variants = base.remove("variants").map(|v| v.as_table().unwrap().clone()).unwrap_or_default();
+            let spec = reg.get(&kind).unwrap_or_else(|| panic!("{file}: unknown method {kind}"));
+            for (vname, overrides) in variants {
+                let mut params = base.clone();
+                params.extend(overrides.as_table().unwrap().clone());
+                let v = check_method(spec, &params).unwrap_or_else(|e| panic!("{file} {label}/{vname}: {e}"));
+                assert!(v.is_empty(), "{file} {label}/{vname}: {v:#?}");
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked >= 8, "the protocols hold the four bioslam ablations each ({checked} variants checked)");
+}
