@@ -23,7 +23,7 @@ use crate::data::{DomainInfo, Frame, FrameShape, Segment};
 use crate::error::{Error, Result};
 use crate::gpl::train::{gaussian, make_batch, plan_epoch, positive_lists, Batch, TrainConfig};
 use crate::gpl::Gpl;
-use crate::learner::{Descriptors, EpochStats, Learner, TrainCtx};
+use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, TrainCtx};
 use crate::methods::{BuildCtx, Method, MethodParams};
 use crate::nn::checkpoint;
 use crate::nn::graph::{Grads, Tuple};
@@ -340,6 +340,12 @@ impl Learner for GenerativeReplay {
         super::check_shapes(Self::NAME, "describe", self.shape, frames)?;
         let refs: Vec<&[f32]> = frames.iter().map(|f| f.data.as_slice()).collect();
         Descriptors::from_vec(frames.len(), self.net.descriptor_dim(), self.net.descriptors(&refs))
+    }
+
+    fn memory(&self) -> Option<MemoryActivity> {
+        // What GR keeps of the past: the frozen previous scholar (generator included).
+        let bytes = self.previous.as_ref().map_or(0, |p| 4 * p.store.numel());
+        Some(MemoryActivity { store_bytes: bytes as u64, ..MemoryActivity::default() })
     }
 
     fn parameter_count(&self) -> usize {

@@ -342,6 +342,13 @@ impl Sequential {
     }
 
     fn memory(&self) -> Option<MemoryActivity> {
+        if let Some(reg) = &self.reg {
+            // SI and EWC keep per-parameter vectors (anchor, importance, running sums).
+            return Some(MemoryActivity {
+                store_bytes: (4 * reg.tensors(&self.net.store).iter().map(|(_, t)| t.numel()).sum::<usize>()) as u64,
+                ..MemoryActivity::default()
+            });
+        }
         (self.scheme == Scheme::Joint).then(|| {
             let frames: usize = self.kept.iter().map(|(s, _)| s.frames.len()).sum();
             MemoryActivity {

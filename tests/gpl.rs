@@ -195,6 +195,14 @@ fn learned_methods_train_checkpoint_and_resume_identically() {
         a.end_segment(&seg, &mut TrainCtx::new(1, 3, 1, 0, 3.0, 10.0)).unwrap();
         // A new domain: SI and EWC consolidate, so the next epoch carries their penalty.
         a.begin_domain(&domain("b")).unwrap();
+        // What each keeps of the past: SI and EWC three per-parameter vectors, GR the
+        // frozen previous model (its parameter count includes that copy).
+        let kept = a.memory().map(|m| m.store_bytes as usize);
+        match name {
+            "si" | "ewc" => assert_eq!(kept, Some(3 * 4 * a.parameter_count()), "{name}"),
+            "gr" => assert_eq!(kept, Some(4 * a.parameter_count() / 2), "{name}"),
+            _ => {}
+        }
         let state = a.save_state().unwrap().expect("learned methods checkpoint");
         let mut b = build();
         b.load_state(&state).unwrap();
