@@ -21,12 +21,15 @@
 use super::learned::{gpl_docs, GplParams};
 use crate::data::{DomainInfo, Frame, FrameShape, Segment};
 use crate::error::{Error, Result};
-use crate::gpl::train::{gaussian, make_batch, plan_epoch, positive_lists, Batch, TrainConfig};
+use crate::gpl::train::{
+    disc_mask, discriminator_grads, gaussian, keep_grads, make_batch, nonfinite_loss, plan_epoch, Batch, SegmentState,
+    TrainConfig,
+};
 use crate::gpl::Gpl;
 use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, TrainCtx};
 use crate::methods::{BuildCtx, Method, MethodParams};
 use crate::nn::checkpoint;
-use crate::nn::graph::{Grads, Tuple};
+use crate::nn::graph::Tuple;
 use crate::nn::layers::Linear;
 use crate::nn::optim::{add_grads, Adam, AdamConfig};
 use crate::nn::{Graph, Tensor, Var};
@@ -89,13 +92,12 @@ pub struct GenerativeReplay {
     adam: Adam,
     is_disc: Vec<bool>,
     seed: u64,
-    initialized: bool,
+    state: SegmentState,
     /// The frozen scholar of the previous domain (parameters only).
     previous: Option<Gpl>,
     /// Domains begun so far (t), and the last one's name.
     domains: u32,
     last_domain: Option<String>,
-    current: Option<(usize, Vec<Vec<usize>>)>,
 }
 
 impl Method for GenerativeReplay {
@@ -116,7 +118,7 @@ impl Method for GenerativeReplay {
         let side = ctx.shape.height / 16;
         let prior = Linear::new(&mut net.store, "prior", params.noise_dim, netcfg.channels[2] * side * side, &mut rng);
         let adam = Adam::new(AdamConfig { lr: train.lr, ..AdamConfig::default() }, &net.store);
-        let is_disc = net.store.ids().map(|id| net.store.name(id).starts_with("disc.")).collect();
+        let is_disc = disc_mask(&net);
         Ok(GenerativeReplay {
             params,
             shape: ctx.shape,
@@ -126,11 +128,10 @@ impl Method for GenerativeReplay {
             adam,
             is_disc,
             seed: ctx.seed,
-            initialized: false,
+            state: SegmentState::default(),
             previous: None,
             domains: 0,
             last_domain: None,
-            current: None,
         })
     }
 }
@@ -186,14 +187,6 @@ impl GenerativeReplay {
             rows.push(self.train.augment.apply(img, self.shape, rng));
         }
         Some((rows, targets))
-    }
-
-    fn only(&self, grads: &mut Grads, disc: bool) {
-        for (g, &d) in grads.iter_mut().zip(&self.is_disc) {
-            if d != disc {
-                *g = None;
-            }
-        }
     }
 
     /// One Adam step; returns the total loss.
@@ -258,20 +251,13 @@ impl GenerativeReplay {
             return loss;
         }
         let mut grads = g.backward(total, self.net.store.len());
-        self.only(&mut grads, false);
+        keep_grads(&mut grads, &self.is_disc, false);
         // D: the current frames and the replays are "real", G(ε) is "fake".
         let (real_t, fake_t) = (g.value(x).clone(), g.value(fake).clone());
         drop(g);
-        let mut gd = Graph::new(true);
-        let (xr, xf) = (gd.input(real_t), gd.input(fake_t));
-        let dr = self.net.discriminate(&mut gd, xr).expect("gr builds D");
-        let df = self.net.discriminate(&mut gd, xf).expect("gr builds D");
-        let (a, b) = (gd.bce_with_logits(dr, 1.0), gd.bce_with_logits(df, 0.0));
-        let l_disc = gd.add(a, b);
-        let l_disc = gd.scale(l_disc, self.params.w_gan);
-        if self.params.w_gan > 0.0 && gd.value(l_disc).item().is_finite() {
-            let mut dg = gd.backward(l_disc, self.net.store.len());
-            self.only(&mut dg, true);
+        if let Some(dg) =
+            discriminator_grads(&self.net, &self.is_disc, real_t, fake_t, self.params.w_gan).expect("gr builds D")
+        {
             add_grads(&mut grads, &dg, 1.0);
         }
         self.adam.step(&mut self.net.store, &grads);
@@ -304,18 +290,9 @@ impl Learner for GenerativeReplay {
         if segment.frames.is_empty() {
             return Ok(EpochStats::default());
         }
-        if !self.initialized {
-            let refs: Vec<&[f32]> = segment.frames.iter().map(|f| f.data.as_slice()).collect();
-            let (k, seed) = (self.train.kmeans_features, self.seed);
-            ctx.time("init", |_| self.net.init_centroids(&refs, k, seed));
-            self.initialized = true;
-        }
-        if self.current.as_ref().map(|c| c.0) != Some(segment.index) {
-            let metas: Vec<_> = segment.frames.iter().map(|f| &f.meta).collect();
-            self.current = Some((segment.index, positive_lists(&metas, segment.positive_radius_m)));
-        }
+        self.state.prepare(&mut self.net, &self.train, self.seed, segment, ctx);
         let frames: Vec<&Frame> = segment.frames.iter().collect();
-        let plan = plan_epoch(&self.current.as_ref().expect("set above").1, self.train.batch, &mut ctx.rng);
+        let plan = plan_epoch(self.state.lists(), self.train.batch, &mut ctx.rng);
         let (steps, mut total, mut done) = (plan.len(), 0.0f64, 0usize);
         for rows in plan {
             let b = make_batch(&frames, &rows, &self.train, ctx.positive_radius_m, ctx.negative_radius_m, &mut ctx.rng);
@@ -323,13 +300,7 @@ impl Learner for GenerativeReplay {
             done += rows.len() + replay.as_ref().map_or(0, |r| r.0.len());
             let loss = ctx.time("optimization", |c| self.step(b, replay, &mut c.rng));
             if !loss.is_finite() {
-                return Err(self.err(
-                    "train_epoch",
-                    format!(
-                        "loss is {loss} in segment {} (epoch {} of the segment)",
-                        segment.index, ctx.epoch_in_segment
-                    ),
-                ));
+                return Err(nonfinite_loss(Self::NAME, loss, segment, ctx));
             }
             total += loss as f64;
         }
@@ -356,7 +327,7 @@ impl Learner for GenerativeReplay {
     fn save_state(&self) -> Result<Option<Vec<u8>>> {
         let mut meta = vec![
             ("method", Self::NAME.to_string()),
-            ("initialized", self.initialized.to_string()),
+            ("initialized", self.state.initialized.to_string()),
             ("domains", self.domains.to_string()),
         ];
         if let Some(d) = &self.last_domain {
@@ -395,9 +366,11 @@ impl Learner for GenerativeReplay {
         };
         self.previous = previous;
         self.domains = domains;
-        self.initialized = loaded.meta.get("initialized").map(String::as_str) == Some("true");
+        self.state = SegmentState {
+            initialized: loaded.meta.get("initialized").map(String::as_str) == Some("true"),
+            current: None,
+        };
         self.last_domain = loaded.meta.get("last_domain").cloned();
-        self.current = None;
         Ok(())
     }
 }

@@ -19,7 +19,8 @@ use super::continual::{Continual, Ewc, EwcParams, Si, SiParams};
 use crate::data::{DomainInfo, Frame, FrameShape, Segment};
 use crate::error::{Error, Result};
 use crate::gpl::train::{
-    loc_loss, make_batch, plan_epoch, positive_lists, triplet_step, Augment, Batch, Mining, TrainConfig,
+    loc_loss, make_batch, nonfinite_loss, plan_epoch, positive_lists, triplet_step, Augment, Batch, Mining,
+    SegmentState, TrainConfig,
 };
 use crate::gpl::{Gpl, GplConfig, HeightPad};
 use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, TrainCtx};
@@ -179,11 +180,9 @@ pub struct Sequential {
     net: Gpl,
     adam: Adam,
     seed: u64,
-    initialized: bool,
+    state: SegmentState,
     /// Segments kept by `joint`, with their positive lists.
     kept: Vec<(Segment, Vec<Vec<usize>>)>,
-    /// Positive lists of the current segment (index, lists).
-    current: Option<(usize, Vec<Vec<usize>>)>,
     /// `si`, `ewc`: the regularizer, and the last domain begun (its end is the next one's
     /// beginning).
     reg: Option<Continual>,
@@ -209,9 +208,8 @@ impl Sequential {
             net,
             adam,
             seed: ctx.seed,
-            initialized: false,
+            state: SegmentState::default(),
             kept: Vec::new(),
-            current: None,
             reg,
             last_domain: None,
         })
@@ -267,19 +265,11 @@ impl Sequential {
         if segment.frames.is_empty() {
             return Ok(EpochStats::default());
         }
-        if !self.initialized {
-            let refs: Vec<&[f32]> = segment.frames.iter().map(|f| f.data.as_slice()).collect();
-            let (k, seed) = (self.train.kmeans_features, self.seed);
-            ctx.time("init", |_| self.net.init_centroids(&refs, k, seed));
-            self.initialized = true;
-        }
-        if self.current.as_ref().map(|c| c.0) != Some(segment.index) {
-            let metas: Vec<_> = segment.frames.iter().map(|f| &f.meta).collect();
-            let lists = positive_lists(&metas, segment.positive_radius_m);
-            if self.scheme == Scheme::Joint && !self.kept.iter().any(|(s, _)| s.index == segment.index) {
-                self.kept.push((segment.clone(), lists.clone()));
-            }
-            self.current = Some((segment.index, lists));
+        if self.state.prepare(&mut self.net, &self.train, self.seed, segment, ctx)
+            && self.scheme == Scheme::Joint
+            && !self.kept.iter().any(|(s, _)| s.index == segment.index)
+        {
+            self.kept.push((segment.clone(), self.state.lists().to_vec()));
         }
         let (pos_r, neg_r) = (segment.positive_radius_m, segment.negative_radius_m);
         let batch = self.train.batch;
@@ -290,7 +280,7 @@ impl Sequential {
         // without replacement).
         let mut epoch_plan = match self.scheme {
             Scheme::Joint => Vec::new(),
-            _ => plan_epoch(&self.current.as_ref().expect("set above").1, batch, &mut ctx.rng),
+            _ => plan_epoch(self.state.lists(), batch, &mut ctx.rng),
         }
         .into_iter();
         for _ in 0..steps {
@@ -319,14 +309,7 @@ impl Sequential {
             let b = make_batch(&frames, &rows, &self.train, pos_r, neg_r, &mut ctx.rng);
             let loss = ctx.time("optimization", |_| self.step(&b));
             if !loss.is_finite() {
-                return Err(Error::learner(
-                    self.name,
-                    "train_epoch",
-                    format!(
-                        "loss is {loss} in segment {} (epoch {} of the segment)",
-                        segment.index, ctx.epoch_in_segment
-                    ),
-                ));
+                return Err(nonfinite_loss(self.name, loss, segment, ctx));
             }
             total += loss as f64;
             done += rows.len();
@@ -360,7 +343,7 @@ impl Sequential {
     }
 
     fn save_state(&self) -> Result<Option<Vec<u8>>> {
-        let mut meta = vec![("method", self.name.to_string()), ("initialized", self.initialized.to_string())];
+        let mut meta = vec![("method", self.name.to_string()), ("initialized", self.state.initialized.to_string())];
         // Kept segments: metadata as JSON (frame data emptied), pixels as tensors.
         let headers: Vec<Segment> = self
             .kept
@@ -402,7 +385,7 @@ impl Sequential {
         if loaded.meta.get("method").map(String::as_str) != Some(self.name) {
             return Err(err(format!("checkpoint is of method {:?}", loaded.meta.get("method"))));
         }
-        self.initialized = loaded.meta.get("initialized").map(String::as_str) == Some("true");
+        let initialized = loaded.meta.get("initialized").map(String::as_str) == Some("true");
         let headers: Vec<Segment> = serde_json::from_str(loaded.meta.get("kept").map(String::as_str).unwrap_or("[]"))
             .map_err(|e| err(format!("kept segments: {e}")))?;
         self.kept.clear();
@@ -424,7 +407,7 @@ impl Sequential {
             reg.restore(&self.net.store, &loaded.extra, m).map_err(err)?;
         }
         self.last_domain = loaded.meta.get("last_domain").cloned();
-        self.current = None;
+        self.state = SegmentState { initialized, current: None };
         Ok(())
     }
 }

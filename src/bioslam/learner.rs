@@ -53,12 +53,14 @@ use super::rewards;
 use crate::baselines::learned::{gpl_docs, GplParams};
 use crate::data::{Frame, FrameId, FrameMeta, FrameShape, Segment};
 use crate::error::{Error, Result};
-use crate::gpl::train::{batch_tuples, make_batch, mined, plan_epoch, positive_lists, Batch, TrainConfig};
+use crate::gpl::train::{
+    batch_tuples, disc_mask, discriminator_grads, keep_grads, make_batch, mined, nonfinite_loss, plan_epoch, Batch,
+    SegmentState, TrainConfig,
+};
 use crate::gpl::Gpl;
 use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, MemoryShare, TrainCtx};
 use crate::methods::{BuildCtx, Method, MethodParams};
 use crate::nn::checkpoint;
-use crate::nn::graph::Grads;
 use crate::nn::optim::{add_grads, Adam, AdamConfig};
 use crate::nn::{Graph, Tensor};
 use rand_chacha::ChaCha8Rng;
@@ -181,11 +183,10 @@ pub struct Bioslam {
     /// Per parameter: true for the discriminator's.
     is_disc: Vec<bool>,
     seed: u64,
-    initialized: bool,
+    state: SegmentState,
     statics: StaticMemory,
     dynamic: DynamicMemory,
     next_id: u64,
-    current: Option<(usize, Vec<Vec<usize>>)>,
 }
 
 /// Replayed samples of one step.
@@ -213,7 +214,7 @@ impl Method for Bioslam {
         let net = Gpl::new(&netcfg, ctx.shape, ctx.seed)
             .map_err(|e| Error::Method { method: Self::NAME.into(), message: e.to_string() })?;
         let adam = Adam::new(AdamConfig { lr: train.lr, ..AdamConfig::default() }, &net.store);
-        let is_disc = net.store.ids().map(|id| net.store.name(id).starts_with("disc.")).collect();
+        let is_disc = disc_mask(&net);
         Ok(Bioslam {
             memcfg: params.memory(),
             params,
@@ -223,11 +224,10 @@ impl Method for Bioslam {
             adam,
             is_disc,
             seed: ctx.seed,
-            initialized: false,
+            state: SegmentState::default(),
             statics: StaticMemory::default(),
             dynamic: DynamicMemory::default(),
             next_id: 0,
-            current: None,
         })
     }
 }
@@ -334,34 +334,17 @@ impl Bioslam {
             return StepLosses { total: loss };
         }
         let mut grads = g.backward(total, self.net.store.len());
-        self.only(&mut grads, false);
+        keep_grads(&mut grads, &self.is_disc, false);
         // The discriminator's step, on detached real and generated images.
-        let fake_t = g.value(fake).clone();
-        let real_t = g.value(x_real).clone();
+        let (real_t, fake_t) = (g.value(x_real).clone(), g.value(fake).clone());
         drop(g);
-        let mut gd = Graph::new(true);
-        let (xr, xf) = (gd.input(real_t), gd.input(fake_t));
-        let dr = self.net.discriminate(&mut gd, xr).expect("bioslam builds D");
-        let df = self.net.discriminate(&mut gd, xf).expect("bioslam builds D");
-        let (lr, lf) = (gd.bce_with_logits(dr, 1.0), gd.bce_with_logits(df, 0.0));
-        let l_disc = gd.add(lr, lf);
-        let scaled = gd.scale(l_disc, w_gan);
-        if w_gan > 0.0 && gd.value(scaled).item().is_finite() {
-            let mut dg = gd.backward(scaled, self.net.store.len());
-            self.only(&mut dg, true);
+        if let Some(dg) =
+            discriminator_grads(&self.net, &self.is_disc, real_t, fake_t, w_gan).expect("bioslam builds D")
+        {
             add_grads(&mut grads, &dg, 1.0);
         }
         self.adam.step(&mut self.net.store, &grads);
         StepLosses { total: loss }
-    }
-
-    /// Keeps the gradients of the discriminator's parameters (`disc`) or of the others.
-    fn only(&self, grads: &mut Grads, disc: bool) {
-        for (g, &d) in grads.iter_mut().zip(&self.is_disc) {
-            if d != disc {
-                *g = None;
-            }
-        }
     }
 
     /// Per group (trajectory or domain): share of M_D's traces and normalized reward ratio
@@ -432,18 +415,9 @@ impl Learner for Bioslam {
         if segment.frames.is_empty() {
             return Ok(EpochStats::default());
         }
-        if !self.initialized {
-            let refs: Vec<&[f32]> = segment.frames.iter().map(|f| f.data.as_slice()).collect();
-            let (k, seed) = (self.train.kmeans_features, self.seed);
-            ctx.time("init", |_| self.net.init_centroids(&refs, k, seed));
-            self.initialized = true;
-        }
-        if self.current.as_ref().map(|c| c.0) != Some(segment.index) {
-            let metas: Vec<_> = segment.frames.iter().map(|f| &f.meta).collect();
-            self.current = Some((segment.index, positive_lists(&metas, segment.positive_radius_m)));
-        }
+        self.state.prepare(&mut self.net, &self.train, self.seed, segment, ctx);
         let frames: Vec<&Frame> = segment.frames.iter().collect();
-        let plan = plan_epoch(&self.current.as_ref().expect("set above").1, self.train.batch, &mut ctx.rng);
+        let plan = plan_epoch(self.state.lists(), self.train.batch, &mut ctx.rng);
         let (mut total, mut done) = (0.0f64, 0usize);
         let steps = plan.len();
         for rows in plan {
@@ -453,13 +427,7 @@ impl Learner for Bioslam {
             let replayed = replay.as_ref().map_or(0, |r| r.metas.len());
             let losses = ctx.time("optimization", |c| self.step(b, metas, replay, c));
             if !losses.total.is_finite() {
-                return Err(self.err(
-                    "train_epoch",
-                    format!(
-                        "loss is {} in segment {} (epoch {} of the segment)",
-                        losses.total, segment.index, ctx.epoch_in_segment
-                    ),
-                ));
+                return Err(nonfinite_loss(Self::NAME, losses.total, segment, ctx));
             }
             total += losses.total as f64;
             done += rows.len() + replayed;
@@ -549,7 +517,7 @@ impl Learner for Bioslam {
         let json = |v: serde_json::Result<String>| v.map_err(|e| self.err("save_state", e.to_string()));
         let meta = vec![
             ("method", Self::NAME.to_string()),
-            ("initialized", self.initialized.to_string()),
+            ("initialized", self.state.initialized.to_string()),
             ("next_id", self.next_id.to_string()),
             ("replays", self.dynamic.replays.to_string()),
             ("static_traces", json(serde_json::to_string(&static_headers))?),
@@ -604,8 +572,7 @@ impl Learner for Bioslam {
             .collect();
         self.dynamic = DynamicMemory { traces: dynamic_traces, replays };
         self.next_id = next_id;
-        self.initialized = initialized;
-        self.current = None;
+        self.state = SegmentState { initialized, current: None };
         Ok(())
     }
 }

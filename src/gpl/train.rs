@@ -19,10 +19,12 @@
 //! paper's form and the per-query L_loc is always available for rewards
 //! ([`crate::nn::Graph::triplet`] on hardest tuples).
 use super::Gpl;
-use crate::data::{Frame, FrameMeta, FrameShape};
-use crate::nn::graph::Tuple;
+use crate::data::{Frame, FrameMeta, FrameShape, Segment};
+use crate::error::{Error, Result};
+use crate::learner::TrainCtx;
+use crate::nn::graph::{Grads, Tuple};
 use crate::nn::optim::Adam;
-use crate::nn::{Graph, Var};
+use crate::nn::{Graph, Tensor, Var};
 use rand::seq::SliceRandom;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -298,6 +300,89 @@ pub fn triplet_step(net: &mut Gpl, adam: &mut Adam, batch: &Batch, margin: f32, 
         adam.step(&mut net.store, &grads);
     }
     loss
+}
+
+/// What every learner on the GPL network tracks between epochs: whether the NetVLAD
+/// centroids were initialized, and the positive lists of the current segment.
+#[derive(Debug, Clone, Default)]
+pub struct SegmentState {
+    pub initialized: bool,
+    pub current: Option<(usize, Vec<Vec<usize>>)>,
+}
+
+impl SegmentState {
+    /// Start of an epoch: k-means initialization of the centroids on the first segment
+    /// (once, timed as `init`), positive lists when the segment changed. Returns true for
+    /// a segment not seen before.
+    pub fn prepare(
+        &mut self,
+        net: &mut Gpl,
+        train: &TrainConfig,
+        seed: u64,
+        segment: &Segment,
+        ctx: &mut TrainCtx,
+    ) -> bool {
+        if !self.initialized {
+            let refs: Vec<&[f32]> = segment.frames.iter().map(|f| f.data.as_slice()).collect();
+            ctx.time("init", |_| net.init_centroids(&refs, train.kmeans_features, seed));
+            self.initialized = true;
+        }
+        if self.current.as_ref().map(|c| c.0) == Some(segment.index) {
+            return false;
+        }
+        let metas: Vec<_> = segment.frames.iter().map(|f| &f.meta).collect();
+        self.current = Some((segment.index, positive_lists(&metas, segment.positive_radius_m)));
+        true
+    }
+
+    /// Positive lists of the current segment (empty before [`SegmentState::prepare`]).
+    pub fn lists(&self) -> &[Vec<usize>] {
+        self.current.as_ref().map_or(&[], |c| c.1.as_slice())
+    }
+}
+
+/// The error of a non-finite training loss, naming method, segment and epoch.
+pub fn nonfinite_loss(method: &str, loss: f32, segment: &Segment, ctx: &TrainCtx) -> Error {
+    Error::learner(
+        method,
+        "train_epoch",
+        format!("loss is {loss} in segment {} (epoch {} of the segment)", segment.index, ctx.epoch_in_segment),
+    )
+}
+
+/// Per parameter of `net`: true for the discriminator's (`disc.*`).
+pub fn disc_mask(net: &Gpl) -> Vec<bool> {
+    net.store.ids().map(|id| net.store.name(id).starts_with("disc.")).collect()
+}
+
+/// Drops the gradients of the parameters whose mask entry is not `keep`.
+pub fn keep_grads(grads: &mut Grads, mask: &[bool], keep: bool) {
+    for (g, &m) in grads.iter_mut().zip(mask) {
+        if m != keep {
+            *g = None;
+        }
+    }
+}
+
+/// Gradient of the discriminator loss w · (−log D(real) − log(1 − D(fake))) on detached
+/// images, restricted to D's parameters (None when w = 0 or the loss is not finite).
+pub fn discriminator_grads(net: &Gpl, mask: &[bool], real: Tensor, fake: Tensor, w: f32) -> Result<Option<Grads>> {
+    if w <= 0.0 {
+        return Ok(None);
+    }
+    let mut g = Graph::new(true);
+    let (xr, xf) = (g.input(real), g.input(fake));
+    let dr = net.discriminate(&mut g, xr)?;
+    let df = net.discriminate(&mut g, xf)?;
+    let (a, b) = (g.bce_with_logits(dr, 1.0), g.bce_with_logits(df, 0.0));
+    let l = g.add(a, b);
+    let l = g.scale(l, w);
+    if !g.value(l).item().is_finite() {
+        return Ok(None);
+    }
+    let mut grads = g.backward(l, net.store.len());
+    keep_grads(&mut grads, mask, true);
+    Ok(Some(grads))
 }
 
 #[cfg(test)]
