@@ -59,6 +59,31 @@ pub struct MethodSpec {
     build: fn(&toml::Table, &BuildCtx) -> Result<Box<dyn Learner>>,
 }
 
+/// Rewrites every float that is an f32 widened to f64 (0.8999999761581421) as the shortest
+/// decimal of that f32 (0.9), recursively: what `bench methods` and `run.toml` show. The
+/// f32 parsed back from it is the same value, so runs do not change.
+fn tidy_floats(v: &mut toml::Value) {
+    match v {
+        toml::Value::Float(f) if (*f as f32) as f64 == *f && f.is_finite() => {
+            if let Ok(short) = format!("{}", *f as f32).parse::<f64>() {
+                *f = short;
+            }
+        }
+        toml::Value::Array(a) => a.iter_mut().for_each(tidy_floats),
+        toml::Value::Table(t) => t.iter_mut().for_each(|(_, v)| tidy_floats(v)),
+        _ => {}
+    }
+}
+
+fn to_table<P: Serialize>(p: &P) -> std::result::Result<toml::Table, String> {
+    let mut v = toml::Value::Table(toml::Table::try_from(p).map_err(|e| e.to_string())?);
+    tidy_floats(&mut v);
+    match v {
+        toml::Value::Table(t) => Ok(t),
+        _ => unreachable!("a table stays a table"),
+    }
+}
+
 fn parse_params<P: MethodParams>(table: &toml::Table) -> std::result::Result<P, String> {
     // Unknown keys are refused here, from the documented names, so that parameter structs
     // can share fields through `#[serde(flatten)]` (which `deny_unknown_fields` forbids).
@@ -78,7 +103,7 @@ impl MethodSpec {
             name: M::NAME,
             summary: M::SUMMARY,
             docs: || {
-                let defaults = toml::Table::try_from(M::Params::default()).unwrap_or_default();
+                let defaults = to_table(&M::Params::default()).unwrap_or_default();
                 M::Params::DOCS
                     .iter()
                     .map(|(name, doc)| ParamDoc {
@@ -90,7 +115,7 @@ impl MethodSpec {
             },
             resolve: |t| {
                 let p: M::Params = parse_params(t)?;
-                toml::Table::try_from(p).map_err(|e| e.to_string())
+                to_table(&p)
             },
             build: |t, ctx| {
                 let p: M::Params =
@@ -170,5 +195,36 @@ impl Registry {
     /// All entries.
     pub fn specs(&self) -> &[MethodSpec] {
         &self.specs
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The tidied decimal parses back to the very same f32, nested values included.
+        #[test]
+        fn tidy_floats_keeps_every_f32(x in proptest::num::f32::NORMAL | proptest::num::f32::SUBNORMAL | proptest::num::f32::ZERO) {
+            let mut v = toml::Value::Array(vec![toml::Value::Float(x as f64)]);
+            tidy_floats(&mut v);
+            let toml::Value::Array(a) = &v else { unreachable!() };
+            let toml::Value::Float(f) = a[0] else { unreachable!() };
+            prop_assert_eq!(f as f32, x);
+            let (short, wide) = (f.to_string().len(), (x as f64).to_string().len());
+            prop_assert!(short <= wide);
+        }
+    }
+
+    #[test]
+    fn tidy_floats_shortens_widened_f32_only() {
+        let mut v = toml::Value::Float(0.9f32 as f64);
+        tidy_floats(&mut v);
+        assert_eq!(v.as_float(), Some(0.9));
+        // A genuine f64 that is not an f32 stays as it is.
+        let mut w = toml::Value::Float(0.1);
+        tidy_floats(&mut w);
+        assert_eq!(w.as_float(), Some(0.1));
     }
 }
