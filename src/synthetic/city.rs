@@ -6,7 +6,10 @@
 //! - `park` (City area2): open lawns with many trees of varied size, curved paths, few low
 //!   pavilions.
 //! - `residential` (City area3): small houses (5–9 m with pitched roofs) at a regular 15 m
-//!   pitch along every street, fences and yard trees: highly repetitive (perceptual aliasing).
+//!   pitch along every street, set back 20 m behind 2 m hedges, a front-yard tree at the same
+//!   spot of about a third of the lots: highly repetitive (perceptual aliasing). (Generator
+//!   v2: the houses stood 11 m from the street behind 1.2 m fences in v1, where training on
+//!   area3 re-taught area1's street-canyon structure and `netvlad` did not forget area1.)
 //! - `campus`: buildings of varied footprint and facade (blocks, L shapes, courtyards),
 //!   trees, lamp posts along the paths.
 use super::scene::{Object, Scene, Shape, Surface};
@@ -253,7 +256,7 @@ pub fn residential(seed: u64, origin: [f64; 2], blocks: usize) -> Area {
                 let at = |along: f64, inw: f64| {
                     [start[0] + dir[0] * along + inward[0] * inw, start[1] + dir[1] * along + inward[1] * inw]
                 };
-                let c = at(t, 15.0);
+                let c = at(t, 24.0);
                 let wall = rng.random_range(3.0..4.5);
                 let total = rng.random_range(5.0f64..9.0).max(wall + 1.5);
                 b.push(
@@ -268,13 +271,14 @@ pub fn residential(seed: u64, origin: [f64; 2], blocks: usize) -> Area {
                 );
                 let f = at(t, 8.5);
                 b.push(
-                    Shape::Box { x: f[0], y: f[1], z0: 0.0, z1: 1.2, hx: 6.0, hy: 0.06, yaw },
-                    Surface::Plain,
-                    [0.9, 0.9, 0.88],
+                    Shape::Box { x: f[0], y: f[1], z0: 0.0, z1: 2.0, hx: 6.0, hy: 0.3, yaw },
+                    Surface::Leaves,
+                    [0.2, 0.4, 0.15],
                 );
-                if rng.random_bool(0.5) {
-                    let y = at(t + 6.0, 11.0);
-                    b.tree(&mut rng, y[0], y[1], 0.6);
+                // Front yards: a tree between hedge and house, at the same spot of every lot.
+                if rng.random_bool(0.35) {
+                    let y = at(t + 5.0, 13.5);
+                    b.tree(&mut rng, y[0], y[1], 0.8);
                 }
                 t += 15.0;
             }
