@@ -576,3 +576,68 @@ impl Learner for Bioslam {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    fn segment(n: usize) -> Segment {
+        let shape = FrameShape { channels: 3, height: 16, width: 16 };
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let frames = (0..n)
+            .map(|i| Frame {
+                meta: FrameMeta {
+                    id: FrameId(i as u32),
+                    domain: "a".into(),
+                    trajectory: "t".into(),
+                    visit: (i % 2) as u32,
+                    index: (i / 2) as u32,
+                    position: [(i / 2) as f64 * 4.0, 0.0, 0.0],
+                    yaw: 0.0,
+                    timestamp: 0.0,
+                },
+                shape,
+                data: (0..shape.len()).map(|_| rng.random::<f32>()).collect(),
+            })
+            .collect();
+        Segment {
+            index: 0,
+            index_in_trajectory: 0,
+            domain: "a".into(),
+            trajectory: "t".into(),
+            frames,
+            positive_radius_m: 3.0,
+            negative_radius_m: 10.0,
+        }
+    }
+
+    fn params_with(prefix: &str, l: &Bioslam) -> Vec<f32> {
+        l.net.store.iter().filter(|(n, _)| n.starts_with(prefix)).flat_map(|(_, t)| t.data.clone()).collect()
+    }
+
+    /// D only moves through its own loss: with w_gan = 0 it stays put while E, G learn;
+    /// with w_gan > 0 it moves.
+    #[test]
+    fn the_discriminator_learns_only_from_its_own_loss() {
+        let seg = segment(16);
+        let shape = seg.frames[0].shape;
+        for w_gan in [0.0, 1.0] {
+            let p = BioslamParams {
+                w_gan,
+                net: GplParams { clusters: 4, batch: 8, ..GplParams::default() },
+                ..BioslamParams::default()
+            };
+            let mut l = Bioslam::build(p, &BuildCtx { seed: 3, shape }).unwrap();
+            let (d0, e0, g0) = (params_with("disc.", &l), params_with("enc.", &l), params_with("dec.", &l));
+            l.train_epoch(&seg, &mut TrainCtx::new(3, 0, 1, 1, 3.0, 10.0)).unwrap();
+            assert_ne!(params_with("enc.", &l), e0, "E learns");
+            assert_ne!(params_with("dec.", &l), g0, "G learns from the L1 reconstruction");
+            assert_eq!(
+                params_with("disc.", &l) == d0,
+                w_gan == 0.0,
+                "D moves only through the GAN loss (w_gan {w_gan})"
+            );
+        }
+    }
+}
