@@ -183,15 +183,43 @@ impl StaticMemory {
     /// Algorithm 2 (memory forgetting): while more than `max_clusters` clusters are held,
     /// find the closest pair of centroids (eq. 16–17) and remove the one with the lower
     /// mean reward. Returns the number of clusters removed.
+    ///
+    /// As the algorithm says, the distance matrix is computed once (rows in parallel) and
+    /// removed clusters are struck from it; the pair found each round is the one
+    /// [`closest_pair`] would find on the remaining clusters (same order, same ties).
     pub fn forget(&mut self, max_clusters: usize) -> usize {
-        let mut removed = 0;
-        while self.clusters.len() > max_clusters.max(1) {
-            let Some((i, j)) = closest_pair(&self.clusters) else { break };
-            let drop = if self.clusters[i].mean_reward() <= self.clusters[j].mean_reward() { i } else { j };
-            self.clusters.remove(drop);
-            removed += 1;
+        use rayon::prelude::*;
+        let n = self.clusters.len();
+        let keep = max_clusters.max(1);
+        if n <= keep {
+            return 0;
         }
-        removed
+        let cl = &self.clusters;
+        let d: Vec<Vec<f32>> = (0..n)
+            .into_par_iter()
+            .map(|i| (i + 1..n).map(|j| sq_dist(&cl[i].centroid, &cl[j].centroid)).collect())
+            .collect();
+        let means: Vec<f32> = cl.iter().map(Cluster::mean_reward).collect();
+        let mut alive = vec![true; n];
+        for _ in 0..n - keep {
+            let mut best: Option<(f32, usize, usize)> = None;
+            for i in (0..n).filter(|&i| alive[i]) {
+                for j in (i + 1..n).filter(|&j| alive[j]) {
+                    let dij = d[i][j - i - 1];
+                    if best.is_none_or(|(bd, _, _)| dij < bd) {
+                        best = Some((dij, i, j));
+                    }
+                }
+            }
+            let Some((_, i, j)) = best else { break };
+            alive[if means[i] <= means[j] { i } else { j }] = false;
+        }
+        let mut k = 0;
+        self.clusters.retain(|_| {
+            k += 1;
+            alive[k - 1]
+        });
+        n - self.clusters.len()
     }
 
     /// Increments the replay count of trace `id`.
@@ -214,12 +242,16 @@ impl StaticMemory {
     }
 }
 
+fn sq_dist(a: &[f32], b: &[f32]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+}
+
 /// The closest pair (i < j) of centroids by Euclidean distance, ties to the lowest indices.
 pub fn closest_pair(clusters: &[Cluster]) -> Option<(usize, usize)> {
     let mut best: Option<(f32, usize, usize)> = None;
     for i in 0..clusters.len() {
         for j in i + 1..clusters.len() {
-            let d: f32 = clusters[i].centroid.iter().zip(&clusters[j].centroid).map(|(a, b)| (a - b) * (a - b)).sum();
+            let d = sq_dist(&clusters[i].centroid, &clusters[j].centroid);
             if best.is_none_or(|(bd, _, _)| d < bd) {
                 best = Some((d, i, j));
             }
@@ -331,6 +363,29 @@ mod tests {
             // The lower mean reward of the pair is the one removed.
             let (ri, rj) = (clusters[best.1].mean_reward(), clusters[best.2].mean_reward());
             assert_eq!(gone[0], if ri <= rj { best.1 } else { best.2 });
+        }
+    }
+
+    #[test]
+    fn forgetting_many_equals_removing_the_closest_pair_round_by_round() {
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        for _ in 0..10 {
+            let clusters: Vec<Cluster> = (0..30)
+                .map(|i| Cluster {
+                    centroid: (0..5).map(|_| rng.random_range(-1.0f32..1.0)).collect(),
+                    traces: vec![trace(i, vec![0.0], [0.0; 3], rng.random_range(0.0..1.0))],
+                })
+                .collect();
+            // Reference: Algorithm 2 literally, recomputing the closest pair every round.
+            let mut reference = clusters.clone();
+            while reference.len() > 9 {
+                let (i, j) = closest_pair(&reference).unwrap();
+                let drop = if reference[i].mean_reward() <= reference[j].mean_reward() { i } else { j };
+                reference.remove(drop);
+            }
+            let mut m = StaticMemory { clusters };
+            assert_eq!(m.forget(9), 21);
+            assert_eq!(m.clusters, reference);
         }
     }
 

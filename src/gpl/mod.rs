@@ -194,17 +194,16 @@ impl Gpl {
     /// Decoded frames G(z) ∈ [0,1]: [N, C, H, W].
     pub fn decode(&self, g: &mut Graph, z: Var) -> Result<Var> {
         let dec = self.decoder.as_ref().ok_or_else(|| Error::Invalid("network built without decoder".into()))?;
+        // The mirror of E: each convolution at the resolution of the encoder's matching
+        // one, then ×2 upsampling (convolving after upsampling would cost 3.6× more).
         let mut h = z;
         for (i, c) in dec.convs.iter().enumerate() {
+            h = c.forward_act(g, &self.store, h, i < 2);
             if i < 2 {
                 h = g.upsample2(h);
             }
-            h = c.forward_act(g, &self.store, h, i < 2);
-            if i == 2 {
-                h = g.sigmoid(h);
-            }
         }
-        Ok(h)
+        Ok(g.sigmoid(h))
     }
 
     /// Discriminator logits D(x): [N, 1].

@@ -257,8 +257,8 @@ pub fn residential(seed: u64, origin: [f64; 2], blocks: usize) -> Area {
                     [start[0] + dir[0] * along + inward[0] * inw, start[1] + dir[1] * along + inward[1] * inw]
                 };
                 let c = at(t, 24.0);
-                let wall = rng.random_range(3.0..4.5);
-                let total = rng.random_range(5.0f64..9.0).max(wall + 1.5);
+                // Identical houses (aliasing): one wall and roof height everywhere.
+                let (wall, total) = (3.5, 7.0);
                 b.push(
                     Shape::Box { x: c[0], y: c[1], z0: 0.0, z1: wall, hx: 4.5, hy: 4.0, yaw },
                     Surface::Facade,
@@ -269,14 +269,15 @@ pub fn residential(seed: u64, origin: [f64; 2], blocks: usize) -> Area {
                     Surface::Roof,
                     roofs[rng.random_range(0..roofs.len())],
                 );
+                // A low picket fence along the street.
                 let f = at(t, 8.5);
                 b.push(
-                    Shape::Box { x: f[0], y: f[1], z0: 0.0, z1: 2.0, hx: 6.0, hy: 0.3, yaw },
-                    Surface::Leaves,
-                    [0.2, 0.4, 0.15],
+                    Shape::Box { x: f[0], y: f[1], z0: 0.0, z1: 0.8, hx: 6.0, hy: 0.05, yaw },
+                    Surface::Plain,
+                    [0.9, 0.9, 0.88],
                 );
-                // Front yards: a tree between hedge and house, at the same spot of every lot.
-                if rng.random_bool(0.35) {
+                // Front yards: a tree between fence and house, at the same spot of a lot.
+                if rng.random_bool(0.6) {
                     let y = at(t + 5.0, 13.5);
                     b.tree(&mut rng, y[0], y[1], 0.8);
                 }

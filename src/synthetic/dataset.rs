@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// Version of the generator: bump whenever a frame's pixels would change.
-pub const GENERATOR_VERSION: u32 = 2;
+pub const GENERATOR_VERSION: u32 = 3;
 
 /// Which world.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
