@@ -5,11 +5,12 @@
 //!   few trees, parked cars.
 //! - `park` (City area2): open lawns with many trees of varied size, curved paths, few low
 //!   pavilions.
-//! - `residential` (City area3): small houses (5–9 m with pitched roofs) at a regular 15 m
-//!   pitch along every street, set back 20 m behind 2 m hedges, a front-yard tree at the same
-//!   spot of about a third of the lots: highly repetitive (perceptual aliasing). (Generator
-//!   v2: the houses stood 11 m from the street behind 1.2 m fences in v1, where training on
-//!   area3 re-taught area1's street-canyon structure and `netvlad` did not forget area1.)
+//! - `residential` (City area3): identical small houses (3.5 m walls, pitched roofs to 7 m)
+//!   at a regular 15 m pitch along every street, set back 20 m behind low picket fences, a
+//!   front-yard tree at the same spot of about 60 % of the lots: highly repetitive
+//!   (perceptual aliasing). Generator v1 had houses of random height 11 m from the street
+//!   behind 1.2 m fences: training on area3 then re-taught area1's street-canyon structure
+//!   and `netvlad` did not forget area1 at all (v2, with 2 m hedges, hardly more); v3 is this.
 //! - `campus`: buildings of varied footprint and facade (blocks, L shapes, courtyards),
 //!   trees, lamp posts along the paths.
 use super::scene::{Object, Scene, Shape, Surface};
