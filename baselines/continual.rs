@@ -88,7 +88,8 @@ impl MethodParams for EwcParams {
     }
 }
 
-fn nonnegative(values: &[(&str, f32)]) -> std::result::Result<(), String> {
+/// The first of `values` that is negative or not finite, as a message naming it.
+pub(crate) fn nonnegative(values: &[(&str, f32)]) -> std::result::Result<(), String> {
     match values.iter().find(|(_, v)| !(*v >= 0.0 && v.is_finite())) {
         Some((name, v)) => Err(format!("{name} must be finite and ≥ 0, got {v}")),
         None => Ok(()),

@@ -73,12 +73,11 @@ impl MethodParams for GrParams {
         if self.noise_dim == 0 {
             return Err("noise_dim must be at least 1".into());
         }
-        for (name, w) in [("w_distill", self.w_distill), ("w_image", self.w_image), ("w_gan", self.w_gan)] {
-            if !(w >= 0.0 && w.is_finite()) {
-                return Err(format!("{name} must be finite and ≥ 0, got {w}"));
-            }
-        }
-        Ok(())
+        super::continual::nonnegative(&[
+            ("w_distill", self.w_distill),
+            ("w_image", self.w_image),
+            ("w_gan", self.w_gan),
+        ])
     }
 }
 

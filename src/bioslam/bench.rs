@@ -25,9 +25,7 @@ pub struct BioslamBench {
 }
 
 fn median(v: &[f64]) -> String {
-    let mut s = v.to_vec();
-    s.sort_by(|a, b| a.total_cmp(b));
-    format!("median {:.1} (min {:.1}, {} runs)", s[s.len() / 2], s[0], s.len())
+    crate::gpl::bench::stats(v, "runs")
 }
 
 impl std::fmt::Display for BioslamBench {

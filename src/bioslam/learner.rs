@@ -160,15 +160,12 @@ impl MethodParams for BioslamParams {
         if !(0.0..=1.0).contains(&self.gamma) {
             return Err(format!("gamma must be in [0, 1], got {}", self.gamma));
         }
-        if !(self.lambda >= 0.0 && self.lambda.is_finite()) {
-            return Err(format!("lambda must be finite and ≥ 0, got {}", self.lambda));
-        }
-        for (name, w) in [("w_image", self.w_image), ("w_latent", self.w_latent), ("w_gan", self.w_gan)] {
-            if !(w >= 0.0 && w.is_finite()) {
-                return Err(format!("{name} must be finite and ≥ 0, got {w}"));
-            }
-        }
-        Ok(())
+        crate::baselines::continual::nonnegative(&[
+            ("lambda", self.lambda),
+            ("w_image", self.w_image),
+            ("w_latent", self.w_latent),
+            ("w_gan", self.w_gan),
+        ])
     }
 }
 

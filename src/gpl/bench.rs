@@ -22,7 +22,7 @@ pub struct TrainBench {
 }
 
 /// "median M (min m, n <unit>)" of a list of timings.
-fn stats(v: &[f64], unit: &str) -> String {
+pub(crate) fn stats(v: &[f64], unit: &str) -> String {
     let mut s = v.to_vec();
     s.sort_by(|a, b| a.total_cmp(b));
     format!("median {:.1} (min {:.1}, {} {unit})", s[s.len() / 2], s[0], s.len())
