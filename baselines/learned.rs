@@ -246,13 +246,18 @@ impl Sequential {
         if !loss.is_finite() {
             return loss;
         }
-        let task = g.backward(l, self.net.store.len());
-        let mut total = task.clone();
-        let penalty = reg.penalize(&self.net.store, &mut total);
+        let mut grads = g.backward(l, self.net.store.len());
+        // SI needs the task gradient alone and the parameters before the step; EWC neither,
+        // so it adds its penalty in place.
+        let si = reg.needs_before();
+        let task = if si { grads.clone() } else { Vec::new() };
+        let penalty = reg.penalize(&self.net.store, &mut grads);
         let before: Vec<Vec<f32>> =
-            if reg.needs_before() { self.net.store.iter().map(|(_, t)| t.data.clone()).collect() } else { Vec::new() };
-        self.adam.step(&mut self.net.store, &total);
-        reg.after_step(&task, &before, &self.net.store);
+            if si { self.net.store.iter().map(|(_, t)| t.data.clone()).collect() } else { Vec::new() };
+        self.adam.step(&mut self.net.store, &grads);
+        if si {
+            reg.after_step(&task, &before, &self.net.store);
+        }
         loss + penalty as f32
     }
 

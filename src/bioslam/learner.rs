@@ -282,20 +282,20 @@ impl Bioslam {
         let mut inputs = real.inputs;
         let mut l_lat = None;
         let mut q_rep = None;
-        if let Some(r) = &replay {
+        if let Some(r) = replay {
             let [c, h, w] = self.code_shape();
-            let zc = g.input(Tensor::new(&[r.metas.len(), c, h, w], r.codes.clone()));
+            let zc = g.input(Tensor::new(&[r.metas.len(), c, h, w], r.codes));
             let q = self.net.decode(&mut g, zc).expect("bioslam builds G");
             let z2 = self.net.encode(&mut g, q);
             l_lat = Some(g.mse(z2, zc));
             let flen = self.shape.len();
             let values = g.value(q).data.clone();
-            for (k, m) in r.metas.iter().enumerate() {
+            for (k, m) in r.metas.into_iter().enumerate() {
                 let img = &values[k * flen..(k + 1) * flen];
                 inputs.push(img.to_vec());
                 inputs.push(self.train.augment.apply(img, self.shape, &mut ctx.rng));
                 metas.push(m.clone());
-                metas.push(m.clone());
+                metas.push(m);
             }
             q_rep = Some(q);
         }
