@@ -8,6 +8,7 @@ pub mod gr;
 pub mod learned;
 pub mod raw;
 pub mod row_fft;
+pub mod scan_context;
 pub mod sh_spectrum;
 
 use crate::data::{Frame, FrameShape};

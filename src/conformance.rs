@@ -111,10 +111,17 @@ pub fn check_method(spec: &MethodSpec, params: &toml::Table) -> Result<Vec<Strin
         if let Err(e) = check_descriptors(l, &d, probe.eval_frames.len()) {
             v.push(e.to_string());
         }
-        if l.similarity() == Similarity::Pairwise && d.rows >= 2 {
-            let s = l.score_pair(d.row(0), d.row(1));
-            if !s.is_finite() {
-                v.push(format!("score_pair returned {s}"));
+        if l.similarity() != Similarity::InnerProduct && d.rows >= 2 {
+            for i in 0..d.rows.min(4) {
+                let own = l.score_pair(d.row(i), d.row(i));
+                for j in 0..d.rows {
+                    let s = l.score_pair(d.row(i), d.row(j));
+                    if !s.is_finite() || !own.is_finite() {
+                        v.push(format!("score_pair of rows {i} and {j} returned {s} (self: {own})"));
+                    } else if s > own + 1e-4 {
+                        v.push(format!("row {i} scores {s} against row {j} but only {own} against itself"));
+                    }
+                }
             }
         }
         if let Some(m) = l.memory() {

@@ -4,7 +4,7 @@ use crate::data::{Dataset, FrameId, Split, VisitRole};
 use crate::error::{Error, Result};
 use crate::learner::{Descriptors, Learner, Similarity};
 use crate::metrics::{queries_with_positives, recall_at_k, weighted_recall};
-use crate::retrieval::{top_k_inner_product, top_k_pairwise, TopK};
+use crate::retrieval::{top_k_inner_product, top_k_pairwise, top_k_rerank, TopK};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
@@ -142,6 +142,9 @@ pub fn retrieve(learner: &dyn Learner, queries: &Descriptors, refs: &Descriptors
     match learner.similarity() {
         Similarity::InnerProduct => top_k_inner_product(queries, refs, k),
         Similarity::Pairwise => top_k_pairwise(queries, refs, k, &|q, r| learner.score_pair(q, r)),
+        Similarity::Rerank { key_dim, candidates } => {
+            top_k_rerank(queries, refs, k, key_dim, candidates, &|q, r| learner.score_pair(q, r))
+        }
     }
 }
 

@@ -81,7 +81,9 @@ pub trait Learner: Send + Sync {
     }
 
     /// Score of a reference descriptor for a query descriptor (higher = more similar).
-    /// Only called when [`Learner::similarity`] is [`Similarity::Pairwise`].
+    /// Only called when [`Learner::similarity`] is [`Similarity::Pairwise`] or
+    /// [`Similarity::Rerank`]. A frame must score at least as high against itself as
+    /// against any other frame (checked by the conformance suite).
     fn score_pair(&self, query: &[f32], reference: &[f32]) -> f32 {
         query.iter().zip(reference).map(|(a, b)| a * b).sum()
     }
@@ -139,8 +141,14 @@ pub trait Learner: Send + Sync {
 pub enum Similarity {
     /// Cosine similarity of L2-normalized rows: exact top-k by matrix product.
     InnerProduct,
-    /// The learner's own [`Learner::score_pair`] (BoW, CoHOG, Scan Context).
+    /// The learner's own [`Learner::score_pair`] over every (query, reference) pair (BoW,
+    /// CoHOG): exact, parallel over queries, O(queries × references) score calls.
     Pairwise,
+    /// A prefilter then a re-ranking (Scan Context): the first `key_dim` values of each row
+    /// are a key; the `candidates` references with the nearest keys (Euclidean) are
+    /// re-scored by [`Learner::score_pair`] and ranked first, the rest follow in key order
+    /// (see [`crate::retrieval::top_k_rerank`]). `candidates = 0`: re-score everything.
+    Rerank { key_dim: usize, candidates: usize },
 }
 
 /// A dense row-major matrix of descriptors.

@@ -156,6 +156,7 @@ impl Registry {
                 MethodSpec::of::<baselines::raw::Raw>(),
                 MethodSpec::of::<baselines::row_fft::RowFft>(),
                 MethodSpec::of::<baselines::sh_spectrum::ShSpectrum>(),
+                MethodSpec::of::<baselines::scan_context::ScanContext>(),
                 MethodSpec::of::<baselines::learned::NetVladMethod>(),
                 MethodSpec::of::<baselines::learned::Finetune>(),
                 MethodSpec::of::<baselines::learned::Joint>(),

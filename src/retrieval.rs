@@ -155,6 +155,71 @@ pub fn top_k_pairwise(
     Ok(collect(k, best))
 }
 
+/// Top-k by a prefilter then a re-ranking (Scan Context's ring-key search): the first
+/// `key_dim` values of every row are a key; the `candidates` references whose keys are
+/// nearest to the query's in Euclidean distance (the kd-tree search of the original, done
+/// exactly here) are re-scored with `score` and ranked first, best first; the remaining
+/// references follow in key-distance order. `candidates = 0` (or ≥ the number of
+/// references) re-scores every reference, which is exactly [`top_k_pairwise`].
+pub fn top_k_rerank(
+    queries: &Descriptors,
+    refs: &Descriptors,
+    k: usize,
+    key_dim: usize,
+    candidates: usize,
+    score: &(dyn Fn(&[f32], &[f32]) -> f32 + Sync),
+) -> Result<TopK> {
+    check_dims(queries, refs)?;
+    if key_dim == 0 || key_dim > queries.dim {
+        return Err(Error::Invalid(format!("re-ranking key of {key_dim} values in {}-dim descriptors", queries.dim)));
+    }
+    if candidates == 0 || candidates >= refs.rows {
+        return top_k_pairwise(queries, refs, k, score);
+    }
+    let k = k.min(refs.rows);
+    // ‖q − r‖² = ‖q‖² − (2 q·r − ‖r‖²): the nearest keys are the largest inner products of
+    // [q, 1] with [2r, −‖r‖²].
+    let augment = |d: &Descriptors, reference: bool| {
+        let mut out = Descriptors::zeros(d.rows, key_dim + 1);
+        for i in 0..d.rows {
+            let key = &d.row(i)[..key_dim];
+            let row = out.row_mut(i);
+            if reference {
+                row[..key_dim].iter_mut().zip(key).for_each(|(o, &v)| *o = 2.0 * v);
+                row[key_dim] = -key.iter().map(|v| v * v).sum::<f32>();
+            } else {
+                row[..key_dim].copy_from_slice(key);
+                row[key_dim] = 1.0;
+            }
+        }
+        out
+    };
+    let depth = k.max(candidates);
+    let pre = top_k_inner_product(&augment(queries, false), &augment(refs, true), depth)?;
+    let best: Vec<Best> = (0..queries.rows)
+        .into_par_iter()
+        .map(|q| {
+            let order = pre.ranking(q);
+            let shortlist = &order[..candidates];
+            let mut rescored: Vec<(f32, u32)> = shortlist
+                .iter()
+                .map(|&r| {
+                    let s = score(queries.row(q), refs.row(r as usize));
+                    (if s.is_nan() { f32::NEG_INFINITY } else { s }, r)
+                })
+                .collect();
+            rescored.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+            // The rest keep their key order; their scores are placed below every re-scored one.
+            let floor = rescored.last().map_or(0.0, |x| x.0);
+            let rest = order[candidates..].iter().enumerate().map(|(i, &r)| (floor - 1.0 - i as f32, r));
+            let mut b = Best::new(k);
+            b.items = rescored.into_iter().chain(rest).take(k).collect();
+            b
+        })
+        .collect();
+    Ok(collect(k, best))
+}
+
 /// The retrieval benchmark behind `bench bench-retrieval` (throughput and peak memory).
 pub mod bench {
     use super::*;
@@ -238,5 +303,26 @@ mod tests {
         let q = Descriptors::zeros(1, 2);
         let r = Descriptors::zeros(1, 3);
         assert!(top_k_inner_product(&q, &r, 1).is_err());
+    }
+
+    #[test]
+    fn rerank_hand_example() {
+        // Rows: [key, payload]. Query key 0, payload 5. Reference keys 0.1, 3, 0.2, 9, 0.3:
+        // key order 0, 2, 4, 1, 3. Score −|payload difference|: payloads 1, 5, 4.5, 5, 4.
+        let q = Descriptors::from_vec(1, 2, vec![0.0, 5.0]).unwrap();
+        let r = Descriptors::from_vec(5, 2, vec![0.1, 1.0, 3.0, 5.0, 0.2, 4.5, 9.0, 5.0, 0.3, 4.0]).unwrap();
+        let score = |a: &[f32], b: &[f32]| -(a[1] - b[1]).abs();
+        // Three candidates (refs 0, 2, 4) re-scored: 2 (−0.5), 4 (−1), 0 (−4); then 1, 3 by key.
+        let t = top_k_rerank(&q, &r, 5, 1, 3, &score).unwrap();
+        assert_eq!(t.ranking(0), &[2, 4, 0, 1, 3]);
+        assert_eq!(&t.ranked_scores(0)[..3], &[-0.5, -1.0, -4.0]);
+        assert!(t.ranked_scores(0).windows(2).all(|w| w[0] > w[1]));
+        // k below the shortlist keeps the best re-scored ones.
+        assert_eq!(top_k_rerank(&q, &r, 2, 1, 3, &score).unwrap().ranking(0), &[2, 4]);
+        // No shortlist: every pair is scored, refs 1 and 3 tie at 0 (lower index first).
+        let all = top_k_rerank(&q, &r, 5, 1, 0, &score).unwrap();
+        assert_eq!(all, top_k_pairwise(&q, &r, 5, &score).unwrap());
+        assert_eq!(all.ranking(0), &[1, 3, 2, 4, 0]);
+        assert!(top_k_rerank(&q, &r, 5, 3, 2, &score).is_err(), "key longer than the row");
     }
 }
