@@ -73,7 +73,7 @@ impl MethodParams for ScanContextParams {
         if self.rings == 0 || self.sectors == 0 {
             return Err("rings and sectors must be ≥ 1".into());
         }
-        if !(self.max_radius_m > 0.0 && self.max_range_m > 0.0) || !self.lidar_height_m.is_finite() {
+        if !(self.max_radius_m > 0.0 && self.max_range_m > 0.0 && self.lidar_height_m.is_finite()) {
             return Err("max_radius_m and max_range_m must be > 0, lidar_height_m finite".into());
         }
         Ok(())
@@ -124,7 +124,7 @@ impl ScanContext {
         let mut sc = vec![0.0f32; p.rings * p.sectors];
         for q in points {
             let r = (q[0] * q[0] + q[1] * q[1]).sqrt();
-            if !(r < p.max_radius_m) || r <= 0.0 {
+            if r >= p.max_radius_m || r <= 0.0 || r.is_nan() {
                 continue;
             }
             let angle = q[1].atan2(q[0]).rem_euclid(2.0 * PI);
