@@ -157,6 +157,7 @@ impl Registry {
                 MethodSpec::of::<baselines::row_fft::RowFft>(),
                 MethodSpec::of::<baselines::sh_spectrum::ShSpectrum>(),
                 MethodSpec::of::<baselines::scan_context::ScanContext>(),
+                MethodSpec::of::<baselines::cohog::Cohog>(),
                 MethodSpec::of::<baselines::learned::NetVladMethod>(),
                 MethodSpec::of::<baselines::learned::Finetune>(),
                 MethodSpec::of::<baselines::learned::Joint>(),

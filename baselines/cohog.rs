@@ -1,0 +1,336 @@
+//! `cohog` (Zaffar et al., "CoHOG: A Light-Weight, Compute-Efficient, and Training-Free
+//! Visual Place Recognition Technique for Changing Environments", RA-L 2020).
+//!
+//! Steps, as in the paper and the authors' Python code:
+//! 1. The grayscale image (mean over channels, quantized to 8 bits as the authors' uint8
+//!    images) is resized to `size` × `size`.
+//! 2. **HOG** (imageproc): cells of `cell` px, `bins` signed orientation bins, blocks of 2 × 2
+//!    cells at a stride of one cell, each block L2-normalized. Every block is a *region*:
+//!    (size/cell − 1)² regions of 4·`bins` values.
+//! 3. **Entropy map**: the grayscale image resized to `entropy_size` × `entropy_size`,
+//!    rank entropy (bits of the 256-level histogram over a disk of radius
+//!    `entropy_radius`, pixels outside the image not counted, as skimage's
+//!    `filters.rank.entropy`), resized back to `size` × `size`.
+//! 4. **Region selection** (query side): a region is good when its mean entropy / 8 (the
+//!    authors' normalization by the 8 bits of a byte) is ≥ `et`. Range images are smooth
+//!    and often select nothing at ET = 0.4: then the `min_regions` regions of highest
+//!    entropy are taken instead (our fallback; the authors' code divides by zero there).
+//!    A region with no gradient at all (a zero HOG block) is never selected: it carries no
+//!    information, and a constant image therefore selects none and scores 0 against
+//!    everything, itself included.
+//! 5. **Score** of a reference for a query: the mean over the query's selected regions of
+//!    the best cosine with any of the reference's regions (the authors'
+//!    `conv_match_dotproduct` with binary goodness). Training-free.
+//!
+//! Working size. The authors resize to 512 × 512 with 16 px cells (961 regions), ET = 0.4
+//! and entropy on a 100 × 100 copy with disk radius 5: those are the `authors` variant of
+//! the protocols (`size = 512, cell = 16, entropy_size = 100, entropy_radius = 5`). On the
+//! harness's 64 × 64 panoramas upsampling adds no detail and costs 400× per pair, so the
+//! default works at the native 64 × 64: 8 px cells (49 regions of 32 values) and entropy at
+//! 64 × 64 with radius 3, the same cell-to-image and disk-to-image ratios within 2×.
+//! Resizing is by area averaging (the authors use OpenCV's bilinear).
+//!
+//! Descriptor row: the regions' HOG blocks (row-major over the block grid), then one 0/1
+//! selection flag per region.
+use super::{channel_mean, describe_each};
+use crate::data::{Frame, FrameShape};
+use crate::error::{Error, Result};
+use crate::learner::{Descriptors, Learner, Similarity};
+use crate::methods::{BuildCtx, Method, MethodParams};
+use crate::resample::area_resample;
+use image::GrayImage;
+use imageproc::hog::{hog, HogOptions};
+use serde::{Deserialize, Serialize};
+
+/// Parameters of `cohog`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CohogParams {
+    pub size: usize,
+    pub cell: usize,
+    pub bins: usize,
+    pub et: f32,
+    pub entropy_size: usize,
+    pub entropy_radius: usize,
+    pub min_regions: usize,
+}
+
+impl Default for CohogParams {
+    fn default() -> Self {
+        CohogParams { size: 64, cell: 8, bins: 8, et: 0.4, entropy_size: 64, entropy_radius: 3, min_regions: 10 }
+    }
+}
+
+impl MethodParams for CohogParams {
+    const DOCS: &'static [(&'static str, &'static str)] = &[
+        ("size", "working size: the image is resized to size × size (authors: 512)"),
+        ("cell", "HOG cell side in px (authors: 16); blocks are 2 × 2 cells at a stride of 1 cell"),
+        ("bins", "signed orientation bins per cell (authors: 8)"),
+        ("et", "entropy threshold on mean entropy / 8 bits for a good query region (authors: 0.4)"),
+        ("entropy_size", "side of the copy the entropy map is computed on (authors: 100)"),
+        ("entropy_radius", "disk radius of the rank entropy, px of that copy (authors: 5)"),
+        ("min_regions", "fallback: the highest-entropy regions taken when fewer pass et (0: none)"),
+    ];
+
+    fn check(&self) -> std::result::Result<(), String> {
+        if self.cell == 0 || self.bins == 0 || self.entropy_size == 0 {
+            return Err("cell, bins and entropy_size must be ≥ 1".into());
+        }
+        if self.size % self.cell != 0 || self.size / self.cell < 2 {
+            return Err(format!("size {} must be a multiple of cell {} with at least 2 cells", self.size, self.cell));
+        }
+        if !(0.0..=1.0).contains(&self.et) {
+            return Err(format!("et = {} is outside [0, 1]", self.et));
+        }
+        Ok(())
+    }
+}
+
+/// The `cohog` method.
+pub struct Cohog {
+    params: CohogParams,
+    shape: FrameShape,
+}
+
+impl Method for Cohog {
+    type Params = CohogParams;
+    const NAME: &'static str = "cohog";
+    const SUMMARY: &'static str =
+        "CoHOG (Zaffar et al. 2020): HOG block regions, entropy-selected query regions, best-match cosine; training-free";
+
+    fn build(params: CohogParams, ctx: &BuildCtx) -> Result<Self> {
+        Ok(Cohog { params, shape: ctx.shape })
+    }
+}
+
+/// Rank entropy in bits of an 8-bit image over a disk of `radius` (pixels outside the
+/// image not counted): skimage's `filters.rank.entropy(image, disk(radius))`.
+pub fn rank_entropy(image: &[u8], height: usize, width: usize, radius: usize) -> Vec<f32> {
+    let r = radius as isize;
+    let offsets: Vec<(isize, isize)> =
+        (-r..=r).flat_map(|dy| (-r..=r).map(move |dx| (dy, dx))).filter(|(dy, dx)| dy * dy + dx * dx <= r * r).collect();
+    let mut out = vec![0.0f32; height * width];
+    let mut hist = [0u32; 256];
+    for y in 0..height as isize {
+        for x in 0..width as isize {
+            let mut n = 0u32;
+            for &(dy, dx) in &offsets {
+                let (yy, xx) = (y + dy, x + dx);
+                if yy >= 0 && xx >= 0 && (yy as usize) < height && (xx as usize) < width {
+                    hist[image[yy as usize * width + xx as usize] as usize] += 1;
+                    n += 1;
+                }
+            }
+            let mut e = 0.0f64;
+            for &(dy, dx) in &offsets {
+                let (yy, xx) = (y + dy, x + dx);
+                if yy >= 0 && xx >= 0 && (yy as usize) < height && (xx as usize) < width {
+                    let h = &mut hist[image[yy as usize * width + xx as usize] as usize];
+                    if *h > 0 {
+                        let p = *h as f64 / n as f64;
+                        e -= p * p.log2();
+                        *h = 0; // each level counted once, and the histogram is left clean
+                    }
+                }
+            }
+            out[y as usize * width + x as usize] = e as f32;
+        }
+    }
+    out
+}
+
+fn to_u8(plane: &[f32]) -> Vec<u8> {
+    plane.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect()
+}
+
+impl Cohog {
+    /// Regions per side of the block grid.
+    fn side(&self) -> usize {
+        self.params.size / self.params.cell - 1
+    }
+
+    fn regions(&self) -> usize {
+        self.side() * self.side()
+    }
+
+    fn region_dim(&self) -> usize {
+        4 * self.params.bins
+    }
+
+    /// Descriptor row of a grayscale plane in [0, 1].
+    pub fn describe_plane(&self, plane: &[f32], height: usize, width: usize) -> Vec<f32> {
+        let p = &self.params;
+        let n = p.size;
+        let work = to_u8(&area_resample(plane, height, width, n, n));
+        let image = GrayImage::from_raw(n as u32, n as u32, work).expect("n × n buffer");
+        let options = HogOptions { orientations: p.bins, signed: true, cell_side: p.cell, block_side: 2, block_stride: 1 };
+        let mut row = hog(&image, options).expect("size checked to be a multiple of cell");
+        debug_assert_eq!(row.len(), self.regions() * self.region_dim());
+
+        let small = to_u8(&area_resample(plane, height, width, p.entropy_size, p.entropy_size));
+        let entropy = rank_entropy(&small, p.entropy_size, p.entropy_size, p.entropy_radius);
+        let entropy = area_resample(&entropy, p.entropy_size, p.entropy_size, n, n);
+        let side = self.side();
+        let d = self.region_dim();
+        let mut candidates: Vec<(f32, usize)> = Vec::with_capacity(self.regions());
+        for a in 0..side {
+            for b in 0..side {
+                let i = a * side + b;
+                if row[i * d..(i + 1) * d].iter().all(|&v| v == 0.0) {
+                    continue;
+                }
+                let mut sum = 0.0f64;
+                for y in a * p.cell..(a + 2) * p.cell {
+                    sum += entropy[y * n + b * p.cell..y * n + (b + 2) * p.cell].iter().map(|&v| v as f64).sum::<f64>();
+                }
+                let goodness = (sum / (4 * p.cell * p.cell) as f64 / 8.0) as f32;
+                candidates.push((goodness, i));
+            }
+        }
+        let mut flags = vec![0.0f32; self.regions()];
+        let good: Vec<usize> = candidates.iter().filter(|c| c.0 >= p.et).map(|c| c.1).collect();
+        if good.len() >= p.min_regions.min(candidates.len()) {
+            good.iter().for_each(|&i| flags[i] = 1.0);
+        } else {
+            candidates.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)));
+            candidates.iter().take(p.min_regions).for_each(|c| flags[c.1] = 1.0);
+        }
+        row.extend_from_slice(&flags);
+        row
+    }
+
+    /// Number of selected query regions of a descriptor row.
+    pub fn selected(&self, row: &[f32]) -> usize {
+        row[self.regions() * self.region_dim()..].iter().filter(|&&g| g > 0.0).count()
+    }
+}
+
+impl Learner for Cohog {
+    fn name(&self) -> &str {
+        Self::NAME
+    }
+
+    fn descriptor_dim(&self) -> usize {
+        self.regions() * (self.region_dim() + 1)
+    }
+
+    fn similarity(&self) -> Similarity {
+        Similarity::Pairwise
+    }
+
+    fn score_pair(&self, query: &[f32], reference: &[f32]) -> f32 {
+        let (r, d) = (self.regions(), self.region_dim());
+        let flags = &query[r * d..];
+        let (mut sum, mut count) = (0.0f32, 0usize);
+        for (i, _) in flags.iter().enumerate().filter(|(_, &g)| g > 0.0) {
+            let q = &query[i * d..(i + 1) * d];
+            let best = reference[..r * d]
+                .chunks_exact(d)
+                .map(|x| q.iter().zip(x).map(|(a, b)| a * b).sum::<f32>())
+                .fold(f32::NEG_INFINITY, f32::max);
+            sum += best;
+            count += 1;
+        }
+        if count == 0 {
+            0.0
+        } else {
+            sum / count as f32
+        }
+    }
+
+    fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
+        if let Some(f) = frames.first() {
+            if f.shape.height == 0 || f.shape.width == 0 {
+                return Err(Error::learner(Self::NAME, "describe", "empty frames"));
+            }
+        }
+        describe_each(Self::NAME, self.shape, self.descriptor_dim(), frames, |f| {
+            self.describe_plane(&channel_mean(f), f.shape.height, f.shape.width)
+        })
+    }
+
+    fn save_state(&self) -> Result<Option<Vec<u8>>> {
+        Ok(Some(Vec::new()))
+    }
+
+    fn load_state(&mut self, _bytes: &[u8]) -> Result<()> {
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn method(params: CohogParams) -> Cohog {
+        Cohog { params, shape: FrameShape { channels: 1, height: 64, width: 64 } }
+    }
+
+    fn textured(seed: u32) -> Vec<f32> {
+        (0..64 * 64)
+            .map(|i| {
+                let (y, x) = ((i / 64) as f32, (i % 64) as f32);
+                let s = seed as f32;
+                0.5 + 0.25 * (0.3 * x + 0.11 * s * y).sin() + 0.2 * (0.23 * y * (1.0 + 0.1 * s) + 0.05 * x * x / 8.0).cos()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn an_image_scores_one_against_itself_and_less_against_another() {
+        let c = method(CohogParams::default());
+        let a = c.describe_plane(&textured(1), 64, 64);
+        let b = c.describe_plane(&textured(7), 64, 64);
+        assert!(c.selected(&a) >= 10);
+        assert!((c.score_pair(&a, &a) - 1.0).abs() < 1e-5, "{}", c.score_pair(&a, &a));
+        let s = c.score_pair(&a, &b);
+        assert!(s < 0.99 && s > 0.0, "{s}");
+    }
+
+    #[test]
+    fn a_constant_image_selects_no_region_and_scores_zero() {
+        let c = method(CohogParams::default());
+        let flat = c.describe_plane(&[0.3; 64 * 64], 64, 64);
+        assert_eq!(c.selected(&flat), 0);
+        let other = c.describe_plane(&textured(2), 64, 64);
+        assert_eq!(c.score_pair(&flat, &flat), 0.0);
+        assert_eq!(c.score_pair(&flat, &other), 0.0);
+    }
+
+    #[test]
+    fn the_fallback_takes_the_highest_entropy_regions() {
+        // A flat image with one textured 24 × 24 patch: at ET = 0.99 nothing passes, so the
+        // min_regions regions of highest entropy are taken, all overlapping the patch.
+        let mut plane = vec![0.5f32; 64 * 64];
+        let tex = textured(3);
+        for y in 8..32 {
+            for x in 16..40 {
+                plane[y * 64 + x] = tex[y * 64 + x];
+            }
+        }
+        let c = method(CohogParams { et: 0.99, min_regions: 4, ..Default::default() });
+        let row = c.describe_plane(&plane, 64, 64);
+        assert_eq!(c.selected(&row), 4);
+        let flags = &row[49 * 32..];
+        for (i, _) in flags.iter().enumerate().filter(|(_, &g)| g > 0.0) {
+            let (a, b) = (i / 7, i % 7);
+            // Region (a, b) covers rows 8a..8a+16, columns 8b..8b+16.
+            assert!(8 * a < 32 && 8 * a + 16 > 8 && 8 * b < 40 && 8 * b + 16 > 16, "region {a},{b}");
+        }
+        // ET = 0 keeps every region with a gradient.
+        let all = method(CohogParams { et: 0.0, ..Default::default() }).describe_plane(&tex, 64, 64);
+        assert_eq!(c.selected(&all), 49);
+    }
+
+    #[test]
+    fn rank_entropy_by_hand() {
+        // 3 × 3 image, radius 1 (a plus of 5 pixels). Centre: values 1 (itself, up, left,
+        // down) and 2 (right) → H = −(0.8·log2 0.8 + 0.2·log2 0.2) = 0.7219. Corner (0,0): itself and two
+        // neighbours (0, 1, 1) → H = −(1/3 log2 1/3 + 2/3 log2 2/3) = 0.9183.
+        let img = [0u8, 1, 0, 1, 1, 2, 0, 1, 0];
+        let e = rank_entropy(&img, 3, 3, 1);
+        assert!((e[4] - 0.7219).abs() < 1e-3, "{}", e[4]);
+        assert!((e[0] - 0.9183).abs() < 1e-3, "{}", e[0]);
+        assert_eq!(rank_entropy(&[7u8; 16], 4, 4, 2), vec![0.0; 16]);
+    }
+}
