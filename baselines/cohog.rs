@@ -23,8 +23,8 @@
 //!    `conv_match_dotproduct` with binary goodness). Training-free.
 //!
 //! Working size. The authors resize to 512 × 512 with 16 px cells (961 regions), ET = 0.4
-//! and entropy on a 100 × 100 copy with disk radius 5: those are the `authors` variant of
-//! the protocols (`size = 512, cell = 16, entropy_size = 100, entropy_radius = 5`). On the
+//! and entropy on a 100 × 100 copy with disk radius 5: those are
+//! `preset = "authors"` (`size = 512, cell = 16, entropy_size = 100, entropy_radius = 5`). On the
 //! harness's 64 × 64 panoramas upsampling adds no detail and costs 400× per pair, so the
 //! default works at the native 64 × 64: 8 px cells (49 regions of 32 values) and entropy at
 //! 64 × 64 with radius 3, the same cell-to-image and disk-to-image ratios within 2×.
@@ -53,11 +53,21 @@ pub struct CohogParams {
     pub entropy_size: usize,
     pub entropy_radius: usize,
     pub min_regions: usize,
+    pub preset: String,
 }
 
 impl Default for CohogParams {
     fn default() -> Self {
-        CohogParams { size: 64, cell: 8, bins: 8, et: 0.4, entropy_size: 64, entropy_radius: 3, min_regions: 10 }
+        CohogParams {
+            size: 64,
+            cell: 8,
+            bins: 8,
+            et: 0.4,
+            entropy_size: 64,
+            entropy_radius: 3,
+            min_regions: 10,
+            preset: String::new(),
+        }
     }
 }
 
@@ -70,19 +80,43 @@ impl MethodParams for CohogParams {
         ("entropy_size", "side of the copy the entropy map is computed on (authors: 100)"),
         ("entropy_radius", "disk radius of the rank entropy, px of that copy (authors: 5)"),
         ("min_regions", "fallback: the highest-entropy regions taken when fewer pass et (0: none)"),
+        ("preset", "`authors`: size 512, cell 16, entropy_size 100, entropy_radius 5 (the authors' code); empty: the parameters as given"),
     ];
 
     fn check(&self) -> std::result::Result<(), String> {
-        if self.cell == 0 || self.bins == 0 || self.entropy_size == 0 {
+        let p = self.resolved()?;
+        if p.cell == 0 || p.bins == 0 || p.entropy_size == 0 {
             return Err("cell, bins and entropy_size must be ≥ 1".into());
         }
-        if self.size % self.cell != 0 || self.size / self.cell < 2 {
-            return Err(format!("size {} must be a multiple of cell {} with at least 2 cells", self.size, self.cell));
+        if !p.size.is_multiple_of(p.cell) || p.size / p.cell < 2 {
+            return Err(format!("size {} must be a multiple of cell {} with at least 2 cells", p.size, p.cell));
         }
-        if !(0.0..=1.0).contains(&self.et) {
-            return Err(format!("et = {} is outside [0, 1]", self.et));
+        if !(0.0..=1.0).contains(&p.et) {
+            return Err(format!("et = {} is outside [0, 1]", p.et));
         }
         Ok(())
+    }
+}
+
+impl CohogParams {
+    /// The parameters with the preset applied. A preset owns the values it sets: giving one
+    /// of them a non-default value as well is an error.
+    pub fn resolved(&self) -> std::result::Result<CohogParams, String> {
+        match self.preset.as_str() {
+            "" => Ok(self.clone()),
+            "authors" => {
+                let d = CohogParams::default();
+                if (self.size, self.cell, self.entropy_size, self.entropy_radius)
+                    != (d.size, d.cell, d.entropy_size, d.entropy_radius)
+                {
+                    return Err(
+                        "preset `authors` sets size, cell, entropy_size and entropy_radius: give them without the preset".into(),
+                    );
+                }
+                Ok(CohogParams { size: 512, cell: 16, entropy_size: 100, entropy_radius: 5, ..self.clone() })
+            }
+            other => Err(format!("preset = `{other}`: expected `authors` or none")),
+        }
     }
 }
 
@@ -99,6 +133,7 @@ impl Method for Cohog {
         "CoHOG (Zaffar et al. 2020): HOG block regions, entropy-selected query regions, best-match cosine; training-free";
 
     fn build(params: CohogParams, ctx: &BuildCtx) -> Result<Self> {
+        let params = params.resolved().map_err(|message| Error::Method { method: Self::NAME.into(), message })?;
         Ok(Cohog { params, shape: ctx.shape })
     }
 }
@@ -107,8 +142,10 @@ impl Method for Cohog {
 /// image not counted): skimage's `filters.rank.entropy(image, disk(radius))`.
 pub fn rank_entropy(image: &[u8], height: usize, width: usize, radius: usize) -> Vec<f32> {
     let r = radius as isize;
-    let offsets: Vec<(isize, isize)> =
-        (-r..=r).flat_map(|dy| (-r..=r).map(move |dx| (dy, dx))).filter(|(dy, dx)| dy * dy + dx * dx <= r * r).collect();
+    let offsets: Vec<(isize, isize)> = (-r..=r)
+        .flat_map(|dy| (-r..=r).map(move |dx| (dy, dx)))
+        .filter(|(dy, dx)| dy * dy + dx * dx <= r * r)
+        .collect();
     let mut out = vec![0.0f32; height * width];
     let mut hist = [0u32; 256];
     for y in 0..height as isize {
@@ -163,7 +200,8 @@ impl Cohog {
         let n = p.size;
         let work = to_u8(&area_resample(plane, height, width, n, n));
         let image = GrayImage::from_raw(n as u32, n as u32, work).expect("n × n buffer");
-        let options = HogOptions { orientations: p.bins, signed: true, cell_side: p.cell, block_side: 2, block_stride: 1 };
+        let options =
+            HogOptions { orientations: p.bins, signed: true, cell_side: p.cell, block_side: 2, block_stride: 1 };
         let mut row = hog(&image, options).expect("size checked to be a multiple of cell");
         debug_assert_eq!(row.len(), self.regions() * self.region_dim());
 
@@ -271,7 +309,8 @@ mod tests {
             .map(|i| {
                 let (y, x) = ((i / 64) as f32, (i % 64) as f32);
                 let s = seed as f32;
-                0.5 + 0.25 * (0.3 * x + 0.11 * s * y).sin() + 0.2 * (0.23 * y * (1.0 + 0.1 * s) + 0.05 * x * x / 8.0).cos()
+                0.5 + 0.25 * (0.3 * x + 0.11 * s * y).sin()
+                    + 0.2 * (0.23 * y * (1.0 + 0.1 * s) + 0.05 * x * x / 8.0).cos()
             })
             .collect()
     }
@@ -320,6 +359,20 @@ mod tests {
         // ET = 0 keeps every region with a gradient.
         let all = method(CohogParams { et: 0.0, ..Default::default() }).describe_plane(&tex, 64, 64);
         assert_eq!(c.selected(&all), 49);
+    }
+
+    #[test]
+    fn the_authors_preset_gives_961_regions_and_refuses_conflicts() {
+        let p = CohogParams { preset: "authors".into(), ..Default::default() };
+        let c =
+            Cohog::build(p.clone(), &BuildCtx { seed: 0, shape: FrameShape { channels: 1, height: 64, width: 64 } })
+                .unwrap();
+        assert_eq!(c.regions(), 31 * 31);
+        let row = c.describe_plane(&textured(4), 64, 64);
+        assert_eq!(row.len(), c.descriptor_dim());
+        assert!((c.score_pair(&row, &row) - 1.0).abs() < 1e-5);
+        assert!(CohogParams { size: 128, ..p }.check().unwrap_err().contains("preset `authors` sets"));
+        assert!(CohogParams { preset: "fast".into(), ..Default::default() }.check().is_err());
     }
 
     #[test]

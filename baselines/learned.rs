@@ -133,7 +133,7 @@ impl MethodParams for GplParams {
 
 /// Which scheme a [`Sequential`] learner follows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Scheme {
+pub(crate) enum Scheme {
     NetVlad,
     Finetune,
     Joint,
@@ -190,7 +190,13 @@ pub struct Sequential {
 }
 
 impl Sequential {
-    fn build(name: &'static str, scheme: Scheme, params: GplParams, reg: Reg, ctx: &BuildCtx) -> Result<Self> {
+    pub(crate) fn build(
+        name: &'static str,
+        scheme: Scheme,
+        params: GplParams,
+        reg: Reg,
+        ctx: &BuildCtx,
+    ) -> Result<Self> {
         let (netcfg, train) = params.configs(scheme != Scheme::NetVlad);
         let net = Gpl::new(&netcfg, ctx.shape, ctx.seed)
             .map_err(|e| Error::Method { method: name.into(), message: e.to_string() })?;
@@ -216,7 +222,7 @@ impl Sequential {
     }
 
     /// A new domain begins: the previous one ended (SI and EWC consolidate their importances).
-    fn begin_domain(&mut self, domain: &DomainInfo) {
+    pub(crate) fn begin_domain(&mut self, domain: &DomainInfo) {
         if let Some(reg) = &mut self.reg {
             if self.last_domain.as_ref().is_some_and(|d| *d != domain.name) {
                 reg.consolidate(&self.net.store);
@@ -225,7 +231,7 @@ impl Sequential {
         self.last_domain = Some(domain.name.clone());
     }
 
-    fn end_segment(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<()> {
+    pub(crate) fn end_segment(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<()> {
         self.check_frames(&segment.frames, "end_segment")?;
         if let Some(reg) = &mut self.reg {
             let (net, train) = (&self.net, &self.train);
@@ -261,11 +267,16 @@ impl Sequential {
         loss + penalty as f32
     }
 
+    /// The network.
+    pub(crate) fn net(&self) -> &Gpl {
+        &self.net
+    }
+
     fn check_frames(&self, frames: &[Frame], call: &str) -> Result<()> {
         super::check_shapes(self.name, call, self.shape, frames)
     }
 
-    fn train_epoch(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<EpochStats> {
+    pub(crate) fn train_epoch(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<EpochStats> {
         self.check_frames(&segment.frames, "train_epoch")?;
         if segment.frames.is_empty() {
             return Ok(EpochStats::default());
@@ -347,7 +358,7 @@ impl Sequential {
         })
     }
 
-    fn save_state(&self) -> Result<Option<Vec<u8>>> {
+    pub(crate) fn save_state(&self) -> Result<Option<Vec<u8>>> {
         let mut meta = vec![("method", self.name.to_string()), ("initialized", self.state.initialized.to_string())];
         // Kept segments: metadata as JSON (frame data emptied), pixels as tensors.
         let headers: Vec<Segment> = self
@@ -383,7 +394,7 @@ impl Sequential {
         Ok(Some(checkpoint::save(&self.net.store, Some(&self.adam), &meta, &extra)?))
     }
 
-    fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+    pub(crate) fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
         let err = |m: String| Error::learner(self.name, "load_state", m);
         let loaded =
             checkpoint::load(bytes, &mut self.net.store, Some(&mut self.adam)).map_err(|e| err(e.to_string()))?;

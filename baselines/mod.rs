@@ -3,11 +3,13 @@
 //! This folder is compiled as the `baselines` module of the library crate (see
 //! `src/lib.rs`), so the arrows stay one-way: baselines use the harness's data model and
 //! trait; only the registry (`src/methods.rs`) names them.
+pub mod bow;
 pub mod cohog;
 pub mod continual;
 pub mod gr;
 pub mod learned;
 pub mod raw;
+pub mod regionvlad;
 pub mod row_fft;
 pub mod scan_context;
 pub mod sh_spectrum;

@@ -236,7 +236,9 @@ mod tests {
     /// Points of a few boxes around the sensor, away from bin boundaries.
     fn cloud() -> Vec<[f64; 3]> {
         let mut pts = Vec::new();
-        for (i, (r, a, h)) in [(5.3, 0.21, 1.7), (9.1, 1.33, 4.2), (14.6, 2.95, 0.8), (22.2, 4.4, 6.3)].iter().enumerate() {
+        for (i, (r, a, h)) in
+            [(5.3, 0.21, 1.7), (9.1, 1.33, 4.2), (14.6, 2.95, 0.8), (22.2, 4.4, 6.3)].iter().enumerate()
+        {
             for k in 0..5 {
                 let a = a + 0.01 * k as f64;
                 pts.push([r * a.cos(), r * a.sin(), h - 0.3 * i as f64]);
@@ -251,8 +253,10 @@ mod tests {
         let a = sc.context_of_points(&cloud());
         for sectors in [1, 7, 33] {
             let t = sectors as f64 * 2.0 * PI / 60.0;
-            let rotated: Vec<[f64; 3]> =
-                cloud().iter().map(|p| [p[0] * t.cos() - p[1] * t.sin(), p[0] * t.sin() + p[1] * t.cos(), p[2]]).collect();
+            let rotated: Vec<[f64; 3]> = cloud()
+                .iter()
+                .map(|p| [p[0] * t.cos() - p[1] * t.sin(), p[0] * t.sin() + p[1] * t.cos(), p[2]])
+                .collect();
             let b = sc.context_of_points(&rotated);
             assert_ne!(a, b, "the rotation moved the bins");
             assert!(sc.distance(&a, &b).abs() < 1e-6, "distance {}", sc.distance(&a, &b));
@@ -288,7 +292,8 @@ mod tests {
             let d = ((p[0] * p[0] + p[1] * p[1] + p[2] * p[2]) as f64).sqrt();
             // A pixel spans π/64 rad: the back-projected point is within d·π/64·√2 of it.
             let near = back.iter().any(|q| {
-                let e = ((q[0] - p[0] as f64).powi(2) + (q[1] - p[1] as f64).powi(2) + (q[2] - p[2] as f64).powi(2)).sqrt();
+                let e =
+                    ((q[0] - p[0] as f64).powi(2) + (q[1] - p[1] as f64).powi(2) + (q[2] - p[2] as f64).powi(2)).sqrt();
                 e < d * PI / 64.0 * 1.5
             });
             assert!(near, "{p:?} not recovered from {back:?}");
@@ -312,8 +317,11 @@ mod tests {
     #[test]
     fn camera_domains_are_refused_with_the_reason() {
         let mut sc = method(ScanContextParams::default());
-        let e = sc.begin_domain(&DomainInfo { name: "day".into(), modality: "rgb".into(), stream_index: 1 }).unwrap_err();
+        let e =
+            sc.begin_domain(&DomainInfo { name: "day".into(), modality: "rgb".into(), stream_index: 1 }).unwrap_err();
         assert!(e.to_string().contains("`day` is `rgb`"), "{e}");
-        assert!(sc.begin_domain(&DomainInfo { name: "area1".into(), modality: "lidar".into(), stream_index: 0 }).is_ok());
+        assert!(sc
+            .begin_domain(&DomainInfo { name: "area1".into(), modality: "lidar".into(), stream_index: 0 })
+            .is_ok());
     }
 }

@@ -165,11 +165,12 @@ fn committed_protocols_parse() {
         assert!(out.status.success(), "{p}: {}", String::from_utf8_lossy(&out.stderr));
     }
     // city and campus name the synthetic worlds: validating them must not render anything.
-    for p in ["city.toml", "campus.toml"] {
+    // City: 18 variants (with scan-context); Campus: 17 (scan-context is LiDAR only).
+    for (p, n) in [("city.toml", 18), ("campus.toml", 17)] {
         let out = bench().arg("validate").arg(repo().join("protocols").join(p)).output().unwrap();
         let s = String::from_utf8_lossy(&out.stdout);
         assert!(out.status.success(), "{p}: {}", String::from_utf8_lossy(&out.stderr));
-        assert!(s.contains("14 method variants × 3 seeds") && s.contains("frames of 3x64x64"), "{s}");
+        assert!(s.contains(&format!("{n} method variants × 3 seeds")) && s.contains("frames of 3x64x64"), "{s}");
     }
 }
 
