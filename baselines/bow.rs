@@ -462,7 +462,8 @@ impl Learner for Bow {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use proptest::prelude::*;
+    use proptest::prelude::{prop, prop_assert, proptest};
+    use rand::Rng;
 
     fn random_bits(rng: &mut ChaCha8Rng) -> Bits {
         [rng.random(), rng.random(), rng.random(), rng.random()]
