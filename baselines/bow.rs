@@ -521,6 +521,80 @@ mod tests {
         assert_eq!(voc.transform(&[common, rare], 2)[wr], 1.0);
     }
 
+    fn frame(seed: u32) -> Frame {
+        let meta = crate::data::FrameMeta {
+            id: crate::data::FrameId(seed),
+            domain: "a".into(),
+            trajectory: "t".into(),
+            visit: 0,
+            index: seed,
+            position: [seed as f64, 0.0, 0.0],
+            yaw: 0.0,
+            timestamp: 0.0,
+        };
+        // Blocks of random brightness, 4 to 16 px: plenty of FAST corners, of varied kinds.
+        let mut rng = ChaCha8Rng::seed_from_u64(seed as u64);
+        let side = 4 + 4 * (seed as usize % 4);
+        let per_row = 64usize.div_ceil(side);
+        let blocks: Vec<f32> = (0..per_row * per_row).map(|_| rng.random_range(0.0..1.0)).collect();
+        let data = (0..64 * 64).map(|i| blocks[(i / 64 / side) * per_row + (i % 64) / side]).collect();
+        Frame { meta, shape: FrameShape { channels: 1, height: 64, width: 64 }, data }
+    }
+
+    fn bow(detector: &str) -> Bow {
+        let params =
+            BowParams { detector: detector.into(), branching: 4, depth: 3, max_keypoints: 40, ..Default::default() };
+        Bow::build(params, &BuildCtx { seed: 0, shape: FrameShape { channels: 1, height: 64, width: 64 } }).unwrap()
+    }
+
+    #[test]
+    fn padding_is_circular_along_the_width_and_replicated_along_the_height() {
+        let b = Bow { params: BowParams { upsample: 1, ..Default::default() }, ..bow("fast") };
+        let f = frame(1);
+        let img = b.prepare(&f.data, 64, 64);
+        assert_eq!(img.dimensions(), (64 + 2 * PAD, 64 + 2 * PAD));
+        for (x, y) in [(0u32, 0u32), (5, 30), (PAD, PAD), (PAD + 63, PAD + 10), (PAD + 64, 50), (103, 103)] {
+            let sx = (x as i64 - PAD as i64).rem_euclid(64) as usize;
+            let sy = (y as i64 - PAD as i64).clamp(0, 63) as usize;
+            assert_eq!(img.get_pixel(x, y)[0], (f.data[sy * 64 + sx] * 255.0).round() as u8, "({x}, {y})");
+        }
+    }
+
+    #[test]
+    fn brief_features_are_deterministic_and_identical_images_score_one() {
+        for detector in ["fast", "grid"] {
+            let mut b = bow(detector);
+            let f = frame(2);
+            let a = b.features(&f).unwrap();
+            assert!(a.len() >= 20, "{detector}: {} keypoints", a.len());
+            assert!(a.iter().zip(&b.features(&f).unwrap()).all(|(x, y)| hamming(x, y) == 0));
+            let segment = Segment {
+                index: 0,
+                index_in_trajectory: 0,
+                domain: "a".into(),
+                trajectory: "t".into(),
+                frames: (0..24).map(frame).collect(),
+                positive_radius_m: 3.0,
+                negative_radius_m: 10.0,
+            };
+            let before = b.describe(&segment.frames[..2]).unwrap();
+            assert!(before.data.iter().all(|&v| v == 0.0), "no vocabulary yet: empty vectors");
+            b.train_epoch(&segment, &mut TrainCtx::new(0, 0, 1, 1, 3.0, 10.0)).unwrap();
+            let words = b.vocabulary().unwrap().words();
+            assert!(words > 16 && words <= 64, "{words}");
+            let d = b.describe(&[f.clone(), f, frame(30)]).unwrap();
+            assert!((l1_score(d.row(0), d.row(1)) - 1.0).abs() < 1e-5);
+            assert!((d.row(0).iter().sum::<f32>() - 1.0).abs() < 1e-5, "L1-normalized");
+            assert!(l1_score(d.row(0), d.row(2)) < 0.99);
+            // The vocabulary is fixed after the first segment.
+            let voc = b.vocabulary().unwrap().clone();
+            let mut later = segment.clone();
+            later.frames = (40..48).map(frame).collect();
+            b.train_epoch(&later, &mut TrainCtx::new(0, 1, 2, 1, 3.0, 10.0)).unwrap();
+            assert_eq!(b.vocabulary(), Some(&voc));
+        }
+    }
+
     proptest! {
         #[test]
         fn l1_score_is_one_minus_half_the_l1_distance(v in prop::collection::vec(0.0f32..1.0, 1..40), seed in 0u64..100) {
