@@ -277,23 +277,12 @@ impl Learner for Cohog {
     }
 
     fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
-        if let Some(f) = frames.first() {
-            if f.shape.height == 0 || f.shape.width == 0 {
-                return Err(Error::learner(Self::NAME, "describe", "empty frames"));
-            }
-        }
         describe_each(Self::NAME, self.shape, self.descriptor_dim(), frames, |f| {
             self.describe_plane(&channel_mean(f), f.shape.height, f.shape.width)
         })
     }
 
-    fn save_state(&self) -> Result<Option<Vec<u8>>> {
-        Ok(Some(Vec::new()))
-    }
-
-    fn load_state(&mut self, _bytes: &[u8]) -> Result<()> {
-        Ok(())
-    }
+    stateless_checkpoint!();
 }
 
 #[cfg(test)]

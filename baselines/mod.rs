@@ -3,6 +3,20 @@
 //! This folder is compiled as the `baselines` module of the library crate (see
 //! `src/lib.rs`), so the arrows stay one-way: baselines use the harness's data model and
 //! trait; only the registry (`src/methods.rs`) names them.
+/// `save_state` / `load_state` of a training-free learner: nothing to keep, so a resumed
+/// run restores it from an empty checkpoint.
+macro_rules! stateless_checkpoint {
+    () => {
+        fn save_state(&self) -> $crate::error::Result<Option<Vec<u8>>> {
+            Ok(Some(Vec::new()))
+        }
+
+        fn load_state(&mut self, _bytes: &[u8]) -> $crate::error::Result<()> {
+            Ok(())
+        }
+    };
+}
+
 pub mod bow;
 pub mod cohog;
 pub mod continual;

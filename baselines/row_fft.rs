@@ -108,11 +108,5 @@ impl Learner for RowFft {
         describe_each(Self::NAME, self.shape, self.descriptor_dim(), frames, |f| self.describe_one(f))
     }
 
-    fn save_state(&self) -> Result<Option<Vec<u8>>> {
-        Ok(Some(Vec::new()))
-    }
-
-    fn load_state(&mut self, _bytes: &[u8]) -> Result<()> {
-        Ok(())
-    }
+    stateless_checkpoint!();
 }

@@ -131,11 +131,5 @@ impl Learner for ShSpectrum {
         Descriptors::from_vec(frames.len(), self.descriptor_dim(), rows.concat())
     }
 
-    fn save_state(&self) -> Result<Option<Vec<u8>>> {
-        Ok(Some(Vec::new()))
-    }
-
-    fn load_state(&mut self, _bytes: &[u8]) -> Result<()> {
-        Ok(())
-    }
+    stateless_checkpoint!();
 }
