@@ -2,6 +2,10 @@
 //! NetVLAD centroids, BioSLAM's memory consolidation and the vocabularies of the baselines.
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+/// Points per block of the assignment's matrix products.
+const BLOCK: usize = 64;
 
 /// Result of [`kmeans`]: K×D centroids (row-major) and the cluster of every point.
 #[derive(Debug, Clone, PartialEq)]
@@ -48,39 +52,48 @@ pub fn kmeans(points: &[f32], dim: usize, k: usize, iterations: usize, rng: &mut
             pick
         };
         let c = row(pick).to_vec();
-        for (i, d) in d2.iter_mut().enumerate() {
-            *d = d.min(dist2(row(i), &c));
-        }
+        d2.par_iter_mut().enumerate().for_each(|(i, d)| *d = d.min(dist2(row(i), &c)));
         centroids.extend_from_slice(&c);
     }
     let mut labels = vec![0usize; n];
     // ‖x‖² of every point, for the matrix-product form of the assignment step.
-    let norms: Vec<f32> = (0..n).map(|i| row(i).iter().map(|v| v * v).sum()).collect();
+    let norms: Vec<f32> = (0..n).into_par_iter().map(|i| row(i).iter().map(|v| v * v).sum()).collect();
     let mut dots = vec![0.0f32; n * k];
     for _ in 0..iterations.max(1) {
-        let mut changed = false;
-        // Assignment: argmin_c ‖x‖² − 2 x·c + ‖c‖², all dot products in one matrix product.
-        crate::nn::kernels::gemm(&mut dots, n, k, dim, points, false, &centroids, true, false);
+        // Assignment: argmin_c ‖x‖² − 2 x·c + ‖c‖², the dot products as matrix products over
+        // fixed blocks of points (parallel, and the same sums whatever the thread count).
+        dots.par_chunks_mut(BLOCK * k).enumerate().for_each(|(b, d)| {
+            let rows = d.len() / k;
+            let pts = &points[b * BLOCK * dim..(b * BLOCK + rows) * dim];
+            crate::nn::kernels::gemm(d, rows, k, dim, pts, false, &centroids, true, false);
+        });
         let cn: Vec<f32> = centroids.chunks(dim).map(|c| c.iter().map(|v| v * v).sum()).collect();
-        for (i, l) in labels.iter_mut().enumerate() {
-            let mut best = (0usize, f32::INFINITY);
-            for (c, &cc) in cn.iter().enumerate() {
-                let d = norms[i] - 2.0 * dots[i * k + c] + cc;
-                if d < best.1 {
-                    best = (c, d);
+        let next: Vec<usize> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let mut best = (0usize, f32::INFINITY);
+                for (c, &cc) in cn.iter().enumerate() {
+                    let d = norms[i] - 2.0 * dots[i * k + c] + cc;
+                    if d < best.1 {
+                        best = (c, d);
+                    }
+                }
+                best.0
+            })
+            .collect();
+        let mut changed = next != labels;
+        labels = next;
+        let mut counts = vec![0usize; k];
+        labels.iter().for_each(|&l| counts[l] += 1);
+        // Per cluster, its members summed in point order (parallel over clusters).
+        let mut sums = vec![0.0f64; k * dim];
+        sums.par_chunks_mut(dim).enumerate().for_each(|(c, s)| {
+            for (i, _) in labels.iter().enumerate().filter(|(_, &l)| l == c) {
+                for (s, v) in s.iter_mut().zip(row(i)) {
+                    *s += *v as f64;
                 }
             }
-            changed |= *l != best.0;
-            *l = best.0;
-        }
-        let mut sums = vec![0.0f64; k * dim];
-        let mut counts = vec![0usize; k];
-        for (i, &l) in labels.iter().enumerate() {
-            counts[l] += 1;
-            for (s, v) in sums[l * dim..(l + 1) * dim].iter_mut().zip(row(i)) {
-                *s += *v as f64;
-            }
-        }
+        });
         for c in 0..k {
             if counts[c] == 0 {
                 // Re-seed with the point farthest from its centroid.
@@ -104,7 +117,9 @@ pub fn kmeans(points: &[f32], dim: usize, k: usize, iterations: usize, rng: &mut
             break;
         }
     }
-    let inertia = (0..n).map(|i| dist2(row(i), &centroids[labels[i] * dim..(labels[i] + 1) * dim]) as f64).sum();
+    let per_point: Vec<f64> =
+        (0..n).into_par_iter().map(|i| dist2(row(i), &centroids[labels[i] * dim..(labels[i] + 1) * dim]) as f64).collect();
+    let inertia = per_point.iter().sum();
     KMeans { k, dim, centroids, labels, inertia }
 }
 
