@@ -150,4 +150,19 @@ mod tests {
         // Deterministic.
         assert_eq!(km, kmeans(&pts, 2, 3, 50, &mut ChaCha8Rng::seed_from_u64(1)));
     }
+
+    #[test]
+    fn results_do_not_depend_on_the_thread_count() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        // 300 points of 97 dims: several assignment blocks, uneven last block.
+        let pts: Vec<f32> = (0..300 * 97).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| kmeans(&pts, 97, 7, 20, &mut ChaCha8Rng::seed_from_u64(2)))
+        };
+        let one = run(1);
+        assert_eq!(one, run(2));
+        assert_eq!(one, run(3));
+        assert_eq!(one.centroids.len(), 7 * 97);
+    }
 }
