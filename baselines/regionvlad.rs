@@ -180,12 +180,9 @@ impl RegionVlad {
 
     /// Regional descriptors of frames with the current CNN.
     fn regional(&self, frames: &[&[f32]]) -> Vec<Vec<Vec<f32>>> {
-        let c = self.channels();
-        let (h, w) = (self.shape.height.div_ceil(4), self.shape.width.div_ceil(4));
+        let [c, h, w] = self.inner.net().code_shape();
         let codes = self.inner.net().codes(frames);
-        let per = codes.len() / frames.len().max(1);
-        debug_assert_eq!(per, c * h * w);
-        codes.par_chunks(per.max(1)).map(|z| regional_descriptors(z, c, h, w, self.params.regions)).collect()
+        codes.par_chunks((c * h * w).max(1)).map(|z| regional_descriptors(z, c, h, w, self.params.regions)).collect()
     }
 
     /// Refits the vocabulary on a segment's regional descriptors.

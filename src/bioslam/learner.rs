@@ -236,7 +236,7 @@ impl Bioslam {
 
     /// Shape of a memory code z: [channels[2], H/4, W/4].
     fn code_shape(&self) -> [usize; 3] {
-        [self.net.config.channels[2], self.shape.height / 4, self.shape.width / 4]
+        self.net.code_shape()
     }
 
     /// Step 1: importance-sampled replay from M_D (None while M_D is empty).
@@ -445,6 +445,7 @@ impl Learner for Bioslam {
             rewards::external(
                 &self.net,
                 &frames,
+                &codes,
                 c.positive_radius_m,
                 c.negative_radius_m,
                 self.train.margin,

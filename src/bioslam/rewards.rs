@@ -10,10 +10,20 @@ use crate::gpl::Gpl;
 use crate::nn::Graph;
 use rand_chacha::ChaCha8Rng;
 
-/// R_ex of every frame: its hardest-pair L_loc over the other frames of `frames`.
-pub fn external(net: &Gpl, frames: &[&Frame], pos_r: f64, neg_r: f64, margin: f32, squared: bool) -> Vec<f32> {
-    let refs: Vec<&[f32]> = frames.iter().map(|f| f.data.as_slice()).collect();
-    let desc = net.descriptors(&refs);
+/// R_ex of every frame: its hardest-pair L_loc over the other frames of `frames`, on the
+/// descriptors of their memory codes `codes` (E(q) of each frame, as [`internal`] returns
+/// them: the encoder is not run twice).
+pub fn external(
+    net: &Gpl,
+    frames: &[&Frame],
+    codes: &[Vec<f32>],
+    pos_r: f64,
+    neg_r: f64,
+    margin: f32,
+    squared: bool,
+) -> Vec<f32> {
+    let flat: Vec<f32> = codes.iter().flatten().copied().collect();
+    let desc = net.descriptors_of_codes(&flat);
     let metas: Vec<&FrameMeta> = frames.iter().map(|f| &f.meta).collect();
     let tuples = batch_tuples(&metas, pos_r, neg_r);
     let mut g = Graph::new(false);
@@ -96,10 +106,15 @@ mod tests {
         let frames: Vec<Frame> =
             [0.0, 1.0, 50.0, 80.0].iter().enumerate().map(|(i, &x)| frame(i, x, &mut rng)).collect();
         let refs: Vec<&Frame> = frames.iter().collect();
-        let r = external(&net, &refs, 3.0, 10.0, 0.5, false);
-        // By hand from the descriptors: frame 0's loss = max(d(0,1) + 0.5 − min(d(0,2), d(0,3)), 0).
         let raw: Vec<&[f32]> = frames.iter().map(|f| f.data.as_slice()).collect();
+        let z = net.codes(&raw);
+        let codes: Vec<Vec<f32>> = z.chunks(z.len() / 4).map(|c| c.to_vec()).collect();
+        let r = external(&net, &refs, &codes, 3.0, 10.0, 0.5, false);
+        // By hand from the descriptors of the frames: frame 0's loss =
+        // max(d(0,1) + 0.5 − min(d(0,2), d(0,3)), 0).
         let d = net.descriptors(&raw);
+        let from_codes = net.descriptors_of_codes(&z);
+        assert!(d.iter().zip(&from_codes).all(|(a, b)| (a - b).abs() < 1e-6), "F(z) differs from F(q)");
         let dim = net.descriptor_dim();
         let dist = |a: usize, b: usize| {
             d[a * dim..(a + 1) * dim]

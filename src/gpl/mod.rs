@@ -270,6 +270,26 @@ impl Gpl {
         self.infer(frames, |n, g, x| n.describe(g, x))
     }
 
+    /// Shape [C, h, w] of one memory code z = E(x).
+    pub fn code_shape(&self) -> [usize; 3] {
+        [self.config.channels[2], self.shape.height.div_ceil(4), self.shape.width.div_ceil(4)]
+    }
+
+    /// Descriptors F of memory codes (inference; `codes` row-major, one code per row): what
+    /// [`Gpl::descriptors`] gives for the frames the codes were encoded from.
+    pub fn descriptors_of_codes(&self, codes: &[f32]) -> Vec<f32> {
+        let [c, h, w] = self.code_shape();
+        let per = c * h * w;
+        let mut out = Vec::with_capacity(codes.len() / per.max(1) * self.descriptor_dim());
+        for chunk in codes.chunks(DESCRIBE_BATCH * per) {
+            let mut g = Graph::new(false);
+            let z = g.input(crate::nn::Tensor::new(&[chunk.len() / per, c, h, w], chunk.to_vec()));
+            let y = self.describe_code(&mut g, z);
+            out.extend_from_slice(&g.value(y).data);
+        }
+        out
+    }
+
     /// Memory codes z of frames (inference), row-major [N, 64·H/4·W/4].
     pub fn codes(&self, frames: &[&[f32]]) -> Vec<f32> {
         self.infer(frames, |n, g, x| n.encode(g, x))
