@@ -71,12 +71,20 @@ fn baselines(c: &mut Criterion) {
             b.iter(|| black_box(retrieve(l.as_ref(), &queries, &db, 25).unwrap()))
         });
         g.finish();
-        let t = Instant::now();
-        black_box(l.describe(&frames[..200]).unwrap());
-        let describe = 200.0 / t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        black_box(retrieve(l.as_ref(), &queries, &db, 25).unwrap());
-        let matches = (nq * DB) as f64 / t.elapsed().as_secs_f64();
+        // Median of three warm runs (criterion's own estimates are above).
+        let median = |f: &dyn Fn()| {
+            let mut t: Vec<f64> = (0..3)
+                .map(|_| {
+                    let s = Instant::now();
+                    f();
+                    s.elapsed().as_secs_f64()
+                })
+                .collect();
+            t.sort_by(f64::total_cmp);
+            t[1]
+        };
+        let describe = 200.0 / median(&|| drop(black_box(l.describe(&frames[..200]).unwrap())));
+        let matches = (nq * DB) as f64 / median(&|| drop(black_box(retrieve(l.as_ref(), &queries, &db, 25).unwrap())));
         summary.push(format!(
             "{name:>13}: {describe:>8.0} descriptors/s, {matches:>12.0} matches/s ({nq} queries × 10k, dim {})",
             l.descriptor_dim()
