@@ -411,6 +411,11 @@ impl Learner for Bow {
         l1_score(query, reference)
     }
 
+    /// Two versions: before and after the vocabulary (fixed once learned).
+    fn revision(&self) -> Option<u64> {
+        Some(u64::from(self.vocabulary.is_some()))
+    }
+
     fn train_epoch(&mut self, segment: &Segment, _ctx: &mut TrainCtx) -> Result<EpochStats> {
         if self.vocabulary.is_some() {
             return Ok(EpochStats::default());

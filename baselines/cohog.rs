@@ -282,7 +282,7 @@ impl Learner for Cohog {
         })
     }
 
-    stateless_checkpoint!();
+    training_free!();
 }
 
 #[cfg(test)]

@@ -3,10 +3,15 @@
 //! This folder is compiled as the `baselines` module of the library crate (see
 //! `src/lib.rs`), so the arrows stay one-way: baselines use the harness's data model and
 //! trait; only the registry (`src/methods.rs`) names them.
-/// `save_state` / `load_state` of a training-free learner: nothing to keep, so a resumed
-/// run restores it from an empty checkpoint.
-macro_rules! stateless_checkpoint {
+/// The `Learner` methods of a training-free learner: its descriptors never change
+/// (`revision`: the harness evaluates each set once), and there is nothing to checkpoint
+/// (a resumed run restores it from an empty state).
+macro_rules! training_free {
     () => {
+        fn revision(&self) -> Option<u64> {
+            Some(0)
+        }
+
         fn save_state(&self) -> $crate::error::Result<Option<Vec<u8>>> {
             Ok(Some(Vec::new()))
         }

@@ -97,5 +97,5 @@ impl Learner for Raw {
         describe_each(Self::NAME, self.shape, self.descriptor_dim(), frames, |f| self.describe_one(f))
     }
 
-    stateless_checkpoint!();
+    training_free!();
 }

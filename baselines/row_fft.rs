@@ -108,5 +108,5 @@ impl Learner for RowFft {
         describe_each(Self::NAME, self.shape, self.descriptor_dim(), frames, |f| self.describe_one(f))
     }
 
-    stateless_checkpoint!();
+    training_free!();
 }

@@ -215,7 +215,7 @@ impl Learner for ScanContext {
         describe_each(Self::NAME, self.shape, self.descriptor_dim(), frames, |f| self.describe_one(f))
     }
 
-    stateless_checkpoint!();
+    training_free!();
 }
 
 #[cfg(test)]

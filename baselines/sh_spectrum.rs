@@ -131,5 +131,5 @@ impl Learner for ShSpectrum {
         Descriptors::from_vec(frames.len(), self.descriptor_dim(), rows.concat())
     }
 
-    stateless_checkpoint!();
+    training_free!();
 }

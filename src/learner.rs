@@ -88,6 +88,14 @@ pub trait Learner: Send + Sync {
         query.iter().zip(reference).map(|(a, b)| a * b).sum()
     }
 
+    /// A version of what [`Learner::describe`] returns: the harness re-evaluates a set only
+    /// when it changed since the set's last evaluation. `None` (the default): unknown, every
+    /// evaluation describes and ranks again. Training-free methods return `Some(0)`; a
+    /// method whose output changes must return a different value after every change.
+    fn revision(&self) -> Option<u64> {
+        None
+    }
+
     /// A new domain of the stream starts.
     fn begin_domain(&mut self, _domain: &DomainInfo) -> Result<()> {
         Ok(())

@@ -321,3 +321,78 @@ fn run_toml_records_the_resolved_protocol_and_dataset() {
     assert_eq!(doc["dataset"]["kind"].as_str(), Some("toy"));
     assert_eq!(doc["run"]["crate_version"].as_str(), Some(env!("CARGO_PKG_VERSION")));
 }
+
+static DESCRIBED: [std::sync::atomic::AtomicUsize; 2] =
+    [std::sync::atomic::AtomicUsize::new(0), std::sync::atomic::AtomicUsize::new(0)];
+
+/// A training-free learner that counts its `describe` calls; `revision = true` declares
+/// that its descriptors never change.
+struct Counted {
+    dim: usize,
+    revision: bool,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct CountedParams {
+    revision: bool,
+}
+
+impl MethodParams for CountedParams {
+    const DOCS: &'static [(&'static str, &'static str)] = &[("revision", "declare a revision")];
+}
+
+impl Method for Counted {
+    type Params = CountedParams;
+    const NAME: &'static str = "counted";
+    const SUMMARY: &'static str = "test learner counting describe calls";
+    fn build(p: CountedParams, ctx: &BuildCtx) -> Result<Self> {
+        Ok(Counted { dim: ctx.shape.len(), revision: p.revision })
+    }
+}
+
+impl Learner for Counted {
+    fn name(&self) -> &str {
+        Self::NAME
+    }
+    fn descriptor_dim(&self) -> usize {
+        self.dim
+    }
+    fn revision(&self) -> Option<u64> {
+        self.revision.then_some(0)
+    }
+    fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
+        DESCRIBED[usize::from(self.revision)].fetch_add(frames.len(), std::sync::atomic::Ordering::SeqCst);
+        let mut d =
+            Descriptors::from_vec(frames.len(), self.dim, frames.iter().flat_map(|f| f.data.clone()).collect())?;
+        d.normalize_rows();
+        Ok(d)
+    }
+}
+
+#[test]
+fn a_declared_revision_evaluates_each_set_once_with_the_same_results() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write_protocol(dir.path(), "[methods.counted]\n[methods.counted.variants.rev]\nrevision = true\n");
+    let out = dir.path().join("r");
+    let opts = RunOptions { out_dir: Some(out.clone()), quiet: true, ..Default::default() };
+    let ctx = runner::prepare(&p, registry().with::<Counted>(), opts).unwrap();
+    runner::run(ctx).unwrap();
+    let curves = std::fs::read_to_string(out.join("curves.csv")).unwrap();
+    let rows = |v: &str| {
+        curves
+            .lines()
+            .filter(|l| l.starts_with(&format!("counted,{v},")))
+            .map(|l| l.split(',').skip(2).collect::<Vec<_>>().join(","))
+            .collect::<Vec<_>>()
+    };
+    assert!(!rows("rev").is_empty());
+    assert_eq!(rows("rev"), rows("default"), "same curves whether or not evaluations are reused");
+    let (none, rev) = (
+        DESCRIBED[0].load(std::sync::atomic::Ordering::SeqCst),
+        DESCRIBED[1].load(std::sync::atomic::Ordering::SeqCst),
+    );
+    // Without a revision every evaluation describes again; with one, the test sets are
+    // described once and a `seen` set once per trajectory streamed into it.
+    assert!(rev > 0 && rev * 2 < none, "described {rev} frames with a revision, {none} without");
+}

@@ -117,8 +117,10 @@ pub fn kmeans(points: &[f32], dim: usize, k: usize, iterations: usize, rng: &mut
             break;
         }
     }
-    let per_point: Vec<f64> =
-        (0..n).into_par_iter().map(|i| dist2(row(i), &centroids[labels[i] * dim..(labels[i] + 1) * dim]) as f64).collect();
+    let per_point: Vec<f64> = (0..n)
+        .into_par_iter()
+        .map(|i| dist2(row(i), &centroids[labels[i] * dim..(labels[i] + 1) * dim]) as f64)
+        .collect();
     let inertia = per_point.iter().sum();
     KMeans { k, dim, centroids, labels, inertia }
 }

@@ -8,6 +8,7 @@ use crate::learner::{Learner, TrainCtx};
 use crate::methods::BuildCtx;
 use crate::protocol::MethodRun;
 use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
 /// Identity of a cell.
@@ -154,6 +155,12 @@ pub fn build_learner(ctx: &RunCtx, method: &MethodRun, seed: u64) -> Result<Box<
 
 /// Evaluates every domain of the protocol on both splits.
 #[allow(clippy::too_many_arguments)]
+/// Outcomes of a cell's evaluations, for learners with a [`Learner::revision`]: keyed by
+/// (revision, domain, split, trajectories streamed of the domain — the `seen` set only
+/// grows), holding (scored queries, recall@k, WR).
+type Reuse = HashMap<(u64, usize, EvalSplit, usize), (usize, Vec<f64>, f64)>;
+
+#[allow(clippy::too_many_arguments)]
 fn evaluate_all(
     ctx: &RunCtx,
     cache: &EvalCache,
@@ -163,10 +170,31 @@ fn evaluate_all(
     train_domain: &str,
     r_row: Option<usize>,
     clock: &mut SegmentClock,
+    reuse: &mut Reuse,
 ) -> Result<()> {
     let p = &ctx.protocol;
+    let revision = learner.revision();
     for (j, domain) in p.domains.iter().enumerate() {
         for split in [EvalSplit::Seen, EvalSplit::Test] {
+            let key =
+                revision.map(|r| (r, j, split, if split == EvalSplit::Seen { progress.streamed[j].len() } else { 0 }));
+            if let Some((queries, recall, wr)) = key.and_then(|k| reuse.get(&k)).cloned() {
+                // The learner describes as it did at the set's last evaluation: same outcome.
+                progress.results.curves.push(CurveRow {
+                    epoch: progress.global_epoch,
+                    segment,
+                    train_domain: train_domain.to_string(),
+                    eval_domain: domain.clone(),
+                    split,
+                    queries,
+                    recall,
+                    wr,
+                });
+                if let Some(i) = r_row {
+                    progress.results.r_cells.push(RCell { split, after_domain: i, eval_domain: j, wr });
+                }
+                continue;
+            }
             let set = match split {
                 EvalSplit::Test => cache.test(j),
                 EvalSplit::Seen => {
@@ -183,6 +211,9 @@ fn evaluate_all(
             clock.add("inference", out.inference);
             clock.add("evaluation", out.retrieval);
             let (Some(recall), Some(wr)) = (out.recall, out.wr) else { continue };
+            if let Some(k) = key {
+                reuse.insert(k, (out.scored_queries, recall.clone(), wr));
+            }
             progress.results.curves.push(CurveRow {
                 epoch: progress.global_epoch,
                 segment,
@@ -243,12 +274,13 @@ pub fn run_cell(
     let p = &ctx.protocol;
     let stream: &[StreamSegment] = &ctx.stream;
     let mut clock = SegmentClock { phases: Vec::new() };
+    let mut reuse = Reuse::new();
     if progress.streamed.len() != p.domains.len() {
         progress.streamed = vec![Vec::new(); p.domains.len()];
     }
     if progress.segments_done == 0 && progress.results.curves.is_empty() {
         // The untrained model (epoch 0): the FWT baseline b_j.
-        evaluate_all(ctx, cache, learner, &mut progress, -1, "none", None, &mut clock)?;
+        evaluate_all(ctx, cache, learner, &mut progress, -1, "none", None, &mut clock, &mut reuse)?;
         clock.flush(-1, &mut progress.results.timings);
     }
     let domains = ctx.dataset.domains();
@@ -313,7 +345,7 @@ pub fn run_cell(
             });
             memory_rows(learner, &mut progress, sidx, "epoch")?;
             if e < p.epochs_per_segment && progress.global_epoch.is_multiple_of(p.eval_every as u64) {
-                evaluate_all(ctx, cache, learner, &mut progress, sidx, &seg.domain, None, &mut clock)?;
+                evaluate_all(ctx, cache, learner, &mut progress, sidx, &seg.domain, None, &mut clock, &mut reuse)?;
             }
             on_epoch();
         }
@@ -328,7 +360,7 @@ pub fn run_cell(
         memory_rows(learner, &mut progress, sidx, "consolidated")?;
         if seg.last_of_domain || progress.global_epoch.is_multiple_of(p.eval_every as u64) {
             let r_row = seg.last_of_domain.then_some(seg.domain_index);
-            evaluate_all(ctx, cache, learner, &mut progress, sidx, &seg.domain, r_row, &mut clock)?;
+            evaluate_all(ctx, cache, learner, &mut progress, sidx, &seg.domain, r_row, &mut clock, &mut reuse)?;
         }
         clock.flush(sidx, &mut progress.results.timings);
         progress.segments_done += 1;
