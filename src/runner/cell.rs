@@ -178,49 +178,41 @@ fn evaluate_all(
         for split in [EvalSplit::Seen, EvalSplit::Test] {
             let key =
                 revision.map(|r| (r, j, split, if split == EvalSplit::Seen { progress.streamed[j].len() } else { 0 }));
-            if let Some((queries, recall, wr)) = key.and_then(|k| reuse.get(&k)).cloned() {
-                // The learner describes as it did at the set's last evaluation: same outcome.
-                progress.results.curves.push(CurveRow {
-                    epoch: progress.global_epoch,
-                    segment,
-                    train_domain: train_domain.to_string(),
-                    eval_domain: domain.clone(),
-                    split,
-                    queries,
-                    recall,
-                    wr,
-                });
-                if let Some(i) = r_row {
-                    progress.results.r_cells.push(RCell { split, after_domain: i, eval_domain: j, wr });
-                }
-                continue;
-            }
-            let set = match split {
-                EvalSplit::Test => cache.test(j),
-                EvalSplit::Seen => {
-                    if progress.streamed[j].is_empty() {
+            // A learner that describes as it did at the set's last evaluation: same outcome.
+            let known = key.and_then(|k| reuse.get(&k)).cloned();
+            let (queries, recall, wr) = match known {
+                Some(outcome) => outcome,
+                None => {
+                    let set = match split {
+                        EvalSplit::Test => cache.test(j),
+                        EvalSplit::Seen => {
+                            if progress.streamed[j].is_empty() {
+                                continue;
+                            }
+                            cache.seen(ctx.dataset.as_ref(), domain, &progress.streamed[j], p.positive_radius_m)
+                        }
+                    };
+                    if set.scored_queries() == 0 {
                         continue;
                     }
-                    cache.seen(ctx.dataset.as_ref(), domain, &progress.streamed[j], p.positive_radius_m)
+                    let out = evaluate(learner, ctx.dataset.as_ref(), &set, p.recall_k)?;
+                    clock.add("inference", out.inference);
+                    clock.add("evaluation", out.retrieval);
+                    let (Some(recall), Some(wr)) = (out.recall, out.wr) else { continue };
+                    let outcome = (out.scored_queries, recall, wr);
+                    if let Some(k) = key {
+                        reuse.insert(k, outcome.clone());
+                    }
+                    outcome
                 }
             };
-            if set.scored_queries() == 0 {
-                continue;
-            }
-            let out = evaluate(learner, ctx.dataset.as_ref(), &set, p.recall_k)?;
-            clock.add("inference", out.inference);
-            clock.add("evaluation", out.retrieval);
-            let (Some(recall), Some(wr)) = (out.recall, out.wr) else { continue };
-            if let Some(k) = key {
-                reuse.insert(k, (out.scored_queries, recall.clone(), wr));
-            }
             progress.results.curves.push(CurveRow {
                 epoch: progress.global_epoch,
                 segment,
                 train_domain: train_domain.to_string(),
                 eval_domain: domain.clone(),
                 split,
-                queries: out.scored_queries,
+                queries,
                 recall,
                 wr,
             });
