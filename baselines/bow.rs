@@ -257,8 +257,15 @@ impl Vocabulary {
             if let Some(w) = n.word {
                 return w;
             }
-            let centroids: Vec<Bits> = n.children.iter().map(|&c| self.nodes[c as usize].centroid).collect();
-            node = n.children[nearest(d, &centroids)] as usize;
+            // The nearest child, first on ties.
+            let mut best = (u32::MAX, n.children[0]);
+            for &c in &n.children {
+                let h = hamming(d, &self.nodes[c as usize].centroid);
+                if h < best.0 {
+                    best = (h, c);
+                }
+            }
+            node = best.1 as usize;
         }
     }
 
