@@ -145,10 +145,10 @@ pub fn majority(members: &[&Bits]) -> Bits {
     out
 }
 
-/// The nearest centroid (first on ties).
-fn nearest(d: &Bits, centroids: &[Bits]) -> usize {
+/// Index of the nearest centroid (first on ties).
+fn nearest<'a>(d: &Bits, centroids: impl IntoIterator<Item = &'a Bits>) -> usize {
     let mut best = (u32::MAX, 0);
-    for (i, c) in centroids.iter().enumerate() {
+    for (i, c) in centroids.into_iter().enumerate() {
         let h = hamming(d, c);
         if h < best.0 {
             best = (h, i);
@@ -257,15 +257,8 @@ impl Vocabulary {
             if let Some(w) = n.word {
                 return w;
             }
-            // The nearest child, first on ties.
-            let mut best = (u32::MAX, n.children[0]);
-            for &c in &n.children {
-                let h = hamming(d, &self.nodes[c as usize].centroid);
-                if h < best.0 {
-                    best = (h, c);
-                }
-            }
-            node = best.1 as usize;
+            let i = nearest(d, n.children.iter().map(|&c| &self.nodes[c as usize].centroid));
+            node = n.children[i] as usize;
         }
     }
 
