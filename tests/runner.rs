@@ -361,6 +361,10 @@ impl Learner for Counted {
     fn revision(&self) -> Option<u64> {
         self.revision.then_some(0)
     }
+    fn end_segment(&mut self, _s: &Segment, ctx: &mut TrainCtx) -> Result<()> {
+        ctx.time("consolidation", |_| std::thread::sleep(std::time::Duration::from_millis(2)));
+        Ok(())
+    }
     fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
         DESCRIBED[usize::from(self.revision)].fetch_add(frames.len(), std::sync::atomic::Ordering::SeqCst);
         let mut d =
@@ -395,4 +399,20 @@ fn a_declared_revision_evaluates_each_set_once_with_the_same_results() {
     // Without a revision every evaluation describes again; with one, the test sets are
     // described once and a `seen` set once per trajectory streamed into it.
     assert!(rev > 0 && rev * 2 < none, "described {rev} frames with a revision, {none} without");
+
+    // A learner's own phase inside end_segment is a part of the call's time, not added to it.
+    let timings = std::fs::read_to_string(out.join("timings.csv")).unwrap();
+    let phase = |seg: &str, name: &str| -> f64 {
+        timings
+            .lines()
+            .filter(|l| l.starts_with("counted,default,3,"))
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .find(|c| c[3] == seg && c[4] == name)
+            .map(|c| c[5].parse().unwrap())
+            .unwrap_or_else(|| panic!("no {name} timing for segment {seg}"))
+    };
+    for seg in ["0", "1", "2"] {
+        let (inner, call) = (phase(seg, "consolidation"), phase(seg, "end_segment"));
+        assert!(inner >= 0.002 && inner <= call, "segment {seg}: consolidation {inner} s, end_segment {call} s");
+    }
 }

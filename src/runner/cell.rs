@@ -345,7 +345,9 @@ pub fn run_cell(
             TrainCtx::new(id.seed, seg.index, progress.global_epoch, 0, p.positive_radius_m, p.negative_radius_m);
         let t = Instant::now();
         learner.end_segment(&segment, &mut tctx)?;
-        clock.add("consolidation", t.elapsed());
+        // The call's wall time; the learner's own phases (rewards, consolidation, …) are
+        // parts of it, as optimization and replay are parts of `training`.
+        clock.add("end_segment", t.elapsed());
         for (phase, d) in tctx.phases() {
             clock.add(phase, *d);
         }
