@@ -68,7 +68,7 @@ pub fn kmeans(points: &[f32], dim: usize, k: usize, iterations: usize, rng: &mut
             crate::nn::kernels::gemm(d, rows, k, dim, pts, false, &centroids, true, false);
         });
         let cn: Vec<f32> = centroids.chunks(dim).map(|c| c.iter().map(|v| v * v).sum()).collect();
-        let next: Vec<usize> = (0..n)
+        let (next, mut far): (Vec<usize>, Vec<f32>) = (0..n)
             .into_par_iter()
             .map(|i| {
                 let mut best = (0usize, f32::INFINITY);
@@ -78,9 +78,9 @@ pub fn kmeans(points: &[f32], dim: usize, k: usize, iterations: usize, rng: &mut
                         best = (c, d);
                     }
                 }
-                best.0
+                best
             })
-            .collect();
+            .unzip();
         let mut changed = next != labels;
         labels = next;
         let mut counts = vec![0usize; k];
@@ -96,16 +96,12 @@ pub fn kmeans(points: &[f32], dim: usize, k: usize, iterations: usize, rng: &mut
         });
         for c in 0..k {
             if counts[c] == 0 {
-                // Re-seed with the point farthest from its centroid.
-                let far = (0..n)
-                    .max_by(|&a, &b| {
-                        let da = dist2(row(a), &centroids[labels[a] * dim..(labels[a] + 1) * dim]);
-                        let db = dist2(row(b), &centroids[labels[b] * dim..(labels[b] + 1) * dim]);
-                        da.total_cmp(&db)
-                    })
-                    .unwrap_or(0);
-                centroids[c * dim..(c + 1) * dim].copy_from_slice(row(far));
-                labels[far] = c;
+                // Re-seed with the point farthest from its centroid (distances of this
+                // iteration's assignment; the last one on ties), which then leaves the race.
+                let pick = (0..n).max_by(|&a, &b| far[a].total_cmp(&far[b])).unwrap_or(0);
+                far[pick] = f32::NEG_INFINITY;
+                centroids[c * dim..(c + 1) * dim].copy_from_slice(row(pick));
+                labels[pick] = c;
                 changed = true;
             } else {
                 for (dst, s) in centroids[c * dim..(c + 1) * dim].iter_mut().zip(&sums[c * dim..(c + 1) * dim]) {
