@@ -160,7 +160,9 @@ pub fn top_k_pairwise(
 /// nearest to the query's in Euclidean distance (the kd-tree search of the original, done
 /// exactly here) are re-scored with `score` and ranked first, best first; the remaining
 /// references follow in key-distance order. `candidates = 0` (or ≥ the number of
-/// references) re-scores every reference, which is exactly [`top_k_pairwise`].
+/// references) re-scores every reference, which is exactly [`top_k_pairwise`]. The scores
+/// of the references after the shortlist are not theirs: they are placed below the last
+/// re-scored one (floor − 1 − position), so that scores stay descending.
 pub fn top_k_rerank(
     queries: &Descriptors,
     refs: &Descriptors,
