@@ -192,13 +192,7 @@ impl RegionVlad {
         let c = self.channels();
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0x5256_4c41_4400 ^ segment.index as u64);
         let km = kmeans(&points, c, self.params.words, 30, &mut rng);
-        let mut cents = km.centroids;
-        // Fewer regions than words: repeat centroids so that the dimension stays V × C.
-        while cents.len() < self.params.words * c {
-            let extra = cents[..c].to_vec();
-            cents.extend_from_slice(&extra);
-        }
-        self.words = Some(cents);
+        self.words = Some(km.centroids_padded_to(self.params.words));
     }
 }
 

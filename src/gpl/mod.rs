@@ -309,12 +309,7 @@ impl Gpl {
         let sample: Vec<f32> = feats.chunks(d).step_by(step).flatten().copied().collect();
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6b6d_6561_6e73);
         let km = crate::nn::kmeans::kmeans(&sample, d, self.config.clusters, 30, &mut rng);
-        let mut cents = km.centroids;
-        // Fewer points than clusters: repeat centroids (NetVLAD needs exactly K).
-        while cents.len() < self.config.clusters * d {
-            let extra = cents[..d].to_vec();
-            cents.extend_from_slice(&extra);
-        }
+        let cents = km.centroids_padded_to(self.config.clusters);
         self.vlad.set_centroids(&mut self.store, &cents);
     }
 }

@@ -121,6 +121,19 @@ pub fn kmeans(points: &[f32], dim: usize, k: usize, iterations: usize, rng: &mut
     KMeans { k, dim, centroids, labels, inertia }
 }
 
+impl KMeans {
+    /// Exactly `k` centroids (row-major): when there were fewer points than clusters, the
+    /// first centroid is repeated (NetVLAD and VLAD vocabularies need a fixed size).
+    pub fn centroids_padded_to(self, k: usize) -> Vec<f32> {
+        let mut cents = self.centroids;
+        while cents.len() < k * self.dim {
+            let extra = cents[..self.dim].to_vec();
+            cents.extend_from_slice(&extra);
+        }
+        cents
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
