@@ -2,6 +2,7 @@
 //!
 //! Data flows one way: dataset → protocol (stream of segments) → runner → learner →
 //! descriptors → retrieval → metrics → CSV → report. See `ARCHITECTURE.md`.
+pub mod aggregate;
 pub mod bioslam;
 pub mod calibration;
 pub mod conformance;

@@ -39,6 +39,11 @@ enum Command {
         /// Cells (method variant × seed) run at the same time.
         #[arg(long)]
         jobs: Option<usize>,
+        /// Run only shard i of n (1-based) of the cells, e.g. a Slurm array task:
+        /// `--shard $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT` with `--array=1-N`;
+        /// merge the shards' run directories with `bench aggregate`.
+        #[arg(long, value_parser = runner::Shard::parse)]
+        shard: Option<runner::Shard>,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -48,6 +53,16 @@ enum Command {
         /// Test hook: stop every cell after N segments (after its checkpoint).
         #[arg(long, hide = true)]
         halt_after_segments: Option<usize>,
+    },
+    /// Merge run directories (seeds, shards, machines) into one: per-seed CSVs in protocol
+    /// order plus summary/<csv> with mean, std and n over seeds.
+    Aggregate {
+        /// Run directories to merge.
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Check a protocol (dataset, domains, methods, parameters, output dir) without running it.
     Validate { protocol: PathBuf },
@@ -153,7 +168,7 @@ fn main() -> ExitCode {
 fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
     let registry = Registry::builtin();
     match cli.command {
-        Command::Run { protocol, out, resume, methods, seeds, jobs, quiet, timings, halt_after_segments } => {
+        Command::Run { protocol, out, resume, methods, seeds, jobs, shard, quiet, timings, halt_after_segments } => {
             if jobs == Some(0) {
                 bail!("--jobs must be at least 1");
             }
@@ -165,6 +180,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 halt_after_segments,
                 command_line: std::env::args().collect::<Vec<_>>().join(" "),
                 inspect_only: false,
+                shard,
             };
             let mut ctx = runner::prepare(&protocol, registry, options)?;
             ctx.protocol.narrow(methods.as_deref(), seeds.as_deref(), &protocol)?;
@@ -216,6 +232,14 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             println!("  {} method variants × {} seeds:", p.methods.len(), p.seeds.len());
             for m in &p.methods {
                 println!("    {}/{} ({})", m.label, m.variant, m.kind);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Aggregate { runs, out } => {
+            let s = lifelong_bench::aggregate::aggregate(&runs, &out)?;
+            println!("aggregated {} run(s): {} cells, seeds {:?} → {}", runs.len(), s.cells, s.seeds, out.display());
+            for f in &s.files {
+                println!("  {}", f.display());
             }
             Ok(ExitCode::SUCCESS)
         }

@@ -416,3 +416,94 @@ fn a_declared_revision_evaluates_each_set_once_with_the_same_results() {
         assert!(inner >= 0.002 && inner <= call, "segment {seg}: consolidation {inner} s, end_segment {call} s");
     }
 }
+
+fn run_shard(protocol: &Path, out: &Path, shard: &str) {
+    let opts = RunOptions {
+        out_dir: Some(out.to_path_buf()),
+        quiet: true,
+        shard: Some(runner::Shard::parse(shard).unwrap()),
+        ..Default::default()
+    };
+    let ctx = runner::prepare(protocol, registry(), opts).unwrap();
+    runner::run(ctx).unwrap();
+}
+
+#[test]
+fn shards_aggregate_to_the_unsharded_run() {
+    use lifelong_bench::aggregate::aggregate;
+    let dir = tempfile::tempdir().unwrap();
+    // 3 methods × 2 seeds = 6 cells over 4 shards (sizes 2, 2, 1, 1).
+    let p = write_protocol(dir.path(), "[methods.mean-sub]\n[methods.raw]\n[methods.row-fft]\nharmonics = 4\n");
+    let whole = dir.path().join("whole");
+    run(&p, &whole, false, None).unwrap();
+    let shards: Vec<PathBuf> = (1..=4).map(|i| dir.path().join(format!("shard{i}"))).collect();
+    for (i, s) in shards.iter().enumerate() {
+        run_shard(&p, s, &format!("{}/4", i + 1));
+        let text = std::fs::read_to_string(s.join("run.toml")).unwrap();
+        assert!(text.contains(&format!("shard = \"{}/4\"", i + 1)), "{text}");
+    }
+    // Shard 1 holds cells 0 and 4 of the protocol's order: mean-sub seed 3, row-fft seed 3.
+    let res = std::fs::read_to_string(shards[0].join("resources.csv")).unwrap();
+    let cells: Vec<String> = res.lines().skip(1).map(|l| l.split(',').take(3).collect::<Vec<_>>().join("/")).collect();
+    assert_eq!(cells, ["mean-sub/default/3", "row-fft/default/3"]);
+
+    let (a, b) = (dir.path().join("agg-whole"), dir.path().join("agg-shards"));
+    aggregate(std::slice::from_ref(&whole), &a).unwrap();
+    // Shards in another order than their numbers: the merge order comes from the protocol.
+    let mut reversed = shards.clone();
+    reversed.reverse();
+    aggregate(&reversed, &b).unwrap();
+    for f in DETERMINISTIC {
+        let whole_bytes = std::fs::read(whole.join(f)).unwrap();
+        assert!(std::fs::read(a.join(f)).unwrap() == whole_bytes, "{f}: aggregate of the whole run changed it");
+        assert!(std::fs::read(b.join(f)).unwrap() == whole_bytes, "{f}: shards do not merge to the whole run");
+        let (sa, sb) = (std::fs::read(a.join("summary").join(f)), std::fs::read(b.join("summary").join(f)));
+        assert_eq!(sa.ok(), sb.ok(), "summary/{f}");
+    }
+
+    // Mean and sample std over the two seeds, by hand: for n = 2, mean = (x + y)/2 and
+    // std = |x − y|/√2.
+    let rm = std::fs::read_to_string(whole.join("r_matrix.csv")).unwrap();
+    let wr = |seed: &str| -> f64 {
+        rm.lines()
+            .find(|l| l.starts_with(&format!("raw,default,{seed},test,area1,area2,")))
+            .and_then(|l| l.rsplit(',').next())
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let (x, y) = (wr("3"), wr("4"));
+    let summary = std::fs::read_to_string(a.join("summary/r_matrix.csv")).unwrap();
+    let line = summary.lines().find(|l| l.starts_with("raw,default,test,area1,area2,wr,")).unwrap();
+    let f: Vec<f64> = line.split(',').skip(6).map(|v| v.parse().unwrap()).collect();
+    assert!((f[0] - (x + y) / 2.0).abs() < 1e-12, "{line}");
+    assert!((f[1] - (x - y).abs() / 2f64.sqrt()).abs() < 1e-12, "{line}");
+    assert_eq!(f[2], 2.0);
+
+    // A cell in two runs, the same run twice, and a different protocol are refused.
+    let e = aggregate(&[whole.clone(), shards[1].clone()], &dir.path().join("x")).unwrap_err().to_string();
+    assert!(e.contains("also in") && e.contains("one run"), "{e}");
+    let e = aggregate(&[shards[1].clone(), shards[1].clone()], &dir.path().join("x")).unwrap_err().to_string();
+    assert!(e.contains("named twice"), "{e}");
+    let other_dir = dir.path().join("other");
+    std::fs::create_dir_all(&other_dir).unwrap();
+    let text = std::fs::read_to_string(&p).unwrap().replace("epochs_per_segment = 2", "epochs_per_segment = 1");
+    let p2 = other_dir.join("p.toml");
+    std::fs::write(&p2, text).unwrap();
+    let other = dir.path().join("other-run");
+    run(&p2, &other, false, None).unwrap();
+    let e = aggregate(&[whole.clone(), other], &dir.path().join("x")).unwrap_err().to_string();
+    assert!(e.contains("protocol.epochs_per_segment: 2 vs 1"), "{e}");
+    // Nothing half-written: the refused merges left no output directory.
+    assert!(!dir.path().join("x").exists());
+    // A shard with no cell is refused before anything is written.
+    let opts = RunOptions {
+        out_dir: Some(dir.path().join("empty")),
+        quiet: true,
+        shard: Some(runner::Shard::parse("7/7").unwrap()),
+        ..Default::default()
+    };
+    let e = runner::run(runner::prepare(&p, registry(), opts).unwrap()).unwrap_err().to_string();
+    assert!(e.contains("holds no cell") && e.contains("6 cell(s)"), "{e}");
+    assert!(!dir.path().join("empty").exists());
+}

@@ -242,9 +242,7 @@ impl StaticMemory {
     }
 }
 
-fn sq_dist(a: &[f32], b: &[f32]) -> f32 {
-    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
-}
+use crate::nn::kernels::sq_dist;
 
 /// The closest pair (i < j) of centroids by Euclidean distance, ties to the lowest indices.
 pub fn closest_pair(clusters: &[Cluster]) -> Option<(usize, usize)> {

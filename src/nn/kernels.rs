@@ -21,6 +21,23 @@ pub fn gemm(dst: &mut [f32], m: usize, n: usize, k: usize, a: &[f32], ta: bool, 
 pub const IMG_CHUNK: usize = 4;
 
 /// `a += b` element-wise.
+/// Squared Euclidean distance, summed in 16 interleaved lanes (vectorized; the order is
+/// fixed, so the result is the same on every machine and thread count).
+pub fn sq_dist(a: &[f32], b: &[f32]) -> f32 {
+    const L: usize = 16;
+    let mut acc = [0.0f32; L];
+    let (ca, cb) = (a.chunks_exact(L), b.chunks_exact(L));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..L {
+            let d = x[l] - y[l];
+            acc[l] += d * d;
+        }
+    }
+    let tail: f32 = ra.iter().zip(rb).map(|(x, y)| (x - y) * (x - y)).sum();
+    acc.iter().sum::<f32>() + tail
+}
+
 pub fn add_into(a: &mut [f32], b: &[f32]) {
     a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
 }
@@ -189,4 +206,22 @@ pub fn conv_backward(
         dx
     });
     (dw, db, dx)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The laned sum equals the plain sum in f64 up to rounding, for every length
+        /// (chunks and remainder).
+        #[test]
+        fn sq_dist_is_the_squared_distance(v in proptest::collection::vec((-10.0f32..10.0, -10.0f32..10.0), 0..100)) {
+            let (a, b): (Vec<f32>, Vec<f32>) = v.into_iter().unzip();
+            let exact: f64 = a.iter().zip(&b).map(|(x, y)| (*x as f64 - *y as f64).powi(2)).sum();
+            let got = sq_dist(&a, &b) as f64;
+            prop_assert!((got - exact).abs() <= 1e-5 * exact.max(1.0), "{got} vs {exact}");
+        }
+    }
 }

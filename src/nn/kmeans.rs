@@ -18,9 +18,7 @@ pub struct KMeans {
     pub inertia: f64,
 }
 
-fn dist2(a: &[f32], b: &[f32]) -> f32 {
-    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
-}
+use crate::nn::kernels::sq_dist as dist2;
 
 /// k-means of the `points.len() / dim` rows of `points` into `k` clusters (k is lowered to
 /// the number of points). Deterministic for a given generator state. Empty clusters are

@@ -41,6 +41,63 @@ pub struct RunOptions {
     pub command_line: String,
     /// Only check (`bench validate`): open datasets read-only.
     pub inspect_only: bool,
+    /// Run only this shard of the cells (`--shard i/n`).
+    pub shard: Option<Shard>,
+}
+
+/// One of `count` disjoint parts of a protocol's cells (`--shard index/count`, 1-based):
+/// cell k of the protocol's order (methods in file order, variants, then seeds) belongs to
+/// shard `k mod count + 1`, so a batch scheduler's array of `count` jobs runs every cell
+/// exactly once, and `bench aggregate` merges their run directories.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl Shard {
+    /// Parses `i/n` with 1 ≤ i ≤ n.
+    pub fn parse(text: &str) -> std::result::Result<Shard, String> {
+        let bad = || format!("--shard `{text}`: expected i/n with 1 ≤ i ≤ n (e.g. 2/8 for the second of eight jobs)");
+        let (i, n) = text.split_once('/').ok_or_else(bad)?;
+        let (index, count): (usize, usize) =
+            (i.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
+        if count == 0 || index == 0 || index > count {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
+    }
+
+    /// Whether the k-th cell (0-based, protocol order) belongs to this shard.
+    pub fn holds(&self, k: usize) -> bool {
+        k % self.count + 1 == self.index
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+/// Every cell of the protocol in order (methods as listed, each variant, then seeds), or
+/// only those of `shard`.
+pub fn protocol_cells(p: &Protocol, shard: Option<Shard>) -> Vec<CellId> {
+    p.methods
+        .iter()
+        .enumerate()
+        .flat_map(|(i, m)| {
+            p.seeds.iter().map(move |&s| CellId {
+                method_index: i,
+                label: m.label.clone(),
+                variant: m.variant.clone(),
+                seed: s,
+            })
+        })
+        .enumerate()
+        .filter(|(k, _)| shard.is_none_or(|sh| sh.holds(*k)))
+        .map(|(_, c)| c)
+        .collect()
 }
 
 /// Everything a run needs, prepared and checked (also what `bench validate` checks).
@@ -225,11 +282,36 @@ fn run_dir(ctx: &RunCtx) -> Result<PathBuf> {
 pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
     let dir = run_dir(&ctx)?;
     let p = &ctx.protocol;
+    let cells = protocol_cells(p, ctx.options.shard);
+    if cells.is_empty() {
+        return Err(Error::Run {
+            path: dir.clone(),
+            message: format!(
+                "shard {} holds no cell: the protocol has only {} cell(s); use at most that many shards",
+                ctx.options.shard.map(|s| s.to_string()).unwrap_or_default(),
+                protocol_cells(p, None).len()
+            ),
+        }
+        .into());
+    }
     if ctx.options.resume {
         let text = std::fs::read_to_string(dir.join("run.toml")).map_err(|e| Error::Run {
             path: dir.clone(),
             message: format!("nothing to resume here: cannot read run.toml ({e})"),
         })?;
+        let shard = ctx.options.shard.map(|s| s.to_string()).unwrap_or_else(|| "1/1".into());
+        // Runs recorded before sharding existed hold no shard: they are whole (1/1).
+        let recorded =
+            if text.contains("\nshard = ") { text.contains(&format!("\nshard = \"{shard}\"")) } else { shard == "1/1" };
+        if !recorded {
+            return Err(Error::Run {
+                path: dir.clone(),
+                message: format!(
+                    "this run was started with another --shard than {shard}; resume with the same --shard"
+                ),
+            }
+            .into());
+        }
         if !text.contains(&format!("protocol_hash = \"{}\"", p.hash())) {
             return Err(Error::Run {
                 path: dir.clone(),
@@ -251,19 +333,6 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
     })?;
     outputs::write_run_toml(&ctx, &dir, "running")?;
 
-    let cells: Vec<CellId> = p
-        .methods
-        .iter()
-        .enumerate()
-        .flat_map(|(i, m)| {
-            p.seeds.iter().map(move |&s| CellId {
-                method_index: i,
-                label: m.label.clone(),
-                variant: m.variant.clone(),
-                seed: s,
-            })
-        })
-        .collect();
     let epochs_per_cell = p.epochs_for(ctx.stream.len());
     let bar =
         if ctx.options.quiet { ProgressBar::hidden() } else { ProgressBar::new(epochs_per_cell * cells.len() as u64) };
@@ -367,4 +436,41 @@ fn run_one(
     }
     let _ = std::fs::remove_file(&state_path);
     Ok(results)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn shard_parses_one_based_and_refuses_the_rest() {
+        assert_eq!(Shard::parse("2/8"), Ok(Shard { index: 2, count: 8 }));
+        assert_eq!(Shard::parse(" 1 / 1 "), Ok(Shard { index: 1, count: 1 }));
+        for bad in ["0/3", "4/3", "1/0", "3", "a/b", "1/2/3", ""] {
+            let e = Shard::parse(bad).unwrap_err();
+            assert!(e.contains(&format!("`{bad}`")) && e.contains("1 ≤ i ≤ n"), "{bad}: {e}");
+        }
+        assert_eq!(Shard { index: 3, count: 4 }.to_string(), "3/4");
+    }
+
+    proptest! {
+        /// The n shards partition the cells: every cell is in exactly one, and shard sizes
+        /// differ by at most one.
+        #[test]
+        fn shards_partition_the_cells(cells in 0usize..60, n in 1usize..12) {
+            let mut owner = vec![0usize; cells];
+            let mut sizes = Vec::new();
+            for i in 1..=n {
+                let sh = Shard { index: i, count: n };
+                let held: Vec<usize> = (0..cells).filter(|&k| sh.holds(k)).collect();
+                sizes.push(held.len());
+                for k in held {
+                    owner[k] += 1;
+                }
+            }
+            prop_assert!(owner.iter().all(|&c| c == 1));
+            prop_assert!(sizes.iter().max().unwrap() - sizes.iter().min().unwrap() <= 1);
+        }
+    }
 }

@@ -25,6 +25,7 @@ pub fn write_run_toml(ctx: &RunCtx, dir: &Path, status: &str) -> Result<()> {
     run.insert("command".into(), s(&ctx.options.command_line));
     run.insert("protocol_file".into(), s(&ctx.protocol_path.display().to_string()));
     run.insert("protocol_hash".into(), s(&p.hash()));
+    run.insert("shard".into(), s(&ctx.options.shard.map(|s| s.to_string()).unwrap_or_else(|| "1/1".into())));
     run.insert("datasets_file".into(), s(&ctx.datasets_file.path().display().to_string()));
     run.insert("dataset".into(), s(&p.dataset));
     run.insert("dataset_manifest_hash".into(), s(&ctx.dataset.manifest_hash()));
