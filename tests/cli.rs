@@ -166,11 +166,15 @@ fn committed_protocols_parse() {
     }
     // city and campus name the synthetic worlds: validating them must not render anything.
     // City: 18 variants (with scan-context); Campus: 17 (scan-context is LiDAR only).
-    for (p, n) in [("city.toml", 18), ("campus.toml", 17)] {
+    // The paper-scale ones: the paper's 7 methods with bioslam's 4 ablations, 60 epochs.
+    for (p, n, epochs) in
+        [("city.toml", 18, 20), ("campus.toml", 17, 20), ("paper/city.toml", 11, 60), ("paper/campus.toml", 11, 60)]
+    {
         let out = bench().arg("validate").arg(repo().join("protocols").join(p)).output().unwrap();
         let s = String::from_utf8_lossy(&out.stdout);
         assert!(out.status.success(), "{p}: {}", String::from_utf8_lossy(&out.stderr));
         assert!(s.contains(&format!("{n} method variants × 3 seeds")) && s.contains("frames of 3x64x64"), "{s}");
+        assert!(s.contains(&format!("segments × {epochs} epochs")), "{p}: {s}");
     }
 }
 

@@ -105,7 +105,7 @@ fn every_protocol_variant_conforms() {
     let reg = Registry::builtin();
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("protocols");
     let mut checked = 0;
-    for file in ["city.toml", "campus.toml"] {
+    for file in ["city.toml", "campus.toml", "paper/city.toml", "paper/campus.toml"] {
         let text = std::fs::read_to_string(root.join(file)).unwrap();
         let doc: toml::Table = text.parse().unwrap();
         for (label, section) in doc["methods"].as_table().unwrap() {
