@@ -166,12 +166,20 @@ pub fn differences(a: &RunRecord, b: &RunRecord) -> Vec<String> {
 }
 
 /// A CSV read whole: header and rows.
-struct Csv {
-    header: Vec<String>,
-    rows: Vec<Vec<String>>,
+pub(crate) struct Csv {
+    pub header: Vec<String>,
+    pub rows: Vec<Vec<String>>,
 }
 
-fn read_csv(path: &Path) -> Result<Csv> {
+impl Csv {
+    /// Index of column `name`.
+    pub fn col(&self, name: &str) -> Option<usize> {
+        self.header.iter().position(|h| h == name)
+    }
+}
+
+/// Reads a run CSV (columns must start with method,variant,seed; every row complete).
+pub(crate) fn read_csv(path: &Path) -> Result<Csv> {
     let mut r = csv::Reader::from_path(path).map_err(|e| Error::Run { path: path.into(), message: e.to_string() })?;
     let header: Vec<String> = r
         .headers()

@@ -18,6 +18,7 @@ pub mod nn;
 pub mod output;
 pub mod projection;
 pub mod protocol;
+pub mod report;
 pub mod resample;
 pub mod resources;
 pub mod retrieval;

@@ -72,6 +72,12 @@ enum Command {
         #[arg(long, hide = true)]
         halt_after_segments: Option<usize>,
     },
+    /// Draw every table and figure of a run directory (or aggregate) from its CSVs:
+    /// figures/*.png|svg, tables/*.md|tex and report.md.
+    Report {
+        /// Run directory.
+        run: PathBuf,
+    },
     /// Merge run directories (seeds, shards, machines) into one: per-seed CSVs in protocol
     /// order plus summary/<csv> with mean, std and n over seeds.
     Aggregate {
@@ -172,6 +178,13 @@ impl WorldArgs {
     }
 }
 
+fn print_report(s: &lifelong_bench::report::ReportSummary) {
+    println!("report: {} ({} files)", s.report.display(), s.files.len());
+    for m in &s.missing {
+        println!("  not drawn: {m}");
+    }
+}
+
 fn main() -> ExitCode {
     keep_freed_pages();
     let cli = Cli::parse();
@@ -215,6 +228,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                     if timings {
                         print_timings(&summary.dir.join("timings.csv"))?;
                     }
+                    print_report(&lifelong_bench::report::report(&summary.dir)?);
                     Ok(ExitCode::SUCCESS)
                 }
                 Err(RunStop::Halted { dir, segments }) => {
@@ -254,12 +268,18 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Report { run } => {
+            let s = lifelong_bench::report::report(&run)?;
+            print_report(&s);
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Aggregate { runs, out } => {
             let s = lifelong_bench::aggregate::aggregate(&runs, &out)?;
             println!("aggregated {} run(s): {} cells, seeds {:?} → {}", runs.len(), s.cells, s.seeds, out.display());
             for f in &s.files {
                 println!("  {}", f.display());
             }
+            print_report(&lifelong_bench::report::report(&out)?);
             Ok(ExitCode::SUCCESS)
         }
         Command::Methods => {

@@ -1,0 +1,453 @@
+//! Figures as data: a [`Chart`] of panels (lines with bands, grouped bars, stacked
+//! horizontal bars, heat maps, scatter) rendered by one function to PNG and SVG with
+//! plotters, with the DejaVu Sans font compiled in (no system font needed).
+use crate::error::{Error, Result};
+use crate::output::write_atomic;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// A line (mean over seeds) with an optional band (mean ± std) and markers.
+#[derive(Debug, Clone)]
+pub struct Series {
+    pub label: String,
+    pub color: RGBColor,
+    pub points: Vec<(f64, f64)>,
+    /// (x, low, high) of the band; empty for none.
+    pub band: Vec<(f64, f64, f64)>,
+    pub dashed: bool,
+}
+
+/// One bar series of a grouped bar panel: per group, (mean, std).
+#[derive(Debug, Clone)]
+pub struct BarSeries {
+    pub label: String,
+    pub color: RGBColor,
+    pub values: Vec<Option<(f64, Option<f64>)>>,
+}
+
+/// A point cloud of one class (PCA panels).
+#[derive(Debug, Clone)]
+pub struct Cloud {
+    pub label: String,
+    pub color: RGBColor,
+    pub points: Vec<(f64, f64)>,
+}
+
+#[derive(Debug, Clone)]
+pub enum PanelKind {
+    Lines {
+        series: Vec<Series>,
+        vlines: Vec<f64>,
+        x_range: (f64, f64),
+        y_range: (f64, f64),
+    },
+    Bars {
+        groups: Vec<String>,
+        bars: Vec<BarSeries>,
+        y_range: (f64, f64),
+    },
+    /// Horizontal bars, one per row, stacked from parts: (part name, colour, value per row).
+    StackedRows {
+        rows: Vec<String>,
+        parts: Vec<(String, RGBColor, Vec<f64>)>,
+    },
+    /// Row-major `rows × cols` values in [lo, hi], drawn with a grey-to-blue scale.
+    Heatmap {
+        rows: usize,
+        cols: usize,
+        values: Vec<f64>,
+        range: (f64, f64),
+    },
+    Scatter {
+        clouds: Vec<Cloud>,
+    },
+    /// Points coloured by a value in [0, 1] (confidence maps).
+    ValueMap {
+        points: Vec<(f64, f64, f64)>,
+    },
+}
+
+#[derive(Debug, Clone)]
+pub struct Panel {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub kind: PanelKind,
+}
+
+#[derive(Debug, Clone)]
+pub struct Chart {
+    pub title: String,
+    pub panels: Vec<Panel>,
+    pub columns: usize,
+    pub panel_size: (u32, u32),
+    /// Shared legend drawn on the right (empty: none).
+    pub legend: Vec<(String, RGBColor, bool)>,
+}
+
+const FONT: &str = "sans-serif";
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // The font is compiled in; registering a valid TTF cannot fail.
+        let _ = plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular());
+        let _ = plotters::style::register_font(FONT, FontStyle::Bold, dejavu::sans::bold());
+    });
+}
+
+/// A qualitative palette (Tableau 20 order, strong colours first).
+pub const PALETTE: [RGBColor; 20] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+    RGBColor(174, 199, 232),
+    RGBColor(255, 187, 120),
+    RGBColor(152, 223, 138),
+    RGBColor(255, 152, 150),
+    RGBColor(197, 176, 213),
+    RGBColor(196, 156, 148),
+    RGBColor(247, 182, 210),
+    RGBColor(199, 199, 199),
+    RGBColor(219, 219, 141),
+    RGBColor(158, 218, 229),
+];
+
+const LEGEND_WIDTH: u32 = 240;
+
+impl Chart {
+    /// Pixel size of the whole figure.
+    pub fn size(&self) -> (u32, u32) {
+        let cols = self.columns.clamp(1, self.panels.len().max(1));
+        let rows = self.panels.len().div_ceil(cols).max(1);
+        let legend = if self.legend.is_empty() { 0 } else { LEGEND_WIDTH };
+        let legend_h = 40 + 20 * self.legend.len() as u32;
+        (cols as u32 * self.panel_size.0 + legend, (rows as u32 * self.panel_size.1 + 40).max(legend_h))
+    }
+}
+
+fn perr<E: std::fmt::Debug>(e: E) -> String {
+    format!("{e:?}")
+}
+
+/// Renders `chart` on any plotters backend.
+pub fn render<DB: DrawingBackend>(chart: &Chart, root: DrawingArea<DB, Shift>) -> std::result::Result<(), String> {
+    register_font();
+    root.fill(&WHITE).map_err(perr)?;
+    let root = root.titled(&chart.title, (FONT, 20).into_font().style(FontStyle::Bold)).map_err(perr)?;
+    let (w, _) = root.dim_in_pixel();
+    let (grid, legend) = if chart.legend.is_empty() {
+        (root.clone(), None)
+    } else {
+        let (g, l) = root.split_horizontally(w.saturating_sub(LEGEND_WIDTH));
+        (g, Some(l))
+    };
+    let cols = chart.columns.clamp(1, chart.panels.len().max(1));
+    let rows = chart.panels.len().div_ceil(cols).max(1);
+    let areas = grid.split_evenly((rows, cols));
+    for (panel, area) in chart.panels.iter().zip(areas) {
+        draw_panel(panel, &area)?;
+    }
+    if let Some(l) = legend {
+        for (i, (label, color, dashed)) in chart.legend.iter().enumerate() {
+            let y = 20 + 20 * i as i32;
+            let style = color.stroke_width(3);
+            if *dashed {
+                for k in 0..3 {
+                    l.draw(&PathElement::new(vec![(8 + 10 * k, y), (14 + 10 * k, y)], style)).map_err(perr)?;
+                }
+            } else {
+                l.draw(&PathElement::new(vec![(8, y), (34, y)], style)).map_err(perr)?;
+            }
+            l.draw(&Text::new(label.clone(), (42, y - 7), (FONT, 13))).map_err(perr)?;
+        }
+    }
+    root.present().map_err(perr)?;
+    Ok(())
+}
+
+fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>) -> std::result::Result<(), String> {
+    let caption = (FONT, 15);
+    let label_style = (FONT, 12);
+    match &p.kind {
+        PanelKind::Lines { series, vlines, x_range, y_range } => {
+            let mut ch = ChartBuilder::on(area)
+                .caption(&p.title, caption)
+                .margin(10)
+                .x_label_area_size(40)
+                .y_label_area_size(52)
+                .build_cartesian_2d(x_range.0..x_range.1, y_range.0..y_range.1)
+                .map_err(perr)?;
+            // Whole numbers on the x axis when it counts epochs or k.
+            let integral = x_range.1 - x_range.0 >= 4.0;
+            ch.configure_mesh()
+                .x_desc(&p.x_label)
+                .y_desc(&p.y_label)
+                .x_label_formatter(&|x| if integral { format!("{x:.0}") } else { format!("{x:.2}") })
+                .label_style(label_style)
+                .light_line_style(RGBColor(238, 238, 238))
+                .draw()
+                .map_err(perr)?;
+            for &v in vlines {
+                ch.draw_series(DashedLineSeries::new(
+                    vec![(v, y_range.0), (v, y_range.1)],
+                    5,
+                    4,
+                    RGBColor(90, 90, 90).stroke_width(1),
+                ))
+                .map_err(perr)?;
+            }
+            for s in series.iter().filter(|s| !s.band.is_empty()) {
+                let mut poly: Vec<(f64, f64)> = s.band.iter().map(|&(x, _, hi)| (x, hi)).collect();
+                poly.extend(s.band.iter().rev().map(|&(x, lo, _)| (x, lo)));
+                ch.draw_series(std::iter::once(Polygon::new(poly, s.color.mix(0.18).filled()))).map_err(perr)?;
+            }
+            for s in series {
+                let style = s.color.stroke_width(2);
+                if s.dashed {
+                    ch.draw_series(DashedLineSeries::new(s.points.clone(), 7, 4, style)).map_err(perr)?;
+                } else {
+                    ch.draw_series(LineSeries::new(s.points.clone(), style)).map_err(perr)?;
+                }
+                if s.points.len() <= 40 {
+                    ch.draw_series(s.points.iter().map(|&pt| Circle::new(pt, 2, s.color.filled()))).map_err(perr)?;
+                }
+            }
+        }
+        PanelKind::Bars { groups, bars, y_range } => {
+            let n = groups.len().max(1);
+            let mut ch = ChartBuilder::on(area)
+                .caption(&p.title, caption)
+                .margin(10)
+                .x_label_area_size(40)
+                .y_label_area_size(52)
+                .build_cartesian_2d(-0.5f64..n as f64 - 0.5, y_range.0..y_range.1)
+                .map_err(perr)?;
+            let names = groups.clone();
+            ch.configure_mesh()
+                .disable_x_mesh()
+                .x_labels(n + 1)
+                .x_label_formatter(&|x| {
+                    let i = x.round();
+                    if (x - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < names.len() {
+                        names[i as usize].clone()
+                    } else {
+                        String::new()
+                    }
+                })
+                .x_desc(&p.x_label)
+                .y_desc(&p.y_label)
+                .label_style(label_style)
+                .light_line_style(RGBColor(238, 238, 238))
+                .draw()
+                .map_err(perr)?;
+            let nb = bars.len().max(1) as f64;
+            let width = 0.8 / nb;
+            for (b, s) in bars.iter().enumerate() {
+                for (g, v) in s.values.iter().enumerate() {
+                    let Some((mean, std)) = v else { continue };
+                    let x0 = g as f64 - 0.4 + b as f64 * width;
+                    let x1 = x0 + width * 0.92;
+                    ch.draw_series(std::iter::once(Rectangle::new(
+                        [(x0, y_range.0.max(0.0)), (x1, *mean)],
+                        s.color.filled(),
+                    )))
+                    .map_err(perr)?;
+                    if let Some(sd) = std {
+                        let xm = (x0 + x1) / 2.0;
+                        ch.draw_series(std::iter::once(PathElement::new(
+                            vec![(xm, mean - sd), (xm, mean + sd)],
+                            BLACK.stroke_width(1),
+                        )))
+                        .map_err(perr)?;
+                    }
+                }
+            }
+        }
+        PanelKind::StackedRows { rows, parts } => {
+            let n = rows.len().max(1);
+            let total: f64 = (0..rows.len())
+                .map(|r| parts.iter().map(|(_, _, v)| v.get(r).copied().unwrap_or(0.0)).sum::<f64>())
+                .fold(0.0, f64::max);
+            let x_max = if total > 0.0 { total * 1.05 } else { 1.0 };
+            let mut ch = ChartBuilder::on(area)
+                .caption(&p.title, caption)
+                .margin(10)
+                .x_label_area_size(40)
+                .y_label_area_size(150)
+                .build_cartesian_2d(0f64..x_max, -0.5f64..n as f64 - 0.5)
+                .map_err(perr)?;
+            let names = rows.clone();
+            ch.configure_mesh()
+                .disable_y_mesh()
+                .y_labels(n + 1)
+                .y_label_formatter(&|y| {
+                    let i = y.round();
+                    if (y - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < names.len() {
+                        names[i as usize].clone()
+                    } else {
+                        String::new()
+                    }
+                })
+                .x_desc(&p.x_label)
+                .y_desc(&p.y_label)
+                .label_style(label_style)
+                .light_line_style(RGBColor(238, 238, 238))
+                .draw()
+                .map_err(perr)?;
+            for r in 0..rows.len() {
+                let mut x = 0.0;
+                for (_, color, v) in parts {
+                    let w = v.get(r).copied().unwrap_or(0.0);
+                    if w > 0.0 {
+                        let y = r as f64;
+                        ch.draw_series(std::iter::once(Rectangle::new(
+                            [(x, y - 0.35), (x + w, y + 0.35)],
+                            color.filled(),
+                        )))
+                        .map_err(perr)?;
+                    }
+                    x += w;
+                }
+            }
+        }
+        PanelKind::Heatmap { rows, cols, values, range } => {
+            let mut ch = ChartBuilder::on(area)
+                .caption(&p.title, caption)
+                .margin(10)
+                .x_label_area_size(36)
+                .y_label_area_size(44)
+                .build_cartesian_2d(0f64..*cols as f64, *rows as f64..0f64)
+                .map_err(perr)?;
+            ch.configure_mesh()
+                .disable_mesh()
+                .x_desc(&p.x_label)
+                .y_desc(&p.y_label)
+                .label_style(label_style)
+                .draw()
+                .map_err(perr)?;
+            let span = (range.1 - range.0).max(1e-12);
+            ch.draw_series((0..*rows).flat_map(|r| {
+                (0..*cols).map(move |c| {
+                    let t = ((values[r * cols + c] - range.0) / span).clamp(0.0, 1.0);
+                    Rectangle::new([(c as f64, r as f64), (c as f64 + 1.0, r as f64 + 1.0)], scale(t).filled())
+                })
+            }))
+            .map_err(perr)?;
+        }
+        PanelKind::Scatter { clouds } => {
+            let (xr, yr) = bounds(clouds.iter().flat_map(|c| c.points.iter().copied()));
+            let mut ch = ChartBuilder::on(area)
+                .caption(&p.title, caption)
+                .margin(10)
+                .x_label_area_size(36)
+                .y_label_area_size(52)
+                .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
+                .map_err(perr)?;
+            ch.configure_mesh()
+                .x_desc(&p.x_label)
+                .y_desc(&p.y_label)
+                .label_style(label_style)
+                .light_line_style(RGBColor(238, 238, 238))
+                .draw()
+                .map_err(perr)?;
+            for c in clouds {
+                ch.draw_series(c.points.iter().map(|&pt| Circle::new(pt, 2, c.color.mix(0.7).filled())))
+                    .map_err(perr)?;
+            }
+        }
+        PanelKind::ValueMap { points } => {
+            let (xr, yr) = bounds(points.iter().map(|&(x, y, _)| (x, y)));
+            // Equal scales on both axes (a map): widen the shorter range.
+            let (w, h) = (xr.1 - xr.0, yr.1 - yr.0);
+            let (xr, yr) = if w > h {
+                let c = (yr.0 + yr.1) / 2.0;
+                (xr, (c - w / 2.0, c + w / 2.0))
+            } else {
+                let c = (xr.0 + xr.1) / 2.0;
+                ((c - h / 2.0, c + h / 2.0), yr)
+            };
+            let mut ch = ChartBuilder::on(area)
+                .caption(&p.title, caption)
+                .margin(10)
+                .x_label_area_size(36)
+                .y_label_area_size(52)
+                .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
+                .map_err(perr)?;
+            ch.configure_mesh()
+                .x_desc(&p.x_label)
+                .y_desc(&p.y_label)
+                .label_style(label_style)
+                .light_line_style(RGBColor(238, 238, 238))
+                .draw()
+                .map_err(perr)?;
+            ch.draw_series(points.iter().map(|&(x, y, v)| Circle::new((x, y), 3, heat(v).filled()))).map_err(perr)?;
+        }
+    }
+    Ok(())
+}
+
+/// Bounds of a point set with a 5 % margin (a unit box when empty or flat).
+fn bounds(points: impl Iterator<Item = (f64, f64)>) -> ((f64, f64), (f64, f64)) {
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for (x, y) in points.filter(|(x, y)| x.is_finite() && y.is_finite()) {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    let pad = |a: f64, b: f64| {
+        if !a.is_finite() {
+            (0.0, 1.0)
+        } else if b - a < 1e-9 {
+            (a - 0.5, b + 0.5)
+        } else {
+            (a - 0.05 * (b - a), b + 0.05 * (b - a))
+        }
+    };
+    (pad(x0, x1), pad(y0, y1))
+}
+
+/// White → dark blue, for similarity matrices.
+fn scale(t: f64) -> RGBColor {
+    let lerp = |a: f64, b: f64| (a + (b - a) * t).round() as u8;
+    RGBColor(lerp(255.0, 8.0), lerp(255.0, 48.0), lerp(255.0, 107.0))
+}
+
+/// Red (0) → yellow (0.5) → green (1), for confidence maps.
+pub fn heat(v: f64) -> RGBColor {
+    let v = v.clamp(0.0, 1.0);
+    if v < 0.5 {
+        RGBColor(215, (48.0 + v * 2.0 * (200.0 - 48.0)) as u8, 39)
+    } else {
+        RGBColor((215.0 - (v - 0.5) * 2.0 * (215.0 - 26.0)) as u8, (200.0 - (v - 0.5) * 2.0 * 50.0) as u8, 39)
+    }
+}
+
+/// Writes `<dir>/<name>.png` and `<dir>/<name>.svg` (atomically); returns both paths.
+pub fn save(chart: &Chart, dir: &Path, name: &str) -> Result<Vec<PathBuf>> {
+    let (w, h) = chart.size();
+    let mut svg = String::new();
+    render(chart, SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area())
+        .map_err(|e| Error::Invalid(format!("figure {name}: {e}")))?;
+    let mut rgb = vec![0u8; (w * h * 3) as usize];
+    render(chart, BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area())
+        .map_err(|e| Error::Invalid(format!("figure {name}: {e}")))?;
+    let img = image::RgbImage::from_raw(w, h, rgb)
+        .ok_or_else(|| Error::Invalid(format!("figure {name}: buffer size mismatch")))?;
+    let mut png = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .map_err(|e| Error::Invalid(format!("figure {name}: PNG encoding failed: {e}")))?;
+    let (p_png, p_svg) = (dir.join(format!("{name}.png")), dir.join(format!("{name}.svg")));
+    write_atomic(&p_png, &png)?;
+    write_atomic(&p_svg, svg.as_bytes())?;
+    Ok(vec![p_png, p_svg])
+}

@@ -1,0 +1,887 @@
+//! `bench report <run-dir>`: every table and figure of the paper's experiments, drawn from
+//! a run directory's CSVs alone (a run of `bench run` or an aggregate of `bench
+//! aggregate`; no rerun). Writes `<run>/figures/*.png|svg`, `<run>/tables/*.md|tex` and
+//! `<run>/report.md`.
+//!
+//! Statistics over seeds are computed here from the per-seed rows: a line is the mean over
+//! the seeds holding the point, the band mean ± sample std when there are two or more.
+//! Colours are fixed per method variant (the order of [`KNOWN`], then a stable hash), so a
+//! method looks the same in every figure of every report.
+pub mod chart;
+
+use crate::aggregate::{mean_std, read_csv, Csv};
+use crate::error::{Error, Result};
+use crate::output::write_atomic;
+use chart::{BarSeries, Chart, Panel, PanelKind, Series, PALETTE};
+use plotters::style::RGBColor;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Method variants in colour order: the palette's first colours go to these.
+const KNOWN: &[&str] = &[
+    "bioslam",
+    "finetune",
+    "joint",
+    "si",
+    "ewc",
+    "gr",
+    "netvlad",
+    "regionvlad",
+    "bow",
+    "cohog",
+    "scan-context",
+    "raw",
+    "row-fft",
+    "sh-spectrum",
+    "bioslam/no-rex",
+    "bioslam/no-rin",
+    "bioslam/no-cluster",
+    "bioslam/no-decay",
+];
+
+/// Colour of a method variant key (`label` or `label/variant`).
+pub fn color_of(key: &str) -> RGBColor {
+    match KNOWN.iter().position(|k| *k == key) {
+        Some(i) if i < PALETTE.len() => PALETTE[i],
+        _ => {
+            // FNV-1a: stable across runs and platforms.
+            let h = key.bytes().fold(0xcbf29ce484222325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100000001b3));
+            PALETTE[(h % PALETTE.len() as u64) as usize]
+        }
+    }
+}
+
+fn key_of(label: &str, variant: &str) -> String {
+    if variant == crate::protocol::DEFAULT_VARIANT {
+        label.to_string()
+    } else {
+        format!("{label}/{variant}")
+    }
+}
+
+/// A run directory, read.
+pub struct RunData {
+    pub dir: PathBuf,
+    pub name: String,
+    pub dataset: String,
+    pub dataset_kind: String,
+    pub domains: Vec<String>,
+    pub segments: usize,
+    pub epochs_per_segment: u64,
+    /// Method variant keys in protocol order, with their method kind.
+    pub methods: Vec<(String, String)>,
+    pub seeds: Vec<i64>,
+    pub aggregate_of: usize,
+    tables: BTreeMap<&'static str, Csv>,
+}
+
+const CSVS: &[&str] = &[
+    "curves.csv",
+    "recall_at_k.csv",
+    "r_matrix.csv",
+    "continual_metrics.csv",
+    "train.csv",
+    "memory.csv",
+    "timings.csv",
+    "resources.csv",
+];
+
+impl RunData {
+    pub fn load(dir: &Path) -> Result<RunData> {
+        let rec = crate::aggregate::RunRecord::load(dir)?;
+        let p = &rec.protocol;
+        let s = |t: &toml::Table, k: &str| t.get(k).and_then(|v| v.as_str()).unwrap_or("").to_string();
+        let domains: Vec<String> = p
+            .get("domains")
+            .and_then(|v| v.as_array())
+            .map(|a| a.iter().filter_map(|v| v.as_str().map(String::from)).collect())
+            .unwrap_or_default();
+        if domains.is_empty() {
+            return Err(Error::Run { path: dir.join("run.toml"), message: "the protocol names no domains".into() });
+        }
+        let methods = p
+            .get("methods")
+            .and_then(|v| v.as_array())
+            .map(|a| {
+                a.iter()
+                    .map(|m| {
+                        let g = |k: &str| m.get(k).and_then(|v| v.as_str()).unwrap_or("").to_string();
+                        (key_of(&g("label"), &g("variant")), g("kind"))
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        let mut tables = BTreeMap::new();
+        for &name in CSVS {
+            let path = dir.join(name);
+            if path.exists() {
+                tables.insert(name, read_csv(&path)?);
+            }
+        }
+        if !tables.contains_key("curves.csv") {
+            return Err(Error::Run { path: dir.into(), message: "no curves.csv: nothing to report".into() });
+        }
+        Ok(RunData {
+            dir: dir.to_path_buf(),
+            name: s(p, "name"),
+            dataset: s(p, "dataset"),
+            dataset_kind: s(&rec.dataset, "kind"),
+            domains,
+            segments: rec.run.get("segments").and_then(|v| v.as_integer()).unwrap_or(0).max(0) as usize,
+            epochs_per_segment: p.get("epochs_per_segment").and_then(|v| v.as_integer()).unwrap_or(0).max(0) as u64,
+            methods,
+            seeds: p
+                .get("seeds")
+                .and_then(|v| v.as_array())
+                .map(|a| a.iter().filter_map(|v| v.as_integer()).collect())
+                .unwrap_or_default(),
+            aggregate_of: std::fs::read_to_string(dir.join("run.toml"))
+                .ok()
+                .and_then(|t| t.parse::<toml::Table>().ok())
+                .and_then(|d| d.get("sources").and_then(|s| s.as_array()).map(|a| a.len()))
+                .unwrap_or(0),
+            tables,
+        })
+    }
+
+    /// Whether the data comes from a built-in world (every result is then synthetic).
+    pub fn synthetic(&self) -> bool {
+        let k = if self.dataset_kind.is_empty() { &self.dataset } else { &self.dataset_kind };
+        k.starts_with("synthetic") || k.starts_with("toy")
+    }
+
+    fn table(&self, name: &str) -> Option<&Csv> {
+        self.tables.get(name)
+    }
+
+    /// Method keys that have rows in `table`, in protocol order (then any others).
+    fn keys_in(&self, table: &str) -> Vec<String> {
+        let Some(t) = self.table(table) else { return Vec::new() };
+        let mut present: Vec<String> = Vec::new();
+        for r in &t.rows {
+            let k = key_of(&r[0], &r[1]);
+            if !present.contains(&k) {
+                present.push(k);
+            }
+        }
+        let mut out: Vec<String> =
+            self.methods.iter().map(|(k, _)| k.clone()).filter(|k| present.contains(k)).collect();
+        let rest: Vec<String> = present.into_iter().filter(|k| !out.contains(k)).collect();
+        out.extend(rest);
+        out
+    }
+
+    fn kind_of(&self, key: &str) -> String {
+        self.methods
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, kind)| kind.clone())
+            .unwrap_or_else(|| key.split('/').next().unwrap_or(key).to_string())
+    }
+}
+
+/// (seed, x, y) samples of one line.
+type Samples = Vec<(String, f64, f64)>;
+/// A line's points and its band (x, low, high).
+type Stats = (Vec<(f64, f64)>, Vec<(f64, f64, f64)>);
+
+/// Mean ± std over seeds per x from (seed, x, y) samples, x ascending.
+fn series_stats(samples: &[(String, f64, f64)]) -> Stats {
+    let mut by_x: BTreeMap<i64, Vec<f64>> = BTreeMap::new();
+    for (_, x, y) in samples {
+        by_x.entry((x * 1e6).round() as i64).or_default().push(*y);
+    }
+    let mut points = Vec::new();
+    let mut band = Vec::new();
+    let mut all_have_std = true;
+    for (x, ys) in &by_x {
+        let x = *x as f64 / 1e6;
+        let (m, s) = mean_std(ys);
+        points.push((x, m));
+        match s {
+            Some(s) => band.push((x, m - s, m + s)),
+            None => all_have_std = false,
+        }
+    }
+    if !all_have_std {
+        band.clear();
+    }
+    (points, band)
+}
+
+fn fmt_stat(v: &[f64], digits: usize) -> String {
+    if v.is_empty() {
+        return "–".into();
+    }
+    match mean_std(v) {
+        (m, Some(s)) => format!("{m:.digits$} ± {s:.digits$}"),
+        (m, None) => format!("{m:.digits$}"),
+    }
+}
+
+/// A Markdown and a LaTeX (booktabs) rendering of one table.
+struct Table {
+    caption: String,
+    header: Vec<String>,
+    rows: Vec<Vec<String>>,
+}
+
+impl Table {
+    fn markdown(&self) -> String {
+        let mut s = format!("| {} |\n|{}|\n", self.header.join(" | "), vec!["---"; self.header.len()].join("|"));
+        for r in &self.rows {
+            s.push_str(&format!("| {} |\n", r.join(" | ")));
+        }
+        s
+    }
+
+    fn latex(&self) -> String {
+        let esc = |t: &str| {
+            t.replace('\\', "\\textbackslash{}")
+                .replace('_', "\\_")
+                .replace('%', "\\%")
+                .replace('&', "\\&")
+                .replace('#', "\\#")
+                .replace('±', "$\\pm$")
+                .replace('→', "$\\rightarrow$")
+                .replace('–', "--")
+        };
+        let mut s = format!(
+            "% {}\n\\begin{{table}}[t]\n\\centering\n\\caption{{{}}}\n\\begin{{tabular}}{{l{}}}\n\\toprule\n",
+            "generated by `bench report`; needs \\usepackage{booktabs}",
+            esc(&self.caption),
+            "r".repeat(self.header.len().saturating_sub(1))
+        );
+        s.push_str(&format!(
+            "{} \\\\\n\\midrule\n",
+            self.header.iter().map(|h| esc(h)).collect::<Vec<_>>().join(" & ")
+        ));
+        for r in &self.rows {
+            s.push_str(&format!("{} \\\\\n", r.iter().map(|c| esc(c)).collect::<Vec<_>>().join(" & ")));
+        }
+        s.push_str("\\bottomrule\n\\end{tabular}\n\\end{table}\n");
+        s
+    }
+}
+
+/// What [`report`] wrote.
+#[derive(Debug, Clone)]
+pub struct ReportSummary {
+    pub report: PathBuf,
+    pub files: Vec<PathBuf>,
+    /// Figures that could not be drawn, with the reason.
+    pub missing: Vec<String>,
+}
+
+struct Writer<'a> {
+    data: &'a RunData,
+    files: Vec<PathBuf>,
+    md: String,
+    missing: Vec<String>,
+}
+
+impl Writer<'_> {
+    fn figure(&mut self, chart: &Chart, name: &str, sentence: &str) -> Result<()> {
+        self.files.extend(chart::save(chart, &self.data.dir.join("figures"), name)?);
+        self.md.push_str(&format!(
+            "![{}](figures/{name}.png)\n\n{sentence} ([SVG](figures/{name}.svg))\n\n",
+            chart.title.replace('[', "(").replace(']', ")")
+        ));
+        Ok(())
+    }
+
+    fn table(&mut self, t: &Table, name: &str, sentence: &str) -> Result<()> {
+        let dir = self.data.dir.join("tables");
+        let (md, tex) = (dir.join(format!("{name}.md")), dir.join(format!("{name}.tex")));
+        write_atomic(&md, t.markdown().as_bytes())?;
+        write_atomic(&tex, t.latex().as_bytes())?;
+        self.files.push(md);
+        self.files.push(tex);
+        self.md.push_str(&format!(
+            "{sentence} ([Markdown](tables/{name}.md), [LaTeX](tables/{name}.tex))\n\n{}\n",
+            t.markdown()
+        ));
+        Ok(())
+    }
+}
+
+/// Draws every figure and table of the run in `dir` (see the module documentation).
+pub fn report(dir: &Path) -> Result<ReportSummary> {
+    let data = RunData::load(dir)?;
+    let mut w = Writer { data: &data, files: Vec::new(), md: String::new(), missing: Vec::new() };
+    let label = if data.synthetic() {
+        format!(
+            "**Synthetic data**: dataset `{}` is a built-in synthetic world; these numbers are not the paper's real-data results.",
+            data.dataset
+        )
+    } else {
+        format!("Dataset `{}`.", data.dataset)
+    };
+    let seeds = data.seeds.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(", ");
+    w.md.push_str(&format!(
+        "# Report: `{}`\n\n{label}\n\nStream: {} ({} segments × {} epochs); seeds: {seeds}{}. Weighted recall (WR) is the \
+         recall@k curve's weighted mean (SPEC.md); lines are means over seeds, bands ± one sample standard \
+         deviation when the run holds two or more seeds. Drawn by `bench report` from the CSVs of this directory.\n\n",
+        data.name,
+        data.domains.join(" → "),
+        data.segments,
+        data.epochs_per_segment,
+        if data.aggregate_of > 0 { format!(" (aggregate of {} runs)", data.aggregate_of) } else { String::new() },
+    ));
+    let tag = if data.synthetic() { " (synthetic)" } else { "" };
+
+    w.md.push_str("## Weighted recall over training\n\n");
+    for split in ["test", "seen"] {
+        if let Some(c) = wr_curves(&data, split, tag) {
+            let what = if split == "test" { "held-out test trajectories" } else { "the trajectories streamed so far" };
+            w.figure(
+                &c,
+                &format!("wr_{split}"),
+                &format!(
+                    "WR on {what} of every domain after each evaluation, and their mean; dashed lines mark the \
+                     domain switches. A drop after a switch is forgetting."
+                ),
+            )?;
+        }
+    }
+    w.md.push_str("## Final results\n\n");
+    if let Some(t) = final_table(&data, tag) {
+        w.table(
+            &t,
+            "final_wr",
+            "Final WR per domain on the test split after the last domain, with ACC (mean final WR), BWT \
+             (backward transfer: negative is forgetting), FWT (forward transfer over the untrained model), \
+             forgetting (mean drop from the best WR), LA (learning accuracy, WR on each domain right after it) \
+             and AUC (area under the mean-WR curve).",
+        )?;
+    } else {
+        w.missing.push("final WR table: no r_matrix.csv or continual_metrics.csv".into());
+    }
+    if let Some(c) = recall_curves(&data, tag) {
+        w.figure(
+            &c,
+            "recall_at_k",
+            "Recall@k (k = 1…K) on the test split after the last domain, per domain and averaged.",
+        )?;
+    } else {
+        w.missing.push("recall@k figure: no recall_at_k.csv".into());
+    }
+    w.md.push_str("## Ablations\n\n");
+    match ablation(&data, tag) {
+        Some(c) => w.figure(
+            &c,
+            "ablation",
+            "Final test WR of BioSLAM and its ablations (paper §VII-C): without external reward, without internal \
+             reward, without clustering, without decay. A shorter bar than `bioslam` means the removed part helps.",
+        )?,
+        None => {
+            w.md.push_str("No ablation figure: the run holds fewer than two variants of `bioslam`.\n\n");
+            w.missing.push("ablation figure: fewer than two bioslam variants in the run".into());
+        }
+    }
+    w.md.push_str("## Memory activity\n\n");
+    let mem_keys: Vec<String> = data
+        .keys_in("memory.csv")
+        .into_iter()
+        .filter(|k| {
+            data.table("memory.csv")
+                .is_some_and(|t| t.rows.iter().any(|r| key_of(&r[0], &r[1]) == *k && !r[7].is_empty()))
+        })
+        .collect();
+    if mem_keys.is_empty() {
+        w.md.push_str("No memory-activity figure: no method of the run reports dynamic-memory shares.\n\n");
+        w.missing.push("memory-activity figure: no method reports shares in memory.csv".into());
+    }
+    for key in &mem_keys {
+        if let Some(c) = memory_figure(&data, key, tag) {
+            let name = format!("memory_{}", key.replace('/', "_"));
+            w.figure(
+                &c,
+                &name,
+                &format!(
+                    "`{key}`: share of each trajectory and each domain among the dynamic memory's traces, and their \
+                     normalized reward ratio R̄(i)/Σⱼ R̄(j) (paper §VII-E), after every epoch; and the static memory's size. \
+                     Shares that follow the reward ratios are what the paper reports."
+                ),
+            )?;
+        }
+    }
+    w.md.push_str("## Resources\n\n");
+    if let Some(t) = resources_table(&data) {
+        w.table(
+            &t,
+            "memory",
+            "Parameters, descriptor length, bytes held by each method's memory store at the end, and the peak \
+             resident memory of the process that ran it (shared by the cells the process ran together).",
+        )?;
+    }
+    if let Some((c, t)) = runtime(&data, tag) {
+        w.figure(
+            &c,
+            "runtime",
+            "Wall time per training segment, split by phase (mean over seeds): the learner's optimization and \
+             replay inside training, rewards and consolidation at the segment's end, and the harness's inference \
+             and evaluation of every domain.",
+        )?;
+        w.table(&t, "runtime", "The same, in seconds per segment.")?;
+    } else {
+        w.missing.push("run-time figure: no timings.csv".into());
+    }
+    for f in
+        ["queries.csv (per-query confidence maps)", "similarity/ (similarity matrices)", "pca.csv (PCA of descriptors)"]
+    {
+        let file = f.split(' ').next().unwrap_or(f);
+        if !data.dir.join(file).exists() {
+            w.missing.push(format!("{f}: not in this run directory"));
+        }
+    }
+    if !w.missing.is_empty() {
+        w.md.push_str("## Not drawn\n\n");
+        for m in &w.missing {
+            w.md.push_str(&format!("- {m}\n"));
+        }
+        w.md.push('\n');
+    }
+    let report = data.dir.join("report.md");
+    write_atomic(&report, w.md.as_bytes())?;
+    let mut files = w.files;
+    files.push(report.clone());
+    Ok(ReportSummary { report, files, missing: w.missing })
+}
+
+/// Epochs after which the training domain changes (last epoch of every domain but the
+/// last), from train.csv (one row per epoch) or else the curves.
+fn domain_switches(data: &RunData) -> Vec<f64> {
+    let src = data.table("train.csv").or(data.table("curves.csv"));
+    let Some(t) = src else { return Vec::new() };
+    let (Some(e), Some(d)) = (t.col("epoch"), t.col("train_domain")) else { return Vec::new() };
+    let mut by_epoch: BTreeMap<u64, String> = BTreeMap::new();
+    for r in &t.rows {
+        if let Ok(ep) = r[e].parse::<u64>() {
+            if r[d] != "none" && !r[d].is_empty() {
+                by_epoch.entry(ep).or_insert_with(|| r[d].clone());
+            }
+        }
+    }
+    let v: Vec<(u64, String)> = by_epoch.into_iter().collect();
+    v.windows(2).filter(|w| w[0].1 != w[1].1).map(|w| w[0].0 as f64).collect()
+}
+
+/// Samples per method key and evaluation domain from `table` (rows of `split`), x and y
+/// read from the named columns.
+fn by_key_domain(
+    data: &RunData,
+    table: &str,
+    split: &str,
+    x: &str,
+    y: &str,
+) -> Option<BTreeMap<String, BTreeMap<String, Samples>>> {
+    let t = data.table(table)?;
+    let (cx, cd, cs, cy) = (t.col(x)?, t.col("eval_domain")?, t.col("split")?, t.col(y)?);
+    let mut per: BTreeMap<String, BTreeMap<String, Samples>> = BTreeMap::new();
+    for r in t.rows.iter().filter(|r| r[cs] == split) {
+        let (Ok(xv), Ok(yv)) = (r[cx].parse::<f64>(), r[cy].parse::<f64>()) else { continue };
+        per.entry(key_of(&r[0], &r[1])).or_default().entry(r[cd].clone()).or_default().push((r[2].clone(), xv, yv));
+    }
+    (!per.is_empty()).then_some(per)
+}
+
+/// One panel per domain plus the mean over domains (per seed and x, over the domains that
+/// all have the point), one line per method key.
+fn domain_chart(
+    data: &RunData,
+    per: &BTreeMap<String, BTreeMap<String, Samples>>,
+    keys: &[String],
+    axes: (&str, &str),
+    x_range: (f64, f64),
+    vlines: &[f64],
+    title: String,
+) -> Chart {
+    let mut panels = Vec::new();
+    let mut titles: Vec<String> = data.domains.clone();
+    titles.push("mean over domains".into());
+    for (i, t) in titles.iter().enumerate() {
+        let mut series = Vec::new();
+        for k in keys {
+            let samples: Samples = if i < data.domains.len() {
+                per[k].get(t).cloned().unwrap_or_default()
+            } else {
+                let mut acc: BTreeMap<(String, i64), (f64, usize)> = BTreeMap::new();
+                for d in &data.domains {
+                    for (s, x, v) in per[k].get(d).into_iter().flatten() {
+                        let a = acc.entry((s.clone(), (x * 1e6).round() as i64)).or_insert((0.0, 0));
+                        a.0 += v;
+                        a.1 += 1;
+                    }
+                }
+                acc.into_iter()
+                    .filter(|(_, (_, n))| *n == data.domains.len())
+                    .map(|((s, x), (sum, n))| (s, x as f64 / 1e6, sum / n as f64))
+                    .collect()
+            };
+            if samples.is_empty() {
+                continue;
+            }
+            let (points, band) = series_stats(&samples);
+            series.push(Series { label: k.clone(), color: color_of(k), points, band, dashed: k.contains('/') });
+        }
+        panels.push(Panel {
+            title: if i < data.domains.len() { format!("eval domain: {t}") } else { t.clone() },
+            x_label: axes.0.into(),
+            y_label: axes.1.into(),
+            kind: PanelKind::Lines { series, vlines: vlines.to_vec(), x_range, y_range: (0.0, 1.0) },
+        });
+    }
+    Chart {
+        title,
+        columns: 2,
+        panel_size: (520, 340),
+        legend: keys.iter().map(|k| (k.clone(), color_of(k), k.contains('/'))).collect(),
+        panels,
+    }
+}
+
+fn wr_curves(data: &RunData, split: &str, tag: &str) -> Option<Chart> {
+    let per = by_key_domain(data, "curves.csv", split, "epoch", "wr")?;
+    let keys: Vec<String> = data.keys_in("curves.csv").into_iter().filter(|k| per.contains_key(k)).collect();
+    let max_epoch = per.values().flat_map(|d| d.values().flatten()).map(|s| s.1).fold(0.0, f64::max).max(1.0);
+    let title = format!("{}: weighted recall vs epoch, {split} split{tag}", data.name);
+    Some(domain_chart(data, &per, &keys, ("epoch", "weighted recall"), (0.0, max_epoch), &domain_switches(data), title))
+}
+
+fn recall_curves(data: &RunData, tag: &str) -> Option<Chart> {
+    let per = by_key_domain(data, "recall_at_k.csv", "test", "k", "recall")?;
+    let keys: Vec<String> = data.keys_in("recall_at_k.csv").into_iter().filter(|k| per.contains_key(k)).collect();
+    let kmax = per.values().flat_map(|d| d.values().flatten()).map(|s| s.1).fold(1.0, f64::max);
+    let title = format!("{}: recall@k after the last domain, test split{tag}", data.name);
+    Some(domain_chart(data, &per, &keys, ("k (top-k candidates)", "recall@k"), (1.0, kmax), &[], title))
+}
+
+/// Final test WR per seed: key → domain → seed → wr (after the last domain).
+fn final_wr(data: &RunData) -> BTreeMap<String, BTreeMap<String, Vec<f64>>> {
+    let mut out: BTreeMap<String, BTreeMap<String, Vec<f64>>> = BTreeMap::new();
+    let Some(t) = data.table("r_matrix.csv") else { return out };
+    let (Some(cs), Some(ca), Some(ce), Some(cw)) =
+        (t.col("split"), t.col("after_domain"), t.col("eval_domain"), t.col("wr"))
+    else {
+        return out;
+    };
+    let last = data.domains.last().cloned().unwrap_or_default();
+    for r in t.rows.iter().filter(|r| r[cs] == "test" && r[ca] == last) {
+        if let Ok(v) = r[cw].parse::<f64>() {
+            out.entry(key_of(&r[0], &r[1])).or_default().entry(r[ce].clone()).or_default().push(v);
+        }
+    }
+    out
+}
+
+const METRICS: &[(&str, &str)] = &[
+    ("acc", "ACC"),
+    ("bwt", "BWT"),
+    ("fwt", "FWT"),
+    ("forgetting", "forgetting"),
+    ("learning_accuracy", "LA"),
+    ("auc_wr", "AUC"),
+];
+
+fn final_table(data: &RunData, tag: &str) -> Option<Table> {
+    let fin = final_wr(data);
+    let t = data.table("continual_metrics.csv")?;
+    let (cs, cm, cv) = (t.col("split")?, t.col("metric")?, t.col("value")?);
+    let mut metrics: BTreeMap<(String, String), Vec<f64>> = BTreeMap::new();
+    for r in t.rows.iter().filter(|r| r[cs] == "test") {
+        if let Ok(v) = r[cv].parse::<f64>() {
+            metrics.entry((key_of(&r[0], &r[1]), r[cm].clone())).or_default().push(v);
+        }
+    }
+    let mut header = vec!["method".to_string()];
+    header.extend(data.domains.iter().cloned());
+    header.extend(METRICS.iter().map(|(_, h)| h.to_string()));
+    let mut rows = Vec::new();
+    for k in data.keys_in("r_matrix.csv") {
+        let mut row = vec![k.clone()];
+        for d in &data.domains {
+            row.push(fmt_stat(fin.get(&k).and_then(|m| m.get(d)).map(|v| v.as_slice()).unwrap_or(&[]), 3));
+        }
+        for (m, _) in METRICS {
+            row.push(fmt_stat(metrics.get(&(k.clone(), m.to_string())).map(|v| v.as_slice()).unwrap_or(&[]), 3));
+        }
+        rows.push(row);
+    }
+    if rows.is_empty() {
+        return None;
+    }
+    Some(Table {
+        caption: format!("{}: final weighted recall (test split) and continual-learning metrics{tag}", data.name),
+        header,
+        rows,
+    })
+}
+
+fn ablation(data: &RunData, tag: &str) -> Option<Chart> {
+    let fin = final_wr(data);
+    let keys: Vec<String> = data
+        .keys_in("r_matrix.csv")
+        .into_iter()
+        .filter(|k| data.kind_of(k) == "bioslam" && fin.contains_key(k))
+        .collect();
+    if keys.len() < 2 {
+        return None;
+    }
+    let mut groups = data.domains.clone();
+    groups.push("mean".into());
+    let bars = keys
+        .iter()
+        .map(|k| {
+            let per = &fin[k];
+            let mut values: Vec<Option<(f64, Option<f64>)>> =
+                data.domains.iter().map(|d| per.get(d).filter(|v| !v.is_empty()).map(|v| mean_std(v))).collect();
+            // Mean over domains per seed, then over seeds.
+            let n = per.values().map(|v| v.len()).min().unwrap_or(0);
+            let means: Vec<f64> = (0..n)
+                .map(|s| {
+                    data.domains.iter().filter_map(|d| per.get(d).map(|v| v[s])).sum::<f64>()
+                        / data.domains.len() as f64
+                })
+                .collect();
+            values.push(if means.is_empty() { None } else { Some(mean_std(&means)) });
+            BarSeries { label: k.clone(), color: color_of(k), values }
+        })
+        .collect();
+    Some(Chart {
+        title: format!("{}: BioSLAM ablations, final WR (test split){tag}", data.name),
+        columns: 1,
+        panel_size: (760, 380),
+        legend: keys.iter().map(|k| (k.clone(), color_of(k), false)).collect(),
+        panels: vec![Panel {
+            title: "final weighted recall after the last domain".into(),
+            x_label: "evaluation domain".into(),
+            y_label: "weighted recall".into(),
+            kind: PanelKind::Bars { groups, bars, y_range: (0.0, 1.0) },
+        }],
+    })
+}
+
+fn memory_figure(data: &RunData, key: &str, tag: &str) -> Option<Chart> {
+    let t = data.table("memory.csv")?;
+    let (ce, cst, cq, cgk, cg, cv) =
+        (t.col("epoch")?, t.col("stage")?, t.col("quantity")?, t.col("group_kind")?, t.col("group")?, t.col("value")?);
+    // (quantity, group_kind) → group → samples
+    let mut per: BTreeMap<(String, String), BTreeMap<String, Samples>> = BTreeMap::new();
+    for r in t.rows.iter().filter(|r| key_of(&r[0], &r[1]) == key && r[cst] == "epoch") {
+        let (Ok(e), Ok(v)) = (r[ce].parse::<f64>(), r[cv].parse::<f64>()) else { continue };
+        let group = if r[cgk].is_empty() { r[cq].clone() } else { r[cg].clone() };
+        per.entry((r[cq].clone(), r[cgk].clone())).or_default().entry(group).or_default().push((r[2].clone(), e, v));
+    }
+    let max_epoch = per.values().flat_map(|g| g.values().flatten()).map(|s| s.1).fold(1.0, f64::max);
+    let vlines = domain_switches(data);
+    let mut panels = Vec::new();
+    let mut legend = Vec::new();
+    for (q, gk, title, y) in [
+        ("share", "trajectory", "dynamic-memory share per trajectory", "share of traces"),
+        ("reward_ratio", "trajectory", "normalized reward ratio per trajectory", "reward ratio"),
+        ("share", "domain", "dynamic-memory share per domain", "share of traces"),
+        ("reward_ratio", "domain", "normalized reward ratio per domain", "reward ratio"),
+    ] {
+        let Some(groups) = per.get(&(q.to_string(), gk.to_string())) else { continue };
+        // Groups in stream order (first epoch they appear); domains in protocol order.
+        let mut names: Vec<&String> = groups.keys().collect();
+        let first = |g: &String| groups[g].iter().map(|s| s.1).fold(f64::INFINITY, f64::min);
+        names.sort_by(|a, b| {
+            let (pa, pb) = (data.domains.iter().position(|d| d == *a), data.domains.iter().position(|d| d == *b));
+            pa.cmp(&pb).then(first(a).total_cmp(&first(b))).then(a.cmp(b))
+        });
+        let n = names.len();
+        let color = |i: usize| -> RGBColor {
+            if gk == "domain" {
+                PALETTE[i % PALETTE.len()]
+            } else {
+                // Trajectories: hue from blue (first streamed) to red (last).
+                hue_color(if n > 1 { i as f64 / (n - 1) as f64 } else { 0.0 })
+            }
+        };
+        let series: Vec<Series> = names
+            .iter()
+            .enumerate()
+            .map(|(i, g)| {
+                let (points, band) = series_stats(&groups[*g]);
+                Series { label: (*g).clone(), color: color(i), points, band, dashed: false }
+            })
+            .collect();
+        if gk == "domain" && q == "share" {
+            legend.extend(names.iter().enumerate().map(|(i, g)| (format!("domain {g}"), color(i), false)));
+        }
+        if gk == "trajectory" && q == "share" && n > 0 {
+            legend.push((format!("first trajectory ({})", names[0]), color(0), false));
+            if n > 1 {
+                legend.push((format!("last trajectory ({})", names[n - 1]), color(n - 1), false));
+            }
+        }
+        panels.push(Panel {
+            title: title.into(),
+            x_label: "epoch".into(),
+            y_label: y.into(),
+            kind: PanelKind::Lines { series, vlines: vlines.clone(), x_range: (0.0, max_epoch), y_range: (0.0, 1.0) },
+        });
+    }
+    let size: Vec<Series> = ["clusters", "static_traces", "dynamic_traces"]
+        .iter()
+        .enumerate()
+        .filter_map(|(i, q)| {
+            let g = per.get(&(q.to_string(), String::new()))?;
+            let (points, band) = series_stats(g.get(*q)?);
+            let color = [RGBColor(0, 0, 0), RGBColor(110, 110, 110), RGBColor(140, 86, 75)][i];
+            Some(Series { label: q.to_string(), color, points, band, dashed: i == 2 })
+        })
+        .collect();
+    if !size.is_empty() {
+        let ymax = size.iter().flat_map(|s| s.points.iter().map(|p| p.1)).fold(1.0, f64::max) * 1.1;
+        legend.extend(size.iter().map(|s| (s.label.replace('_', " "), s.color, s.dashed)));
+        panels.push(Panel {
+            title: "static memory: clusters and traces".into(),
+            x_label: "epoch".into(),
+            y_label: "count".into(),
+            kind: PanelKind::Lines { series: size, vlines, x_range: (0.0, max_epoch), y_range: (0.0, ymax) },
+        });
+    }
+    if panels.is_empty() {
+        return None;
+    }
+    Some(Chart {
+        title: format!("{}: memory activity of {key}{tag}", data.name),
+        columns: 2,
+        panel_size: (520, 320),
+        legend,
+        panels,
+    })
+}
+
+/// A colour on a blue → red hue ramp, t in [0, 1].
+fn hue_color(t: f64) -> RGBColor {
+    use plotters::style::{Color, HSLColor};
+    let (r, g, b) = HSLColor((0.62 - 0.62 * t.clamp(0.0, 1.0)).rem_euclid(1.0), 0.75, 0.45).rgb();
+    RGBColor(r, g, b)
+}
+
+fn resources_table(data: &RunData) -> Option<Table> {
+    let t = data.table("resources.csv")?;
+    let cols: Vec<usize> = ["parameters", "descriptor_dim", "memory_store_bytes", "process_peak_rss_bytes"]
+        .iter()
+        .filter_map(|c| t.col(c))
+        .collect();
+    if cols.len() < 4 {
+        return None;
+    }
+    let mut per: BTreeMap<String, Vec<Vec<f64>>> = BTreeMap::new();
+    for r in &t.rows {
+        let v: Vec<f64> = cols.iter().map(|&c| r[c].parse::<f64>().unwrap_or(f64::NAN)).collect();
+        per.entry(key_of(&r[0], &r[1])).or_default().push(v);
+    }
+    let rows = data
+        .keys_in("resources.csv")
+        .into_iter()
+        .map(|k| {
+            let v = &per[&k];
+            let col = |i: usize, scale: f64| -> Vec<f64> {
+                v.iter().map(|r| r[i] / scale).filter(|x| x.is_finite()).collect()
+            };
+            vec![
+                k.clone(),
+                fmt_stat(&col(0, 1.0), 0),
+                fmt_stat(&col(1, 1.0), 0),
+                fmt_stat(&col(2, 1_048_576.0), 2),
+                fmt_stat(&col(3, 1_048_576.0), 0),
+            ]
+        })
+        .collect();
+    Some(Table {
+        caption: format!("{}: model size and memory", data.name),
+        header: ["method", "parameters", "descriptor length", "memory store (MiB)", "process peak RSS (MiB)"]
+            .map(String::from)
+            .to_vec(),
+        rows,
+    })
+}
+
+/// Phases of the run-time breakdown: (name, how it is computed from timings.csv phases).
+const PHASES: &[(&str, &[&str], &[&str])] = &[
+    ("optimization", &["optimization"], &[]),
+    ("replay", &["replay"], &[]),
+    ("other training", &["training"], &["optimization", "replay"]),
+    ("rewards", &["rewards"], &[]),
+    ("consolidation", &["consolidation"], &[]),
+    ("other end of segment", &["end_segment"], &["rewards", "consolidation"]),
+    ("inference (evaluation sets)", &["inference"], &[]),
+    ("ranking and metrics", &["evaluation"], &[]),
+    ("loading", &["loading", "init"], &[]),
+];
+
+fn runtime(data: &RunData, tag: &str) -> Option<(Chart, Table)> {
+    let t = data.table("timings.csv")?;
+    let (cp, cs) = (t.col("phase")?, t.col("seconds")?);
+    // key → seed → phase → seconds
+    let mut per: BTreeMap<String, BTreeMap<String, BTreeMap<String, f64>>> = BTreeMap::new();
+    for r in &t.rows {
+        if let Ok(v) = r[cs].parse::<f64>() {
+            *per.entry(key_of(&r[0], &r[1]))
+                .or_default()
+                .entry(r[2].clone())
+                .or_default()
+                .entry(r[cp].clone())
+                .or_default() += v;
+        }
+    }
+    let keys = data.keys_in("timings.csv");
+    let segs = data.segments.max(1) as f64;
+    let values: Vec<Vec<f64>> = keys
+        .iter()
+        .map(|k| {
+            PHASES
+                .iter()
+                .map(|(_, plus, minus)| {
+                    let seeds = &per[k];
+                    let v: Vec<f64> = seeds
+                        .values()
+                        .map(|ph| {
+                            let g = |n: &&str| ph.get(*n).copied().unwrap_or(0.0);
+                            (plus.iter().map(g).sum::<f64>() - minus.iter().map(g).sum::<f64>()).max(0.0) / segs
+                        })
+                        .collect();
+                    mean_std(&v).0
+                })
+                .collect()
+        })
+        .collect();
+    let colors = [0, 1, 2, 3, 4, 5, 9, 7, 8].map(|i| PALETTE[i]);
+    let parts: Vec<(String, RGBColor, Vec<f64>)> = PHASES
+        .iter()
+        .enumerate()
+        .map(|(i, (name, _, _))| (name.to_string(), colors[i], values.iter().map(|v| v[i]).collect()))
+        .collect();
+    let chart = Chart {
+        title: format!("{}: wall time per training segment by phase{tag}", data.name),
+        columns: 1,
+        panel_size: (820, (80 + 34 * keys.len()) as u32),
+        legend: parts.iter().map(|(n, c, _)| (n.clone(), *c, false)).collect(),
+        panels: vec![Panel {
+            title: format!("mean over seeds, {} segments", data.segments),
+            x_label: "seconds per segment".into(),
+            y_label: String::new(),
+            kind: PanelKind::StackedRows { rows: keys.clone(), parts },
+        }],
+    };
+    let mut header = vec!["method".to_string()];
+    header.extend(PHASES.iter().map(|(n, _, _)| n.to_string()));
+    header.push("total".into());
+    let rows = keys
+        .iter()
+        .zip(&values)
+        .map(|(k, v)| {
+            let mut r = vec![k.clone()];
+            r.extend(v.iter().map(|x| format!("{x:.2}")));
+            r.push(format!("{:.2}", v.iter().sum::<f64>()));
+            r
+        })
+        .collect();
+    Some((chart, Table { caption: format!("{}: seconds per training segment by phase", data.name), header, rows }))
+}

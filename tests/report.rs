@@ -1,0 +1,123 @@
+//! `bench report` on the hand-made run directory of tests/fixtures/report-run (values
+//! chosen by hand in tests/fixtures/make_report_run.py, so the statistics are checked
+//! against numbers worked out by hand).
+use lifelong_bench::report::report;
+use std::path::{Path, PathBuf};
+
+fn fixture() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/report-run")
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        if e.file_type().unwrap().is_file() {
+            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+        }
+    }
+}
+
+const FIGURES: &[&str] =
+    &["wr_test", "wr_seen", "recall_at_k", "ablation", "memory_bioslam", "memory_bioslam_no-rex", "runtime"];
+const TABLES: &[&str] = &["final_wr", "memory", "runtime"];
+
+/// Width and height attributes of an SVG's root element (the document must parse).
+fn svg_size(path: &Path) -> (u32, u32) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let doc = roxmltree::Document::parse(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let root = doc.root_element();
+    assert_eq!(root.tag_name().name(), "svg");
+    let num = |a: &str| root.attribute(a).unwrap().trim_end_matches("px").parse::<u32>().unwrap();
+    (num("width"), num("height"))
+}
+
+#[test]
+fn report_draws_every_figure_and_table_and_is_reproducible() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    copy_dir(&fixture(), &run);
+    let s = report(&run).unwrap();
+    for f in FIGURES {
+        let png = run.join("figures").join(format!("{f}.png"));
+        let svg = run.join("figures").join(format!("{f}.svg"));
+        let img = image::open(&png).unwrap_or_else(|e| panic!("{}: {e}", png.display()));
+        let (w, h) = svg_size(&svg);
+        assert_eq!((img.width(), img.height()), (w, h), "{f}: PNG and SVG sizes differ");
+        assert!(w >= 600 && h >= 200, "{f}: {w}×{h}");
+        // Not blank: the figure has drawn pixels of several colours.
+        let rgb = img.to_rgb8();
+        let mut colours: Vec<[u8; 3]> = rgb.pixels().map(|p| p.0).collect();
+        colours.sort();
+        colours.dedup();
+        assert!(colours.len() > 20, "{f}: only {} colours", colours.len());
+    }
+    for t in TABLES {
+        for ext in ["md", "tex"] {
+            assert!(run.join("tables").join(format!("{t}.{ext}")).exists(), "{t}.{ext}");
+        }
+    }
+    let md = std::fs::read_to_string(run.join("report.md")).unwrap();
+    assert!(md.contains("**Synthetic data**"), "{md}");
+    for f in FIGURES {
+        assert!(md.contains(&format!("figures/{f}.png")), "report.md does not show {f}");
+    }
+    assert_eq!(s.files.len(), 2 * FIGURES.len() + 2 * TABLES.len() + 1);
+
+    // Final WR by hand: bioslam on d1 over seeds 0.60 and 0.70 → mean 0.650, sample std
+    // 0.1/√2 = 0.0707; ACC of finetune: seed means (0.40+0.80)/2 = 0.60 and (0.50+0.80)/2
+    // = 0.65 → 0.625 ± 0.035; BWT of bioslam: 0.60 − 0.70 = −0.10 and 0.70 − 0.71 = −0.01
+    // → −0.055 ± 0.064.
+    let table = std::fs::read_to_string(run.join("tables/final_wr.md")).unwrap();
+    let row = |m: &str| table.lines().find(|l| l.starts_with(&format!("| {m} |"))).unwrap().to_string();
+    let bio_row = row("bioslam");
+    let bio: Vec<&str> = bio_row.trim_matches('|').split('|').map(str::trim).collect();
+    assert_eq!(bio[1], "0.650 ± 0.071", "{table}");
+    assert_eq!(bio[4], "-0.055 ± 0.064", "{table}");
+    assert!(row("finetune").contains("| 0.625 ± 0.035 |"), "{table}");
+    let tex = std::fs::read_to_string(run.join("tables/final_wr.tex")).unwrap();
+    assert!(tex.contains("0.650 $\\pm$ 0.071") && tex.contains("\\toprule") && tex.contains("bioslam/no-rex"), "{tex}");
+    // Run time per training segment (2 segments): bioslam's optimization is logged for
+    // segments 0 and 1 → 2 × 1.5 / 2 = 1.50; replay 0.10; other training 2.0 − 1.5 − 0.1 =
+    // 0.40; inference also before training (segment −1) → 3 × 0.5 / 2 = 0.75.
+    let rt = std::fs::read_to_string(run.join("tables/runtime.md")).unwrap();
+    let bio_rt = rt.lines().find(|l| l.starts_with("| bioslam |")).unwrap();
+    let cells: Vec<&str> = bio_rt.trim_matches('|').split('|').map(str::trim).collect();
+    assert_eq!(&cells[1..4], ["1.50", "0.10", "0.40"], "{rt}");
+    assert_eq!(cells[7], "0.75", "{rt}");
+
+    // Deleting figures and reporting again recreates them byte-identical.
+    let before: Vec<Vec<u8>> = ["wr_test.png", "wr_test.svg", "ablation.png"]
+        .iter()
+        .map(|f| std::fs::read(run.join("figures").join(f)).unwrap())
+        .collect();
+    for f in ["wr_test.png", "wr_test.svg", "ablation.png"] {
+        std::fs::remove_file(run.join("figures").join(f)).unwrap();
+    }
+    report(&run).unwrap();
+    for (f, b) in ["wr_test.png", "wr_test.svg", "ablation.png"].iter().zip(before) {
+        assert!(std::fs::read(run.join("figures").join(f)).unwrap() == b, "{f} changed");
+    }
+}
+
+#[test]
+fn report_refuses_bad_run_directories_with_the_file_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let e = report(dir.path()).unwrap_err().to_string();
+    assert!(e.contains("run.toml"), "{e}");
+
+    let run = dir.path().join("run");
+    copy_dir(&fixture(), &run);
+    let text = std::fs::read_to_string(run.join("run.toml")).unwrap();
+    std::fs::write(run.join("run.toml"), text.replace("status = \"complete\"", "status = \"running\"")).unwrap();
+    let e = report(&run).unwrap_err().to_string();
+    assert!(e.contains("not complete") && e.contains("--resume"), "{e}");
+    std::fs::write(run.join("run.toml"), &text).unwrap();
+
+    let curves = std::fs::read_to_string(run.join("curves.csv")).unwrap();
+    std::fs::write(run.join("curves.csv"), format!("{curves}finetune,default,0,1\n")).unwrap();
+    let e = report(&run).unwrap_err().to_string();
+    assert!(e.contains("curves.csv") && e.contains("row"), "{e}");
+    // Nothing was drawn from the broken directory.
+    assert!(!run.join("report.md").exists());
+}
