@@ -213,3 +213,58 @@ fn smoke_protocol_is_byte_identical_across_runs_and_after_resume() {
     let curves = std::fs::read_to_string(d.join("curves.csv")).unwrap();
     assert!(curves.lines().skip(1).all(|l| l.starts_with("row-fft,no-dc,1,")), "{curves}");
 }
+
+/// scripts/slurm/run_array.sh as a scheduler would start it (task ids 1..N in the
+/// environment), then `bench aggregate` over the shard directories and its report.
+#[test]
+fn slurm_array_script_runs_every_shard_and_they_aggregate() {
+    let dir = tempfile::tempdir().unwrap();
+    let body = GOOD.replace("[methods.raw]\n", "seeds = [0, 1]\n[methods.raw]\n[methods.row-fft]\nharmonics = 4\n");
+    let p = protocol(dir.path(), &body);
+    let out = dir.path().join("arr");
+    for i in 1..=3 {
+        let o = Command::new("bash")
+            .arg(repo().join("scripts/slurm/run_array.sh"))
+            .arg(&p)
+            .arg(&out)
+            .env("SLURM_ARRAY_TASK_ID", i.to_string())
+            .env("SHARDS", "3")
+            .env("BENCH", env!("CARGO_BIN_EXE_bench"))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "task {i}: {}", String::from_utf8_lossy(&o.stderr));
+        let run = std::fs::read_to_string(out.join(format!("shard-{i}/run.toml"))).unwrap();
+        assert!(run.contains(&format!("shard = \"{i}/3\"")) && run.contains("status = \"complete\""), "{run}");
+    }
+    // A restarted task resumes (its cells are done) instead of refusing the directory.
+    let again = Command::new("bash")
+        .arg(repo().join("scripts/slurm/run_array.sh"))
+        .arg(&p)
+        .arg(&out)
+        .env("SLURM_ARRAY_TASK_ID", "2")
+        .env("SHARDS", "3")
+        .env("BENCH", env!("CARGO_BIN_EXE_bench"))
+        .output()
+        .unwrap();
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    let all = dir.path().join("all");
+    let o = bench()
+        .arg("aggregate")
+        .args((1..=3).map(|i| out.join(format!("shard-{i}"))))
+        .arg("--out")
+        .arg(&all)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("4 cells, seeds [0, 1]"), "{stdout}");
+    assert!(all.join("report.md").exists() && all.join("figures/wr_test.png").exists());
+    // Not a job-array task: a clear message.
+    let o = Command::new("bash")
+        .arg(repo().join("scripts/slurm/run_array.sh"))
+        .arg(&p)
+        .env_remove("SLURM_ARRAY_TASK_ID")
+        .output()
+        .unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("SLURM_ARRAY_TASK_ID"));
+}
