@@ -29,7 +29,13 @@ const TABLES: &[(&str, &[&str], &[&str])] = &[
     ("memory.csv", &["value"], &[]),
     ("timings.csv", &["seconds"], &[]),
     ("resources.csv", &["parameters", "memory_store_bytes", "process_peak_rss_bytes"], &[]),
+    // Per-query and per-frame views: merged, not summarized.
+    ("queries.csv", &[], &[]),
+    ("pca.csv", &[], &[]),
 ];
+
+/// Folder of per-cell files (named after their cell) merged by copying.
+const CELL_FILES: &str = "similarity";
 
 /// One run directory, read.
 #[derive(Debug, Clone)]
@@ -325,7 +331,29 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path) -> Result<AggregateSummary> {
             tables.push((out.join("summary").join(name), summarize(&header, &rows, values, dropped, name)));
         }
     }
+    // Similarity matrices: one file per cell and view; a name in two runs is a cell in two.
+    let mut copies: Vec<(PathBuf, PathBuf)> = Vec::new();
+    for r in &runs {
+        let Ok(entries) = std::fs::read_dir(r.dir.join(CELL_FILES)) else { continue };
+        let mut names: Vec<PathBuf> = entries.flatten().map(|e| e.path()).filter(|p| p.is_file()).collect();
+        names.sort();
+        for src in names {
+            let dst = out.join(CELL_FILES).join(src.file_name().unwrap_or_default());
+            if let Some((other, _)) = copies.iter().find(|(_, d)| d == &dst) {
+                return Err(Error::Run {
+                    path: src.clone(),
+                    message: format!("also in {}: each cell must come from one run", other.display()),
+                });
+            }
+            copies.push((src, dst));
+        }
+    }
     let mut files = Vec::new();
+    for (src, dst) in &copies {
+        let bytes = std::fs::read(src).map_err(|e| Error::io(src, e))?;
+        write_atomic(dst, &bytes)?;
+        files.push(dst.clone());
+    }
     for (path, t) in &tables {
         t.write(path)?;
         files.push(path.clone());

@@ -87,6 +87,53 @@ impl EvalSet {
     }
 }
 
+/// What one query got: the paper's §VII per-query view (confidence maps).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct QueryOutcome {
+    /// Score of the top-ranked reference (the learner's similarity).
+    pub top1_score: f32,
+    /// Whether the top-ranked reference is a positive.
+    pub correct: bool,
+    /// Whether the query has a positive at all (only those are scored).
+    pub scored: bool,
+    /// Cosine between the query's descriptor and that of the reference frame nearest to it
+    /// in position (the place's reference): how alike the method sees the two views of one
+    /// place.
+    pub confidence: f32,
+}
+
+/// Cosine similarity (0 when either vector is zero).
+pub fn cosine(a: &[f32], b: &[f32]) -> f32 {
+    let (mut ab, mut aa, mut bb) = (0.0f64, 0.0f64, 0.0f64);
+    for (x, y) in a.iter().zip(b) {
+        ab += (*x as f64) * (*y as f64);
+        aa += (*x as f64) * (*x as f64);
+        bb += (*y as f64) * (*y as f64);
+    }
+    if aa == 0.0 || bb == 0.0 {
+        0.0
+    } else {
+        (ab / (aa.sqrt() * bb.sqrt())) as f32
+    }
+}
+
+/// Per query, the index of the reference nearest to it in position (first on ties).
+pub fn nearest_references(dataset: &dyn Dataset, queries: &[FrameId], references: &[FrameId]) -> Vec<Option<usize>> {
+    use rayon::prelude::*;
+    let refs: Vec<_> = references.iter().map(|&r| dataset.meta(r)).collect();
+    queries
+        .par_iter()
+        .map(|&q| {
+            let m = dataset.meta(q);
+            refs.iter()
+                .enumerate()
+                .map(|(i, r)| (i, r.distance(m)))
+                .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
+                .map(|(i, _)| i)
+        })
+        .collect()
+}
+
 /// Result of evaluating one set.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EvalOutcome {
@@ -96,6 +143,8 @@ pub struct EvalOutcome {
     pub wr: Option<f64>,
     pub scored_queries: usize,
     pub top_k: TopK,
+    /// One per query, in the set's query order.
+    pub per_query: Vec<QueryOutcome>,
     pub inference: Duration,
     pub retrieval: Duration,
 }
@@ -158,5 +207,29 @@ pub fn evaluate(learner: &dyn Learner, dataset: &dyn Dataset, set: &EvalSet, k: 
     let top_k = retrieve(learner, &queries, &refs, k)?;
     let recall = recall_at_k(&top_k.rankings(set.queries.len()), &set.positives, k);
     let wr = recall.as_deref().map(weighted_recall);
-    Ok(EvalOutcome { recall, wr, scored_queries: set.scored_queries(), top_k, inference, retrieval: t.elapsed() })
+    let nearest = nearest_references(dataset, &set.queries, &set.references);
+    let per_query = (0..set.queries.len())
+        .map(|q| {
+            let (top1, score) = if top_k.k > 0 {
+                (Some(top_k.indices[q * top_k.k]), top_k.scores[q * top_k.k])
+            } else {
+                (None, f32::NAN)
+            };
+            QueryOutcome {
+                top1_score: score,
+                correct: top1.is_some_and(|r| set.positives[q].contains(&r)),
+                scored: !set.positives[q].is_empty(),
+                confidence: nearest[q].map_or(f32::NAN, |r| cosine(queries.row(q), refs.row(r))),
+            }
+        })
+        .collect();
+    Ok(EvalOutcome {
+        recall,
+        wr,
+        scored_queries: set.scored_queries(),
+        top_k,
+        per_query,
+        inference,
+        retrieval: t.elapsed(),
+    })
 }

@@ -201,10 +201,66 @@ fn smoke_protocol_is_byte_identical_across_runs_and_after_resume() {
     assert!(String::from_utf8_lossy(&halted.stderr).contains("--resume"));
     let resumed = run(&c, &["--resume"]);
     assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
-    for f in ["curves.csv", "recall_at_k.csv", "r_matrix.csv", "continual_metrics.csv", "train.csv", "memory.csv"] {
+    let mut files: Vec<String> = [
+        "curves.csv",
+        "recall_at_k.csv",
+        "r_matrix.csv",
+        "continual_metrics.csv",
+        "train.csv",
+        "memory.csv",
+        "queries.csv",
+        "pca.csv",
+    ]
+    .map(String::from)
+    .to_vec();
+    let mut sims: Vec<String> = std::fs::read_dir(a.join("similarity"))
+        .unwrap()
+        .map(|e| format!("similarity/{}", e.unwrap().file_name().to_string_lossy()))
+        .collect();
+    sims.sort();
+    assert!(sims.len() >= 12, "similarity matrices: {sims:?}");
+    files.extend(sims);
+    for f in &files {
         let x = std::fs::read(a.join(f)).unwrap();
         assert!(x == std::fs::read(b.join(f)).unwrap(), "{f}: two runs differ");
         assert!(x == std::fs::read(c.join(f)).unwrap(), "{f}: the resumed run differs");
+    }
+    // queries.csv agrees with the curves: the share of scored queries whose top-1 is
+    // correct is r@1, for every (method, seed, evaluation) recorded.
+    let q = std::fs::read_to_string(a.join("queries.csv")).unwrap();
+    let mut hits: std::collections::BTreeMap<(String, String, String, String), (usize, usize)> = Default::default();
+    for l in q.lines().skip(1) {
+        let f: Vec<&str> = l.split(',').collect();
+        if f[10] == "1" {
+            let e = hits
+                .entry((format!("{},{},{}", f[0], f[1], f[2]), f[3].into(), f[5].into(), "test".into()))
+                .or_default();
+            e.0 += usize::from(f[11] == "1");
+            e.1 += 1;
+        }
+    }
+    assert!(hits.len() >= 12, "{}", hits.len());
+    let curves = std::fs::read_to_string(a.join("curves.csv")).unwrap();
+    for ((cell, epoch, domain, split), (correct, scored)) in &hits {
+        let prefix = format!("{cell},{epoch},");
+        let row = curves
+            .lines()
+            .find(|l| l.starts_with(&prefix) && l.contains(&format!(",{domain},{split},")))
+            .unwrap_or_else(|| panic!("no curve row for {prefix} {domain}"));
+        let f: Vec<&str> = row.split(',').collect();
+        let (queries, r1): (usize, f64) = (f[8].parse().unwrap(), f[9].parse().unwrap());
+        assert_eq!(queries, *scored, "{row}");
+        assert!((r1 - *correct as f64 / *scored as f64).abs() < 1e-12, "{row}: {correct}/{scored}");
+    }
+    // bench run ends with the report, the qualitative views included.
+    for f in [
+        "report.md",
+        "figures/wr_test.png",
+        "figures/similarity_raw.svg",
+        "figures/pca_finetune.png",
+        "figures/confidence_raw.png",
+    ] {
+        assert!(a.join(f).exists(), "{f}");
     }
     // Narrowing a run: only row-fft/no-dc, seed 1.
     let d = dir.path().join("d");

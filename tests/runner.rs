@@ -8,8 +8,18 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
-const DETERMINISTIC: &[&str] =
-    &["curves.csv", "recall_at_k.csv", "r_matrix.csv", "continual_metrics.csv", "train.csv", "memory.csv"];
+const DETERMINISTIC: &[&str] = &[
+    "curves.csv",
+    "recall_at_k.csv",
+    "r_matrix.csv",
+    "continual_metrics.csv",
+    "train.csv",
+    "memory.csv",
+    "queries.csv",
+    "pca.csv",
+    "similarity/raw__default__seed3__after-area2__area1.csv",
+    "similarity/raw__default__seed4__after-none__area3.csv",
+];
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -62,9 +62,10 @@ pub enum PanelKind {
     Scatter {
         clouds: Vec<Cloud>,
     },
-    /// Points coloured by a value in [0, 1] (confidence maps).
+    /// Points (x, y, value) coloured red → green over `value_range` (confidence maps).
     ValueMap {
         points: Vec<(f64, f64, f64)>,
+        value_range: (f64, f64),
     },
 }
 
@@ -329,6 +330,8 @@ fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>) -> s
                 .map_err(perr)?;
             ch.configure_mesh()
                 .disable_mesh()
+                .x_label_formatter(&|x| format!("{x:.0}"))
+                .y_label_formatter(&|y| format!("{y:.0}"))
                 .x_desc(&p.x_label)
                 .y_desc(&p.y_label)
                 .label_style(label_style)
@@ -356,7 +359,11 @@ fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>) -> s
                 .x_desc(&p.x_label)
                 .y_desc(&p.y_label)
                 .label_style(label_style)
-                .light_line_style(RGBColor(238, 238, 238))
+                .light_line_style(TRANSPARENT)
+                .x_labels(5)
+                .y_labels(5)
+                .x_label_formatter(&|x| format!("{x:.0}"))
+                .y_label_formatter(&|y| format!("{y:.0}"))
                 .draw()
                 .map_err(perr)?;
             for c in clouds {
@@ -364,7 +371,7 @@ fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>) -> s
                     .map_err(perr)?;
             }
         }
-        PanelKind::ValueMap { points } => {
+        PanelKind::ValueMap { points, value_range } => {
             let (xr, yr) = bounds(points.iter().map(|&(x, y, _)| (x, y)));
             // Equal scales on both axes (a map): widen the shorter range.
             let (w, h) = (xr.1 - xr.0, yr.1 - yr.0);
@@ -386,10 +393,19 @@ fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>) -> s
                 .x_desc(&p.x_label)
                 .y_desc(&p.y_label)
                 .label_style(label_style)
-                .light_line_style(RGBColor(238, 238, 238))
+                .light_line_style(TRANSPARENT)
+                .x_labels(5)
+                .y_labels(5)
+                .x_label_formatter(&|x| format!("{x:.0}"))
+                .y_label_formatter(&|y| format!("{y:.0}"))
                 .draw()
                 .map_err(perr)?;
-            ch.draw_series(points.iter().map(|&(x, y, v)| Circle::new((x, y), 3, heat(v).filled()))).map_err(perr)?;
+            // Colours span the figure's own range of values (in the legend), so that
+            // differences show even when every value is high.
+            let (lo, hi) = value_range;
+            let span = (hi - lo).max(1e-9);
+            ch.draw_series(points.iter().map(|&(x, y, v)| Circle::new((x, y), 3, heat((v - lo) / span).filled())))
+                .map_err(perr)?;
         }
     }
     Ok(())

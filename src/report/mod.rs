@@ -76,6 +76,8 @@ pub struct RunData {
 }
 
 const CSVS: &[&str] = &[
+    "queries.csv",
+    "pca.csv",
     "curves.csv",
     "recall_at_k.csv",
     "r_matrix.csv",
@@ -427,12 +429,45 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
     } else {
         w.missing.push("run-time figure: no timings.csv".into());
     }
-    for f in
-        ["queries.csv (per-query confidence maps)", "similarity/ (similarity matrices)", "pca.csv (PCA of descriptors)"]
-    {
-        let file = f.split(' ').next().unwrap_or(f);
-        if !data.dir.join(file).exists() {
-            w.missing.push(format!("{f}: not in this run directory"));
+    w.md.push_str("## Qualitative views\n\n");
+    let view_keys = data.keys_in("pca.csv");
+    if view_keys.is_empty() {
+        w.md.push_str(
+            "No qualitative views: this run directory has no pca.csv, queries.csv or similarity/ (runs before they existed).\n\n",
+        );
+        w.missing.push(
+            "similarity matrices, PCA and confidence maps: no pca.csv / queries.csv / similarity/ in this run".into(),
+        );
+    }
+    let first_seed = data.seeds.first().copied().unwrap_or(0);
+    for key in &view_keys {
+        w.md.push_str(&format!("### `{key}` (seed {first_seed})\n\n"));
+        let file = key.replace('/', "_");
+        if let Some(c) = similarity_figure(&data, key, first_seed, tag) {
+            w.figure(
+                &c,
+                &format!("similarity_{file}"),
+                "Cosine similarity between the descriptors of one test trajectory's reference visit (rows) and its \
+                 first query visit (columns), untrained and after each domain: a sharp diagonal (or anti-diagonal for a \
+                 reversed visit) is a place told apart from its neighbours.",
+            )?;
+        }
+        if let Some(c) = pca_figure(&data, key, first_seed, tag) {
+            w.figure(
+                &c,
+                &format!("pca_{file}"),
+                "2-D PCA of the descriptors of every domain's test references (fitted on all domains together), \
+                 untrained and after each domain: separated clouds are domains the descriptor keeps apart.",
+            )?;
+        }
+        if let Some(c) = confidence_figure(&data, key, first_seed, tag) {
+            w.figure(
+                &c,
+                &format!("confidence_{file}"),
+                "Confidence map: every test query at its position (top-down, metres), coloured by the cosine between \
+                 its descriptor and that of the reference frame nearest to it (red: the lowest of the figure, green: \
+                 the highest; values in the legend), untrained and after each domain.",
+            )?;
         }
     }
     if !w.missing.is_empty() {
@@ -752,6 +787,179 @@ fn memory_figure(data: &RunData, key: &str, tag: &str) -> Option<Chart> {
         columns: 2,
         panel_size: (520, 320),
         legend,
+        panels,
+    })
+}
+
+/// Domains after which views were recorded: `none` (untrained) and each domain.
+fn view_stages(data: &RunData) -> Vec<String> {
+    let mut v = vec!["none".to_string()];
+    v.extend(data.domains.iter().cloned());
+    v
+}
+
+fn stage_title(stage: &str) -> String {
+    if stage == "none" {
+        "untrained".into()
+    } else {
+        format!("after {stage}")
+    }
+}
+
+/// A dense similarity matrix written by the runner (first column: reference frame ids).
+fn read_matrix(path: &Path) -> Option<(usize, usize, Vec<f64>)> {
+    let mut r = csv::Reader::from_path(path).ok()?;
+    let cols = r.headers().ok()?.len().checked_sub(1)?;
+    let mut values = Vec::new();
+    let mut rows = 0;
+    for rec in r.records() {
+        let rec = rec.ok()?;
+        if rec.len() != cols + 1 {
+            return None;
+        }
+        values.extend(rec.iter().skip(1).map(|v| v.parse::<f64>().unwrap_or(f64::NAN)));
+        rows += 1;
+    }
+    (rows > 0 && cols > 0).then_some((rows, cols, values))
+}
+
+fn similarity_figure(data: &RunData, key: &str, seed: i64, tag: &str) -> Option<Chart> {
+    let (label, variant) = key.split_once('/').unwrap_or((key, crate::protocol::DEFAULT_VARIANT));
+    let mut mats = Vec::new();
+    for stage in view_stages(data) {
+        for d in &data.domains {
+            let name = crate::runner::outputs::similarity_file(label, variant, seed as u64, &stage, d);
+            mats.push((stage.clone(), d.clone(), read_matrix(&data.dir.join("similarity").join(name))));
+        }
+    }
+    let all: Vec<f64> =
+        mats.iter().filter_map(|m| m.2.as_ref()).flat_map(|m| m.2.iter().copied()).filter(|v| v.is_finite()).collect();
+    if all.is_empty() {
+        return None;
+    }
+    let lo = all.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = all.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let panels = mats
+        .into_iter()
+        .map(|(stage, d, m)| {
+            let (rows, cols, values) = m.unwrap_or((1, 1, vec![lo]));
+            Panel {
+                title: format!("{}: {d}", stage_title(&stage)),
+                x_label: "query frame (first query visit)".into(),
+                y_label: "reference frame".into(),
+                kind: PanelKind::Heatmap { rows, cols, values, range: (lo, hi) },
+            }
+        })
+        .collect();
+    Some(Chart {
+        title: format!("{}: {key} similarity matrices{tag}, cosine {lo:.2} (white) to {hi:.2} (dark blue)", data.name),
+        columns: data.domains.len(),
+        panel_size: (300, 300),
+        legend: Vec::new(),
+        panels,
+    })
+}
+
+fn pca_figure(data: &RunData, key: &str, seed: i64, tag: &str) -> Option<Chart> {
+    let t = data.table("pca.csv")?;
+    let (ca, cd, c1, c2) = (t.col("after_domain")?, t.col("eval_domain")?, t.col("pc1")?, t.col("pc2")?);
+    let seed = seed.to_string();
+    let mut panels = Vec::new();
+    for stage in view_stages(data) {
+        let clouds: Vec<chart::Cloud> = data
+            .domains
+            .iter()
+            .enumerate()
+            .map(|(j, d)| chart::Cloud {
+                label: d.clone(),
+                color: PALETTE[j % PALETTE.len()],
+                points: t
+                    .rows
+                    .iter()
+                    .filter(|r| key_of(&r[0], &r[1]) == key && r[2] == seed && r[ca] == stage && r[cd] == *d)
+                    .filter_map(|r| Some((r[c1].parse().ok()?, r[c2].parse().ok()?)))
+                    .collect(),
+            })
+            .collect();
+        if clouds.iter().all(|c| c.points.is_empty()) {
+            continue;
+        }
+        panels.push(Panel {
+            title: stage_title(&stage),
+            x_label: "PC 1".into(),
+            y_label: "PC 2".into(),
+            kind: PanelKind::Scatter { clouds },
+        });
+    }
+    if panels.is_empty() {
+        return None;
+    }
+    Some(Chart {
+        title: format!("{}: {key} descriptors, 2-D PCA over all domains{tag}", data.name),
+        columns: 2,
+        panel_size: (420, 360),
+        legend: data
+            .domains
+            .iter()
+            .enumerate()
+            .map(|(j, d)| (format!("domain {d}"), PALETTE[j % PALETTE.len()], false))
+            .collect(),
+        panels,
+    })
+}
+
+fn confidence_figure(data: &RunData, key: &str, seed: i64, tag: &str) -> Option<Chart> {
+    let t = data.table("queries.csv")?;
+    let (ca, cd, cx, cy, cs, cc) = (
+        t.col("after_domain")?,
+        t.col("eval_domain")?,
+        t.col("x")?,
+        t.col("y")?,
+        t.col("scored")?,
+        t.col("confidence")?,
+    );
+    let seed = seed.to_string();
+    let mut maps = Vec::new();
+    for stage in view_stages(data) {
+        for d in &data.domains {
+            let points: Vec<(f64, f64, f64)> = t
+                .rows
+                .iter()
+                .filter(|r| {
+                    key_of(&r[0], &r[1]) == key && r[2] == seed && r[ca] == stage && r[cd] == *d && r[cs] == "1"
+                })
+                .filter_map(|r| Some((r[cx].parse().ok()?, r[cy].parse().ok()?, r[cc].parse().ok()?)))
+                .collect();
+            if !points.is_empty() {
+                maps.push((format!("{}: {d}", stage_title(&stage)), points));
+            }
+        }
+    }
+    let values: Vec<f64> = maps.iter().flat_map(|m| m.1.iter().map(|p| p.2)).filter(|v| v.is_finite()).collect();
+    if values.is_empty() {
+        return None;
+    }
+    let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let panels = maps
+        .into_iter()
+        .map(|(title, points)| Panel {
+            title,
+            x_label: "x (m)".into(),
+            y_label: "y (m)".into(),
+            kind: PanelKind::ValueMap { points, value_range: (lo, hi) },
+        })
+        .collect();
+    Some(Chart {
+        title: format!("{}: {key} confidence maps of the test queries{tag}", data.name),
+        columns: data.domains.len(),
+        panel_size: (320, 320),
+        legend: (0..=4)
+            .map(|i| {
+                let t = i as f64 / 4.0;
+                (format!("cosine {:.3}", lo + t * (hi - lo)), chart::heat(t), false)
+            })
+            .collect(),
         panels,
     })
 }

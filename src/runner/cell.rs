@@ -3,7 +3,7 @@ use super::stream::StreamSegment;
 use super::{EvalCache, RunCtx};
 use crate::data::{DomainInfo, Segment};
 use crate::error::{Error, Result};
-use crate::evaluation::{evaluate, EvalSplit};
+use crate::evaluation::{evaluate, EvalSplit, QueryOutcome};
 use crate::learner::{Learner, TrainCtx};
 use crate::methods::BuildCtx;
 use crate::protocol::MethodRun;
@@ -90,6 +90,45 @@ pub struct RCell {
     pub wr: f64,
 }
 
+/// One query of a test set, for the untrained model and after each domain (queries.csv).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct QueryRow {
+    pub epoch: u64,
+    /// Domain trained last (`none`: the untrained model).
+    pub after_domain: String,
+    pub eval_domain: String,
+    pub frame: u32,
+    pub trajectory: String,
+    pub x: f64,
+    pub y: f64,
+    pub outcome: QueryOutcome,
+}
+
+/// Reference × query cosine of one sampled test trajectory (see `views`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SimilarityView {
+    pub epoch: u64,
+    pub after_domain: String,
+    pub eval_domain: String,
+    pub trajectory: String,
+    pub references: Vec<u32>,
+    pub queries: Vec<u32>,
+    /// Row-major references × queries.
+    pub values: Vec<f32>,
+}
+
+/// 2-D PCA coordinates of one frame's descriptor (see `views`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PcaRow {
+    pub epoch: u64,
+    pub after_domain: String,
+    pub eval_domain: String,
+    pub trajectory: String,
+    pub frame: u32,
+    pub pc1: f64,
+    pub pc2: f64,
+}
+
 /// Everything a cell measured.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct CellResults {
@@ -102,6 +141,13 @@ pub struct CellResults {
     pub memory_store_bytes: u64,
     pub keeps_raw_frames: bool,
     pub descriptor_dim: usize,
+    /// The report's qualitative views (absent from checkpoints written before them).
+    #[serde(default)]
+    pub queries: Vec<QueryRow>,
+    #[serde(default)]
+    pub similarity: Vec<SimilarityView>,
+    #[serde(default)]
+    pub pca: Vec<PcaRow>,
 }
 
 /// Where a cell is in the stream, with what it measured so far (checkpointed).
@@ -158,7 +204,7 @@ pub fn build_learner(ctx: &RunCtx, method: &MethodRun, seed: u64) -> Result<Box<
 /// Outcomes of a cell's evaluations, for learners with a [`Learner::revision`]: keyed by
 /// (revision, domain, split, trajectories streamed of the domain — the `seen` set only
 /// grows), holding (scored queries, recall@k, WR).
-type Reuse = HashMap<(u64, usize, EvalSplit, usize), (usize, Vec<f64>, f64)>;
+type Reuse = HashMap<(u64, usize, EvalSplit, usize), (usize, Vec<f64>, f64, Vec<QueryOutcome>)>;
 
 #[allow(clippy::too_many_arguments)]
 fn evaluate_all(
@@ -180,7 +226,7 @@ fn evaluate_all(
                 revision.map(|r| (r, j, split, if split == EvalSplit::Seen { progress.streamed[j].len() } else { 0 }));
             // A learner that describes as it did at the set's last evaluation: same outcome.
             let known = key.and_then(|k| reuse.get(&k)).cloned();
-            let (queries, recall, wr) = match known {
+            let (queries, recall, wr, per_query) = match known {
                 Some(outcome) => outcome,
                 None => {
                     let set = match split {
@@ -199,13 +245,30 @@ fn evaluate_all(
                     clock.add("inference", out.inference);
                     clock.add("evaluation", out.retrieval);
                     let (Some(recall), Some(wr)) = (out.recall, out.wr) else { continue };
-                    let outcome = (out.scored_queries, recall, wr);
+                    let outcome = (out.scored_queries, recall, wr, out.per_query);
                     if let Some(k) = key {
                         reuse.insert(k, outcome.clone());
                     }
                     outcome
                 }
             };
+            // Per-query rows of the test sets, untrained and after each domain.
+            if split == EvalSplit::Test && (segment == -1 || r_row.is_some()) {
+                let set = cache.test(j);
+                for (&f, o) in set.queries.iter().zip(&per_query) {
+                    let m = ctx.dataset.meta(f);
+                    progress.results.queries.push(QueryRow {
+                        epoch: progress.global_epoch,
+                        after_domain: train_domain.to_string(),
+                        eval_domain: domain.clone(),
+                        frame: f.0,
+                        trajectory: m.trajectory.clone(),
+                        x: m.position[0],
+                        y: m.position[1],
+                        outcome: *o,
+                    });
+                }
+            }
             progress.results.curves.push(CurveRow {
                 epoch: progress.global_epoch,
                 segment,
@@ -273,6 +336,9 @@ pub fn run_cell(
     if progress.segments_done == 0 && progress.results.curves.is_empty() {
         // The untrained model (epoch 0): the FWT baseline b_j.
         evaluate_all(ctx, cache, learner, &mut progress, -1, "none", None, &mut clock, &mut reuse)?;
+        let t = Instant::now();
+        super::views::record(ctx, cache.tests(), learner, &mut progress, "none")?;
+        clock.add("views", t.elapsed());
         clock.flush(-1, &mut progress.results.timings);
     }
     let domains = ctx.dataset.domains();
@@ -355,6 +421,11 @@ pub fn run_cell(
         if seg.last_of_domain || progress.global_epoch.is_multiple_of(p.eval_every as u64) {
             let r_row = seg.last_of_domain.then_some(seg.domain_index);
             evaluate_all(ctx, cache, learner, &mut progress, sidx, &seg.domain, r_row, &mut clock, &mut reuse)?;
+            if seg.last_of_domain {
+                let t = Instant::now();
+                super::views::record(ctx, cache.tests(), learner, &mut progress, &seg.domain)?;
+                clock.add("views", t.elapsed());
+            }
         }
         clock.flush(sidx, &mut progress.results.timings);
         progress.segments_done += 1;

@@ -5,8 +5,9 @@
 //! current segment, evaluation covers every domain (past, current, future) on both splits,
 //! the untrained model is evaluated first (epoch 0), and descriptors are checked.
 pub mod cell;
-mod outputs;
+pub mod outputs;
 pub mod stream;
+pub mod views;
 
 use crate::data::Dataset;
 use crate::datasets::{DatasetsFile, OpenMode};
@@ -129,6 +130,11 @@ impl EvalCache {
             .map(|d| Arc::new(EvalSet::test(ctx.dataset.as_ref(), d, ctx.protocol.positive_radius_m)))
             .collect();
         EvalCache { tests, seen: Mutex::new(HashMap::new()) }
+    }
+
+    /// Test sets of every protocol domain, in protocol order.
+    pub fn tests(&self) -> &[Arc<EvalSet>] {
+        &self.tests
     }
 
     /// Test set of protocol domain `j`.

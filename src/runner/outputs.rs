@@ -156,6 +156,35 @@ pub fn write_csvs(ctx: &RunCtx, dir: &Path, cells: &[(CellId, CellResults)]) -> 
         "process_peak_rss_bytes",
     ]);
     let peak = crate::resources::peak_rss_bytes().map(|b| b.to_string()).unwrap_or_default();
+    let mut queries = CsvTable::new([
+        "method",
+        "variant",
+        "seed",
+        "epoch",
+        "after_domain",
+        "eval_domain",
+        "trajectory",
+        "frame",
+        "x",
+        "y",
+        "scored",
+        "correct",
+        "top1_score",
+        "confidence",
+    ]);
+    let mut pca = CsvTable::new([
+        "method",
+        "variant",
+        "seed",
+        "epoch",
+        "after_domain",
+        "eval_domain",
+        "trajectory",
+        "frame",
+        "pc1",
+        "pc2",
+    ]);
+    let mut matrices: Vec<(String, CsvTable)> = Vec::new();
 
     for (id, res) in cells {
         for c in &res.curves {
@@ -234,6 +263,49 @@ pub fn write_csvs(ctx: &RunCtx, dir: &Path, cells: &[(CellId, CellResults)]) -> 
             row.extend([t.segment.to_string(), t.phase.clone(), format!("{:.6}", t.seconds)]);
             timings.push(row);
         }
+        for q in &res.queries {
+            let mut row = id_cols(id);
+            let f = |v: f32| if v.is_finite() { v.to_string() } else { String::new() };
+            row.extend([
+                q.epoch.to_string(),
+                q.after_domain.clone(),
+                q.eval_domain.clone(),
+                q.trajectory.clone(),
+                q.frame.to_string(),
+                fmt_f64(q.x),
+                fmt_f64(q.y),
+                u8::from(q.outcome.scored).to_string(),
+                u8::from(q.outcome.correct).to_string(),
+                f(q.outcome.top1_score),
+                f(q.outcome.confidence),
+            ]);
+            queries.push(row);
+        }
+        for v in &res.pca {
+            let mut row = id_cols(id);
+            row.extend([
+                v.epoch.to_string(),
+                v.after_domain.clone(),
+                v.eval_domain.clone(),
+                v.trajectory.clone(),
+                v.frame.to_string(),
+                fmt_f64(v.pc1),
+                fmt_f64(v.pc2),
+            ]);
+            pca.push(row);
+        }
+        for v in &res.similarity {
+            // One dense matrix per file: rows are reference frames, columns query frames.
+            let mut header = vec!["ref_frame".to_string()];
+            header.extend(v.queries.iter().map(|q| q.to_string()));
+            let mut t = CsvTable::new(header);
+            for (r, rf) in v.references.iter().enumerate() {
+                let mut row = vec![rf.to_string()];
+                row.extend(v.values[r * v.queries.len()..(r + 1) * v.queries.len()].iter().map(|x| format!("{x:.4}")));
+                t.push(row);
+            }
+            matrices.push((similarity_file(&id.label, &id.variant, id.seed, &v.after_domain, &v.eval_domain), t));
+        }
         let mut row = id_cols(id);
         row.extend([
             res.parameters.to_string(),
@@ -252,5 +324,16 @@ pub fn write_csvs(ctx: &RunCtx, dir: &Path, cells: &[(CellId, CellResults)]) -> 
     write("memory.csv", &memory)?;
     write("timings.csv", &timings)?;
     write("resources.csv", &resources)?;
+    write("queries.csv", &queries)?;
+    write("pca.csv", &pca)?;
+    for (name, t) in &matrices {
+        write(&format!("similarity/{name}"), t)?;
+    }
     Ok(files)
+}
+
+/// File name of a similarity matrix in `similarity/`: method, variant, seed, the domain
+/// trained last (`none`: untrained) and the evaluated domain, separated by `__`.
+pub fn similarity_file(label: &str, variant: &str, seed: u64, after: &str, eval: &str) -> String {
+    format!("{label}__{variant}__seed{seed}__after-{after}__{eval}.csv")
 }
