@@ -78,6 +78,16 @@ enum Command {
         /// Run directory.
         run: PathBuf,
     },
+    /// The paper's results table across protocols: one row per method, one column pair
+    /// (mean final WR, mean recall@1) per run directory; compare.md and compare.tex.
+    Compare {
+        /// Run directories (e.g. a City and a Campus run or aggregate).
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Merge run directories (seeds, shards, machines) into one: per-seed CSVs in protocol
     /// order plus summary/<csv> with mean, std and n over seeds.
     Aggregate {
@@ -271,6 +281,14 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Report { run } => {
             let s = lifelong_bench::report::report(&run)?;
             print_report(&s);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Compare { runs, out } => {
+            let s = lifelong_bench::report::compare(&runs, &out)?;
+            print!("{}", s.table);
+            for f in &s.files {
+                println!("  {}", f.display());
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Aggregate { runs, out } => {

@@ -121,3 +121,17 @@ fn report_refuses_bad_run_directories_with_the_file_named() {
     // Nothing was drawn from the broken directory.
     assert!(!run.join("report.md").exists());
 }
+
+/// The cross-protocol table: the fixture's bioslam mean final WR over domains per seed is
+/// (0.60 + 0.80)/2 = 0.70 and (0.70 + 0.90)/2 = 0.80 → 0.750 ± 0.071; its recall@1 equals
+/// its WR by construction (make_report_run.py), so the same.
+#[test]
+fn compare_tabulates_methods_against_protocols() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = lifelong_bench::report::compare(&[fixture()], dir.path()).unwrap();
+    let row = s.table.lines().find(|l| l.starts_with("| bioslam |")).unwrap();
+    assert_eq!(row, "| bioslam | 0.750 ± 0.071 | 0.750 ± 0.071 |", "{}", s.table);
+    let md = std::fs::read_to_string(dir.path().join("compare.md")).unwrap();
+    assert!(md.contains("synthetic data") && md.contains("fixture mean WR"), "{md}");
+    assert!(std::fs::read_to_string(dir.path().join("compare.tex")).unwrap().contains("0.750 $\\pm$ 0.071"));
+}
