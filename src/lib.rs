@@ -10,6 +10,7 @@ pub mod data;
 pub mod datasets;
 pub mod error;
 pub mod evaluation;
+pub mod external;
 pub mod gpl;
 pub mod learner;
 pub mod methods;

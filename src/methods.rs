@@ -167,6 +167,7 @@ impl Registry {
                 MethodSpec::of::<baselines::learned::SiMethod>(),
                 MethodSpec::of::<baselines::learned::EwcMethod>(),
                 MethodSpec::of::<baselines::gr::GenerativeReplay>(),
+                MethodSpec::of::<crate::external::External>(),
             ],
         }
     }
