@@ -54,7 +54,7 @@ impl MethodParams for ExternalParams {
         if self.command.is_empty() || self.command[0].is_empty() {
             return Err("command must name the program to start, e.g. command = [\"python3\", \"my_method.py\"]".into());
         }
-        if !(self.timeout_s > 0.0 && self.startup_timeout_s > 0.0) || !self.timeout_s.is_finite() {
+        if !(self.timeout_s > 0.0 && self.startup_timeout_s > 0.0 && self.timeout_s.is_finite()) {
             return Err(format!(
                 "timeout_s and startup_timeout_s must be positive seconds (got {} and {})",
                 self.timeout_s, self.startup_timeout_s
@@ -259,7 +259,7 @@ impl External {
         };
         // Written from a helper thread, so that a child that stops reading cannot block
         // the harness past the timeout.
-        let Some(mut stdin) = c.stdin.take() else { return die(&mut *c, "stdin is closed".into()) };
+        let Some(mut stdin) = c.stdin.take() else { return die(&mut c, "stdin is closed".into()) };
         let writer = std::thread::spawn(move || {
             let r = stdin.write_all(&bytes).and_then(|_| stdin.flush());
             (stdin, r)
@@ -269,25 +269,25 @@ impl External {
             Ok(Ok(Some(m))) => m,
             Ok(Ok(None)) | Err(RecvTimeoutError::Disconnected) => {
                 let status = c.exit_status();
-                return die(&mut *c, format!("the client {status} instead of answering"));
+                return die(&mut c, format!("the client {status} instead of answering"));
             }
-            Ok(Err(e)) => return die(&mut *c, e.to_string()),
+            Ok(Err(e)) => return die(&mut c, e.to_string()),
             Err(RecvTimeoutError::Timeout) => {
                 return die(
-                    &mut *c,
+                    &mut c,
                     format!("no reply within {:.1} s (timeout_s); the client was killed", timeout.as_secs_f64()),
                 )
             }
         };
         match writer.join() {
             Ok((stdin, Ok(()))) => c.stdin = Some(stdin),
-            Ok((_, Err(e))) => return die(&mut *c, format!("cannot write the request: {e}")),
-            Err(_) => return die(&mut *c, "the writer thread panicked".into()),
+            Ok((_, Err(e))) => return die(&mut c, format!("cannot write the request: {e}")),
+            Err(_) => return die(&mut c, "the writer thread panicked".into()),
         }
         let kind = reply.header["type"].as_str().unwrap_or("");
         if kind == "error" {
             let m = reply.header.get("message").and_then(|m| m.as_str()).unwrap_or("(no message)").to_string();
-            return die(&mut *c, format!("the client reported an error: {m}"));
+            return die(&mut c, format!("the client reported an error: {m}"));
         }
         let expected = match call {
             "describe" => "descriptors",
@@ -298,7 +298,7 @@ impl External {
             _ => "ok",
         };
         if kind != expected && !(call == "save_state" && kind == "unsupported") {
-            return die(&mut *c, format!("expected a `{expected}` reply, got `{kind}`"));
+            return die(&mut c, format!("expected a `{expected}` reply, got `{kind}`"));
         }
         Ok(reply)
     }
