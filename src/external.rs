@@ -71,14 +71,14 @@ struct Msg {
     payload: Vec<u8>,
 }
 
-fn encode(header: &Value, payload: &[u8]) -> Vec<u8> {
+/// Length prefix and JSON header of a message whose payload has `payload_len` bytes.
+fn encode_header(header: &Value, payload_len: usize) -> Vec<u8> {
     let mut h = header.clone();
-    h["payload_bytes"] = json!(payload.len());
+    h["payload_bytes"] = json!(payload_len);
     let text = h.to_string();
-    let mut out = Vec::with_capacity(4 + text.len() + payload.len());
+    let mut out = Vec::with_capacity(4 + text.len());
     out.extend_from_slice(&(text.len() as u32).to_le_bytes());
     out.extend_from_slice(text.as_bytes());
-    out.extend_from_slice(payload);
     out
 }
 
@@ -118,6 +118,25 @@ fn read_msg(r: &mut impl Read) -> std::io::Result<Option<Msg>> {
     let mut payload = vec![0u8; pb as usize];
     r.read_exact(&mut payload)?;
     Ok(Some(Msg { header, payload }))
+}
+
+/// Pipe buffers of 1 MiB instead of 64 KiB (Linux): a 200-frame request is ~10 MB, and
+/// each buffer-full costs the two processes a context switch.
+fn widen_pipes(child: &Child) {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::fd::AsRawFd;
+        let fds = [child.stdin.as_ref().map(|p| p.as_raw_fd()), child.stdout.as_ref().map(|p| p.as_raw_fd())];
+        for fd in fds.into_iter().flatten() {
+            // SAFETY: fcntl on a pipe descriptor we own; failure (e.g. above the system's
+            // pipe-max-size) leaves the default size, which is only slower.
+            unsafe {
+                libc::fcntl(fd, libc::F_SETPIPE_SZ, 1 << 20);
+            }
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = child;
 }
 
 /// The running child and its pipes.
@@ -175,6 +194,7 @@ impl Method for External {
             .stderr(Stdio::piped())
             .spawn()
             .map_err(|e| fail(format!("cannot start `{}`: {e}", p.command[0])))?;
+        widen_pipes(&child);
         let stdout = child.stdout.take().ok_or_else(|| fail("no stdout pipe".into()))?;
         let stderr = child.stderr.take().ok_or_else(|| fail("no stderr pipe".into()))?;
         let stdin = child.stdin.take();
@@ -214,7 +234,7 @@ impl Method for External {
             "seed": ctx.seed,
             "params": params,
         });
-        let reply = ext.call_with("hello", hello, &[], Duration::from_secs_f64(p.startup_timeout_s))?;
+        let reply = ext.call_with("hello", hello, Vec::new(), Duration::from_secs_f64(p.startup_timeout_s))?;
         let h = &reply.header;
         let v = h.get("version").and_then(|v| v.as_u64());
         if v != Some(PROTOCOL_VERSION) {
@@ -241,17 +261,17 @@ impl External {
         Error::learner(&self.desc, call, message)
     }
 
-    fn call(&self, call: &str, header: Value, payload: &[u8]) -> Result<Msg> {
+    fn call(&self, call: &str, header: Value, payload: Vec<u8>) -> Result<Msg> {
         self.call_with(call, header, payload, self.timeout)
     }
 
     /// Sends one request and waits for its reply.
-    fn call_with(&self, call: &str, header: Value, payload: &[u8], timeout: Duration) -> Result<Msg> {
+    fn call_with(&self, call: &str, header: Value, payload: Vec<u8>, timeout: Duration) -> Result<Msg> {
         let mut c = self.conn.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(why) = &c.dead {
             return Err(Error::learner(&self.desc, call, format!("the client is not running ({why})")));
         }
-        let bytes = encode(&header, payload);
+        let head = encode_header(&header, payload.len());
         let die = |c: &mut Conn, m: String| {
             c.kill();
             c.dead = Some(format!("it failed in `{call}`"));
@@ -261,7 +281,7 @@ impl External {
         // the harness past the timeout.
         let Some(mut stdin) = c.stdin.take() else { return die(&mut c, "stdin is closed".into()) };
         let writer = std::thread::spawn(move || {
-            let r = stdin.write_all(&bytes).and_then(|_| stdin.flush());
+            let r = stdin.write_all(&head).and_then(|_| stdin.write_all(&payload)).and_then(|_| stdin.flush());
             (stdin, r)
         });
         let reply = c.replies.recv_timeout(timeout);
@@ -304,10 +324,12 @@ impl External {
     }
 
     fn frames_payload(frames: &[Frame]) -> Vec<u8> {
-        let mut out = Vec::with_capacity(frames.iter().map(|f| f.data.len() * 4).sum());
+        let mut out = vec![0u8; frames.iter().map(|f| f.data.len() * 4).sum()];
+        let mut chunks = out.chunks_exact_mut(4);
         for f in frames {
-            for v in &f.data {
-                out.extend_from_slice(&v.to_le_bytes());
+            // The frame's values first: zip stops on them without taking a chunk too many.
+            for (v, dst) in f.data.iter().zip(chunks.by_ref()) {
+                dst.copy_from_slice(&v.to_le_bytes());
             }
         }
         out
@@ -343,7 +365,7 @@ impl Drop for External {
         let alive = self.conn.get_mut().map(|c| c.dead.is_none()).unwrap_or(false);
         if alive {
             // A polite goodbye first, then kill and reap whatever the answer.
-            let _ = self.call_with("shutdown", json!({"type": "shutdown"}), &[], Duration::from_secs(5));
+            let _ = self.call_with("shutdown", json!({"type": "shutdown"}), Vec::new(), Duration::from_secs(5));
         }
         let c = self.conn.get_mut().unwrap_or_else(|e| e.into_inner());
         c.kill();
@@ -364,14 +386,14 @@ impl Learner for External {
             "begin_domain",
             json!({"type": "begin_domain", "domain": domain.name, "modality": domain.modality,
                    "stream_index": domain.stream_index}),
-            &[],
+            Vec::new(),
         )?;
         Ok(())
     }
 
     fn train_epoch(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<EpochStats> {
         let h = Self::segment_header("train_epoch", segment, ctx, self.shape);
-        let reply = self.call("train_epoch", h, &Self::frames_payload(&segment.frames))?;
+        let reply = self.call("train_epoch", h, Self::frames_payload(&segment.frames))?;
         let loss = reply.header.get("loss").and_then(|v| v.as_f64());
         let samples = reply.header.get("samples").and_then(|v| v.as_u64()).unwrap_or(0) as usize;
         Ok(EpochStats { loss, samples })
@@ -379,7 +401,7 @@ impl Learner for External {
 
     fn end_segment(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<()> {
         let h = Self::segment_header("end_segment", segment, ctx, self.shape);
-        self.call("end_segment", h, &Self::frames_payload(&segment.frames))?;
+        self.call("end_segment", h, Self::frames_payload(&segment.frames))?;
         Ok(())
     }
 
@@ -387,7 +409,7 @@ impl Learner for External {
         crate::baselines::check_shapes(&self.desc, "describe", self.shape, frames)?;
         let s = self.shape;
         let h = json!({"type": "describe", "shape": [frames.len(), s.channels, s.height, s.width]});
-        let reply = self.call("describe", h, &Self::frames_payload(frames))?;
+        let reply = self.call("describe", h, Self::frames_payload(frames))?;
         let shape: Option<Vec<u64>> =
             reply.header.get("shape").and_then(|v| v.as_array()).map(|a| a.iter().filter_map(|x| x.as_u64()).collect());
         let want = vec![frames.len() as u64, self.dim as u64];
@@ -418,7 +440,7 @@ impl Learner for External {
     }
 
     fn memory(&self) -> Option<MemoryActivity> {
-        let reply = self.call("memory", json!({"type": "memory"}), &[]).ok()?;
+        let reply = self.call("memory", json!({"type": "memory"}), Vec::new()).ok()?;
         let a = reply.header.get("activity")?.as_object()?;
         let u = |k: &str| a.get(k).and_then(|v| v.as_u64()).unwrap_or(0);
         let shares = a
@@ -456,7 +478,7 @@ impl Learner for External {
     }
 
     fn save_state(&self) -> Result<Option<Vec<u8>>> {
-        let reply = self.call("save_state", json!({"type": "save_state"}), &[])?;
+        let reply = self.call("save_state", json!({"type": "save_state"}), Vec::new())?;
         if reply.header["type"] == "unsupported" {
             return Ok(None);
         }
@@ -464,7 +486,7 @@ impl Learner for External {
     }
 
     fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
-        self.call("load_state", json!({"type": "load_state"}), bytes)?;
+        self.call("load_state", json!({"type": "load_state"}), bytes.to_vec())?;
         Ok(())
     }
 }

@@ -9,6 +9,10 @@ fn every_registered_method_conforms_with_default_parameters() {
     let reg = Registry::builtin();
     assert!(reg.names().len() >= 2);
     for spec in reg.specs() {
+        if spec.name == "external" {
+            // Needs a command to run: the_external_python_example_conforms checks it.
+            continue;
+        }
         let violations = check_method(spec, &toml::Table::new()).unwrap_or_else(|e| panic!("{}: {e}", spec.name));
         assert!(violations.is_empty(), "method `{}` violates the Learner contract: {violations:#?}", spec.name);
     }
@@ -123,4 +127,22 @@ fn every_protocol_variant_conforms() {
         }
     }
     assert!(checked >= 8, "the protocols hold the four bioslam ablations each ({checked} variants checked)");
+}
+
+/// The external method with the Python `raw` client (clients/python/examples) passes the
+/// same suite as every built-in method.
+#[test]
+fn the_external_python_example_conforms() {
+    let reg = Registry::builtin();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut params = toml::Table::new();
+    params.insert(
+        "command".into(),
+        toml::Value::Array(vec![
+            toml::Value::String("python3".into()),
+            toml::Value::String(root.join("clients/python/examples/raw.py").display().to_string()),
+        ]),
+    );
+    let v = check_method(reg.get("external").unwrap(), &params).unwrap();
+    assert!(v.is_empty(), "{v:#?}");
 }

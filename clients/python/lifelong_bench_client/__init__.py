@@ -20,7 +20,8 @@ __all__ = ["Method", "Frames", "Segment", "run", "PROTOCOL_VERSION"]
 
 
 class Frames:
-    """n frames of shape (c, h, w), row-major float32 values in `data` (an array('f'))."""
+    """n frames of shape (c, h, w), row-major float32 values in `data` (a float sequence:
+    a memoryview of format 'f', or an array('f'))."""
 
     def __init__(self, shape, data):
         self.n, self.c, self.h, self.w = (int(v) for v in shape)
@@ -38,7 +39,7 @@ class Frames:
     def numpy(self):
         import numpy as np
 
-        return np.frombuffer(self.data.tobytes(), dtype="<f4").reshape(self.n, self.c, self.h, self.w)
+        return np.frombuffer(self.data, dtype=np.float32).reshape(self.n, self.c, self.h, self.w)
 
 
 class Segment:
@@ -102,13 +103,16 @@ class Method:
 
 
 def _read_exact(stream, n):
-    buf = bytearray()
-    while len(buf) < n:
-        chunk = stream.read(n - len(buf))
-        if not chunk:
+    """n bytes from the stream (None at its end), read in place without extra copies."""
+    buf = bytearray(n)
+    view = memoryview(buf)
+    got = 0
+    while got < n:
+        k = stream.readinto(view[got:])
+        if not k:
             return None
-        buf.extend(chunk)
-    return bytes(buf)
+        got += k
+    return buf
 
 
 def _read(stream):
@@ -116,8 +120,13 @@ def _read(stream):
     if head is None:
         return None, None
     (n,) = struct.unpack("<I", head)
-    header = json.loads(_read_exact(stream, n).decode("utf-8"))
-    payload = _read_exact(stream, int(header.get("payload_bytes", 0))) or b""
+    text = _read_exact(stream, n)
+    if text is None:
+        return None, None
+    header = json.loads(text.decode("utf-8"))
+    payload = _read_exact(stream, int(header.get("payload_bytes", 0)))
+    if payload is None:
+        return None, None
     return header, payload
 
 
@@ -132,10 +141,12 @@ def _write(stream, header, payload=b""):
 
 
 def _floats(payload):
+    """The payload's little-endian f32 values: a zero-copy view on little-endian machines."""
+    if sys.byteorder == "little":
+        return memoryview(payload).cast("f")
     a = array.array("f")
     a.frombytes(payload)
-    if sys.byteorder == "big":
-        a.byteswap()
+    a.byteswap()
     return a
 
 

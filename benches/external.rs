@@ -1,0 +1,44 @@
+//! Round trip of the external-method protocol: one `describe` call of 200 frames of
+//! 3 × 64 × 64 (9.8 MB of f32 each way in) to a Python client that computes nothing
+//! (benches/external_noop.py), i.e. the overhead beyond a client's own compute.
+//! Run: `cargo bench --bench external` (needs python3).
+use criterion::{criterion_group, criterion_main, Criterion};
+use lifelong_bench::data::{Frame, FrameId, FrameMeta, FrameShape};
+use lifelong_bench::methods::{BuildCtx, Registry};
+
+fn bench(c: &mut Criterion) {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let shape = FrameShape { channels: 3, height: 64, width: 64 };
+    let mut params = toml::Table::new();
+    params.insert(
+        "command".into(),
+        toml::Value::Array(vec![
+            toml::Value::String("python3".into()),
+            toml::Value::String(root.join("benches/external_noop.py").display().to_string()),
+        ]),
+    );
+    let learner = Registry::builtin().get("external").unwrap().build(&params, &BuildCtx { seed: 0, shape }).unwrap();
+    let frames: Vec<Frame> = (0..200)
+        .map(|i| Frame {
+            meta: FrameMeta {
+                id: FrameId(i),
+                domain: "d".into(),
+                trajectory: "t".into(),
+                visit: 0,
+                index: i,
+                position: [0.0; 3],
+                yaw: 0.0,
+                timestamp: 0.0,
+            },
+            shape,
+            data: (0..shape.len()).map(|k| ((k * 31 + i as usize) % 97) as f32 / 97.0).collect(),
+        })
+        .collect();
+    let mut g = c.benchmark_group("external");
+    g.sample_size(30);
+    g.bench_function("describe_200_frames_3x64x64_noop_client", |b| b.iter(|| learner.describe(&frames).unwrap()));
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
