@@ -160,7 +160,7 @@ fn malformed_toml_points_at_the_line() {
 
 #[test]
 fn committed_protocols_parse() {
-    for p in ["smoke.toml", "toy.toml"] {
+    for p in ["smoke.toml", "toy.toml", "external.toml"] {
         let out = bench().arg("validate").arg(repo().join("protocols").join(p)).output().unwrap();
         assert!(out.status.success(), "{p}: {}", String::from_utf8_lossy(&out.stderr));
     }
