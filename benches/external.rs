@@ -1,7 +1,8 @@
 //! Round trip of the external-method protocol: one `describe` call of 200 frames of
 //! 3 × 64 × 64 (9.8 MB of f32 each way in) to a Python client that computes nothing
-//! (benches/external_noop.py), i.e. the overhead beyond a client's own compute.
-//! Run: `cargo bench --bench external` (needs python3).
+//! (PLACEHOLDER), i.e. the overhead beyond a client's own compute.
+//! Run: `cargo bench --bench external` (needs python3); `EXT_CLIENT=<script.py>` times
+//! another client instead.
 use criterion::{criterion_group, criterion_main, Criterion};
 use lifelong_bench::data::{Frame, FrameId, FrameMeta, FrameShape};
 use lifelong_bench::methods::{BuildCtx, Registry};
@@ -14,7 +15,10 @@ fn bench(c: &mut Criterion) {
         "command".into(),
         toml::Value::Array(vec![
             toml::Value::String("python3".into()),
-            toml::Value::String(root.join("benches/external_noop.py").display().to_string()),
+            toml::Value::String(
+                std::env::var("EXT_CLIENT")
+                    .unwrap_or_else(|_| root.join("benches/external_noop.py").display().to_string()),
+            ),
         ]),
     );
     let learner = Registry::builtin().get("external").unwrap().build(&params, &BuildCtx { seed: 0, shape }).unwrap();

@@ -34,11 +34,18 @@ pub struct ExternalParams {
     pub params: toml::Table,
     pub timeout_s: f64,
     pub startup_timeout_s: f64,
+    pub shared_memory: bool,
 }
 
 impl Default for ExternalParams {
     fn default() -> Self {
-        ExternalParams { command: Vec::new(), params: toml::Table::new(), timeout_s: 600.0, startup_timeout_s: 60.0 }
+        ExternalParams {
+            command: Vec::new(),
+            params: toml::Table::new(),
+            timeout_s: 600.0,
+            startup_timeout_s: 60.0,
+            shared_memory: true,
+        }
     }
 }
 
@@ -48,6 +55,7 @@ impl MethodParams for ExternalParams {
         ("params", "table handed to the client in `hello` as JSON (the method's own parameters)"),
         ("timeout_s", "seconds the client may take to answer one call before it is killed"),
         ("startup_timeout_s", "seconds the client may take to answer `hello`"),
+        ("shared_memory", "hand large frame payloads over as files in /dev/shm when the client supports it (`payload_file` in its hello)"),
     ];
 
     fn check(&self) -> std::result::Result<(), String> {
@@ -172,6 +180,9 @@ pub struct External {
     dim: usize,
     parameters: usize,
     keeps_raw: bool,
+    /// Directory for `payload_file` requests (the client supports them and /dev/shm exists).
+    shm: Option<std::path::PathBuf>,
+    files: std::sync::atomic::AtomicU64,
     shape: FrameShape,
     timeout: Duration,
     conn: Mutex<Conn>,
@@ -221,6 +232,8 @@ impl Method for External {
             dim: 0,
             parameters: 0,
             keeps_raw: false,
+            shm: None,
+            files: std::sync::atomic::AtomicU64::new(0),
             shape: ctx.shape,
             timeout: Duration::from_secs_f64(p.timeout_s),
             conn: Mutex::new(Conn { child, stdin, replies, dead: None }),
@@ -248,6 +261,10 @@ impl Method for External {
         };
         ext.parameters = h.get("parameters").and_then(|v| v.as_u64()).unwrap_or(0) as usize;
         ext.keeps_raw = h.get("keeps_raw_frames").and_then(|v| v.as_bool()).unwrap_or(false);
+        let shm = std::path::Path::new("/dev/shm");
+        if p.shared_memory && h.get("payload_file").and_then(|v| v.as_bool()) == Some(true) && shm.is_dir() {
+            ext.shm = Some(shm.to_path_buf());
+        }
         Ok(ext)
     }
 }
@@ -323,6 +340,32 @@ impl External {
         Ok(reply)
     }
 
+    /// A request carrying frames: inline, or (at least 1 MiB, client and machine willing)
+    /// as a file in /dev/shm that the client maps, removed once the reply is in.
+    fn call_frames(&self, call: &str, mut header: Value, frames: &[Frame]) -> Result<Msg> {
+        let bytes: usize = frames.iter().map(|f| f.data.len() * 4).sum();
+        let Some(dir) = self.shm.as_ref().filter(|_| bytes >= 1 << 20 && cfg!(target_endian = "little")) else {
+            return self.call(call, header, Self::frames_payload(frames));
+        };
+        let n = self.files.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let path = dir.join(format!("lifelong-bench-{}-{:p}-{n}.f32", std::process::id(), self as *const Self));
+        let written = (|| -> std::io::Result<()> {
+            let mut f = std::fs::File::create(&path)?;
+            for fr in frames {
+                f.write_all(bytemuck::cast_slice::<f32, u8>(&fr.data))?;
+            }
+            Ok(())
+        })();
+        if written.is_err() {
+            let _ = std::fs::remove_file(&path);
+            return self.call(call, header, Self::frames_payload(frames));
+        }
+        header["payload_file"] = json!({"path": path.display().to_string(), "bytes": bytes});
+        let reply = self.call(call, header, Vec::new());
+        let _ = std::fs::remove_file(&path);
+        reply
+    }
+
     fn frames_payload(frames: &[Frame]) -> Vec<u8> {
         let mut out = vec![0u8; frames.iter().map(|f| f.data.len() * 4).sum()];
         let mut chunks = out.chunks_exact_mut(4);
@@ -393,7 +436,7 @@ impl Learner for External {
 
     fn train_epoch(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<EpochStats> {
         let h = Self::segment_header("train_epoch", segment, ctx, self.shape);
-        let reply = self.call("train_epoch", h, Self::frames_payload(&segment.frames))?;
+        let reply = self.call_frames("train_epoch", h, &segment.frames)?;
         let loss = reply.header.get("loss").and_then(|v| v.as_f64());
         let samples = reply.header.get("samples").and_then(|v| v.as_u64()).unwrap_or(0) as usize;
         Ok(EpochStats { loss, samples })
@@ -401,7 +444,7 @@ impl Learner for External {
 
     fn end_segment(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<()> {
         let h = Self::segment_header("end_segment", segment, ctx, self.shape);
-        self.call("end_segment", h, Self::frames_payload(&segment.frames))?;
+        self.call_frames("end_segment", h, &segment.frames)?;
         Ok(())
     }
 
@@ -409,7 +452,7 @@ impl Learner for External {
         crate::baselines::check_shapes(&self.desc, "describe", self.shape, frames)?;
         let s = self.shape;
         let h = json!({"type": "describe", "shape": [frames.len(), s.channels, s.height, s.width]});
-        let reply = self.call("describe", h, Self::frames_payload(frames))?;
+        let reply = self.call_frames("describe", h, frames)?;
         let shape: Option<Vec<u64>> =
             reply.header.get("shape").and_then(|v| v.as_array()).map(|a| a.iter().filter_map(|x| x.as_u64()).collect());
         let want = vec![frames.len() as u64, self.dim as u64];

@@ -155,3 +155,58 @@ fn a_failed_call_reaps_the_child_inside_the_harness() {
     let e = learner.describe(&frames).unwrap_err().to_string();
     assert!(e.contains("not running"), "{e}");
 }
+
+/// Requests of at least 1 MiB go through a file in /dev/shm (when the client supports it):
+/// the descriptors are the built-in `raw`'s, bit for bit, and no file is left behind.
+#[test]
+fn large_requests_through_shared_memory_give_the_same_descriptors() {
+    use lifelong_bench::data::{Frame, FrameId, FrameMeta, FrameShape};
+    use lifelong_bench::methods::{BuildCtx, Registry};
+    if !Path::new("/dev/shm").is_dir() {
+        eprintln!("no /dev/shm: the inline path is covered by the other tests");
+        return;
+    }
+    let shape = FrameShape { channels: 3, height: 64, width: 64 };
+    let frames: Vec<Frame> = (0..24u32)
+        .map(|i| Frame {
+            meta: FrameMeta {
+                id: FrameId(i),
+                domain: "d".into(),
+                trajectory: "t".into(),
+                visit: 0,
+                index: i,
+                position: [0.0; 3],
+                yaw: 0.0,
+                timestamp: 0.0,
+            },
+            shape,
+            data: (0..shape.len())
+                .map(|k| ((k as u32 * 2654435761u32).wrapping_add(i * 97) % 1000) as f32 / 999.0)
+                .collect(),
+        })
+        .collect();
+    assert!(frames.len() * shape.len() * 4 >= 1 << 20);
+    let reg = Registry::builtin();
+    let ctx = BuildCtx { seed: 0, shape };
+    let mut params = toml::Table::new();
+    params.insert(
+        "command".into(),
+        toml::Value::Array(vec![
+            toml::Value::String("python3".into()),
+            toml::Value::String(repo().join("clients/python/examples/raw.py").display().to_string()),
+        ]),
+    );
+    let ext = reg.get("external").unwrap().build(&params, &ctx).unwrap();
+    let builtin = reg.get("raw").unwrap().build(&toml::Table::new(), &ctx).unwrap();
+    let (a, b) = (ext.describe(&frames).unwrap(), builtin.describe(&frames).unwrap());
+    assert_eq!((a.rows, a.dim), (b.rows, b.dim));
+    assert!(a.data.iter().zip(&b.data).all(|(x, y)| x.to_bits() == y.to_bits()), "descriptors differ");
+    let mine = format!("lifelong-bench-{}-", std::process::id());
+    let left: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .filter(|n| n.starts_with(&mine))
+        .collect();
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
+}

@@ -127,6 +127,16 @@ def _read(stream):
     payload = _read_exact(stream, int(header.get("payload_bytes", 0)))
     if payload is None:
         return None, None
+    pf = header.get("payload_file")
+    if pf:
+        # The payload is in a shared-memory file: map it (no copy). The mapping outlives
+        # the file, which the harness removes once the reply is in.
+        import mmap
+
+        n = int(pf["bytes"])
+        with open(pf["path"], "rb") as f:
+            mm = mmap.mmap(f.fileno(), n, access=mmap.ACCESS_READ) if n else b""
+        payload = memoryview(mm)[:n]
     return header, payload
 
 
@@ -150,15 +160,16 @@ def _floats(payload):
     return a
 
 
-def _encode_descriptors(rows, n, dim):
-    try:
-        import numpy as np
+try:  # looked up once: a failed import is retried (and costs a path scan) on every call
+    import numpy as _np
+except ImportError:
+    _np = None
 
-        if isinstance(rows, np.ndarray):
-            arr = np.ascontiguousarray(rows, dtype="<f4")
-            return list(arr.shape), arr.tobytes()
-    except ImportError:
-        pass
+
+def _encode_descriptors(rows, n, dim):
+    if _np is not None and isinstance(rows, _np.ndarray):
+        arr = _np.ascontiguousarray(rows, dtype="<f4")
+        return list(arr.shape), arr.tobytes()
     flat = array.array("f")
     count = 0
     width = None
@@ -192,7 +203,7 @@ def run(factory):
                 info = method.hello(header.get("params", {}), tuple(header["frame_shape"]), header.get("seed")) or {}
                 dim = info.get("descriptor_dim", method.descriptor_dim)
                 method.descriptor_dim = dim
-                reply = {"type": "hello", "version": PROTOCOL_VERSION, "descriptor_dim": dim}
+                reply = {"type": "hello", "version": PROTOCOL_VERSION, "descriptor_dim": dim, "payload_file": True}
                 for k in ("parameters", "keeps_raw_frames"):
                     if k in info:
                         reply[k] = info[k]
