@@ -294,13 +294,24 @@ impl External {
             c.dead = Some(format!("it failed in `{call}`"));
             Err(Error::learner(&self.desc, call, m))
         };
-        // Written from a helper thread, so that a child that stops reading cannot block
-        // the harness past the timeout.
+        // A request that fits in a pipe's default buffer (64 KiB) is written here: the pipe
+        // is empty at every request (the client reads a request whole before it replies),
+        // so the write cannot block. A larger one is written from a helper thread, so that a
+        // child that stops reading cannot block the harness past the timeout.
         let Some(mut stdin) = c.stdin.take() else { return die(&mut c, "stdin is closed".into()) };
-        let writer = std::thread::spawn(move || {
+        let writer = if head.len() + payload.len() <= 64 << 10 {
             let r = stdin.write_all(&head).and_then(|_| stdin.write_all(&payload)).and_then(|_| stdin.flush());
-            (stdin, r)
-        });
+            if let Err(e) = r {
+                return die(&mut c, format!("cannot write the request: {e}"));
+            }
+            c.stdin = Some(stdin);
+            None
+        } else {
+            Some(std::thread::spawn(move || {
+                let r = stdin.write_all(&head).and_then(|_| stdin.write_all(&payload)).and_then(|_| stdin.flush());
+                (stdin, r)
+            }))
+        };
         let reply = c.replies.recv_timeout(timeout);
         let reply = match reply {
             Ok(Ok(Some(m))) => m,
@@ -316,10 +327,12 @@ impl External {
                 )
             }
         };
-        match writer.join() {
-            Ok((stdin, Ok(()))) => c.stdin = Some(stdin),
-            Ok((_, Err(e))) => return die(&mut c, format!("cannot write the request: {e}")),
-            Err(_) => return die(&mut c, "the writer thread panicked".into()),
+        if let Some(writer) = writer {
+            match writer.join() {
+                Ok((stdin, Ok(()))) => c.stdin = Some(stdin),
+                Ok((_, Err(e))) => return die(&mut c, format!("cannot write the request: {e}")),
+                Err(_) => return die(&mut c, "the writer thread panicked".into()),
+            }
         }
         let kind = reply.header["type"].as_str().unwrap_or("");
         if kind == "error" {
