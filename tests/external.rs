@@ -181,7 +181,7 @@ fn large_requests_through_shared_memory_give_the_same_descriptors() {
             },
             shape,
             data: (0..shape.len())
-                .map(|k| ((k as u32 * 2654435761u32).wrapping_add(i * 97) % 1000) as f32 / 999.0)
+                .map(|k| ((k as u32).wrapping_mul(2654435761u32).wrapping_add(i * 97) % 1000) as f32 / 999.0)
                 .collect(),
         })
         .collect();
