@@ -102,20 +102,7 @@ pub struct QueryOutcome {
     pub confidence: f32,
 }
 
-/// Cosine similarity (0 when either vector is zero).
-pub fn cosine(a: &[f32], b: &[f32]) -> f32 {
-    let (mut ab, mut aa, mut bb) = (0.0f64, 0.0f64, 0.0f64);
-    for (x, y) in a.iter().zip(b) {
-        ab += (*x as f64) * (*y as f64);
-        aa += (*x as f64) * (*x as f64);
-        bb += (*y as f64) * (*y as f64);
-    }
-    if aa == 0.0 || bb == 0.0 {
-        0.0
-    } else {
-        (ab / (aa.sqrt() * bb.sqrt())) as f32
-    }
-}
+pub use crate::learner::cosine;
 
 /// Per query, the index of the reference nearest to it in position (first on ties).
 pub fn nearest_references(dataset: &dyn Dataset, queries: &[FrameId], references: &[FrameId]) -> Vec<Option<usize>> {

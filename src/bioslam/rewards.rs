@@ -32,19 +32,7 @@ pub fn external(
     g.value(l).data.clone()
 }
 
-/// Cosine similarity of two vectors (0 when either is zero).
-pub fn cosine(a: &[f32], b: &[f32]) -> f32 {
-    let (mut ab, mut aa, mut bb) = (0.0f64, 0.0f64, 0.0f64);
-    for (x, y) in a.iter().zip(b) {
-        ab += (*x as f64) * (*y as f64);
-        aa += (*x as f64) * (*x as f64);
-        bb += (*y as f64) * (*y as f64);
-    }
-    if aa == 0.0 || bb == 0.0 {
-        return 0.0;
-    }
-    (ab / (aa.sqrt() * bb.sqrt())) as f32
-}
+pub use crate::learner::cosine;
 
 /// R_in of every frame and its memory code z = E(q) (kept for the trace).
 pub fn internal(net: &Gpl, frames: &[&Frame], aug: &Augment, rng: &mut ChaCha8Rng) -> (Vec<f32>, Vec<Vec<f32>>) {

@@ -236,14 +236,7 @@ fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>) -> s
             ch.configure_mesh()
                 .disable_x_mesh()
                 .x_labels(n + 1)
-                .x_label_formatter(&|x| {
-                    let i = x.round();
-                    if (x - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < names.len() {
-                        names[i as usize].clone()
-                    } else {
-                        String::new()
-                    }
-                })
+                .x_label_formatter(&|v| category_label(&names, *v))
                 .x_desc(&p.x_label)
                 .y_desc(&p.y_label)
                 .label_style(label_style)
@@ -290,14 +283,7 @@ fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>) -> s
             ch.configure_mesh()
                 .disable_y_mesh()
                 .y_labels(n + 1)
-                .y_label_formatter(&|y| {
-                    let i = y.round();
-                    if (y - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < names.len() {
-                        names[i as usize].clone()
-                    } else {
-                        String::new()
-                    }
-                })
+                .y_label_formatter(&|v| category_label(&names, *v))
                 .x_desc(&p.x_label)
                 .y_desc(&p.y_label)
                 .label_style(label_style)
@@ -409,6 +395,16 @@ fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>) -> s
         }
     }
     Ok(())
+}
+
+/// The name of category i at coordinate i (whole numbers only; empty elsewhere).
+fn category_label(names: &[String], v: f64) -> String {
+    let i = v.round();
+    if (v - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < names.len() {
+        names[i as usize].clone()
+    } else {
+        String::new()
+    }
 }
 
 /// Bounds of a point set with a 5 % margin (a unit box when empty or flat).
