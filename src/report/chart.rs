@@ -334,24 +334,7 @@ fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>) -> s
         }
         PanelKind::Scatter { clouds } => {
             let (xr, yr) = bounds(clouds.iter().flat_map(|c| c.points.iter().copied()));
-            let mut ch = ChartBuilder::on(area)
-                .caption(&p.title, caption)
-                .margin(10)
-                .x_label_area_size(36)
-                .y_label_area_size(52)
-                .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
-                .map_err(perr)?;
-            ch.configure_mesh()
-                .x_desc(&p.x_label)
-                .y_desc(&p.y_label)
-                .label_style(label_style)
-                .light_line_style(TRANSPARENT)
-                .x_labels(5)
-                .y_labels(5)
-                .x_label_formatter(&|x| format!("{x:.0}"))
-                .y_label_formatter(&|y| format!("{y:.0}"))
-                .draw()
-                .map_err(perr)?;
+            let mut ch = point_chart(area, p, xr, yr)?;
             for c in clouds {
                 ch.draw_series(c.points.iter().map(|&pt| Circle::new(pt, 2, c.color.mix(0.7).filled())))
                     .map_err(perr)?;
@@ -368,24 +351,7 @@ fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>) -> s
                 let c = (xr.0 + xr.1) / 2.0;
                 ((c - h / 2.0, c + h / 2.0), yr)
             };
-            let mut ch = ChartBuilder::on(area)
-                .caption(&p.title, caption)
-                .margin(10)
-                .x_label_area_size(36)
-                .y_label_area_size(52)
-                .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
-                .map_err(perr)?;
-            ch.configure_mesh()
-                .x_desc(&p.x_label)
-                .y_desc(&p.y_label)
-                .label_style(label_style)
-                .light_line_style(TRANSPARENT)
-                .x_labels(5)
-                .y_labels(5)
-                .x_label_formatter(&|x| format!("{x:.0}"))
-                .y_label_formatter(&|y| format!("{y:.0}"))
-                .draw()
-                .map_err(perr)?;
+            let mut ch = point_chart(area, p, xr, yr)?;
             // Colours span the figure's own range of values (in the legend), so that
             // differences show even when every value is high.
             let (lo, hi) = value_range;
@@ -395,6 +361,37 @@ fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>) -> s
         }
     }
     Ok(())
+}
+
+/// Axes of a point panel (scatter, map): no fine grid, whole-number labels.
+fn point_chart<'a, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
+    p: &Panel,
+    xr: (f64, f64),
+    yr: (f64, f64),
+) -> std::result::Result<
+    ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>,
+    String,
+> {
+    let mut ch = ChartBuilder::on(area)
+        .caption(&p.title, (FONT, 15))
+        .margin(10)
+        .x_label_area_size(36)
+        .y_label_area_size(52)
+        .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
+        .map_err(perr)?;
+    ch.configure_mesh()
+        .x_desc(&p.x_label)
+        .y_desc(&p.y_label)
+        .label_style((FONT, 12))
+        .light_line_style(TRANSPARENT)
+        .x_labels(5)
+        .y_labels(5)
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_label_formatter(&|y| format!("{y:.0}"))
+        .draw()
+        .map_err(perr)?;
+    Ok(ch)
 }
 
 /// The name of category i at coordinate i (whole numbers only; empty elsewhere).
