@@ -11,6 +11,7 @@ pub mod datasets;
 pub mod error;
 pub mod evaluation;
 pub mod external;
+pub mod formats;
 pub mod gpl;
 pub mod learner;
 pub mod methods;
