@@ -62,6 +62,10 @@ enum Command {
         /// merge the shards' run directories with `bench aggregate`.
         #[arg(long, value_parser = runner::Shard::parse)]
         shard: Option<runner::Shard>,
+        /// Datasets file to use instead of the protocol's `datasets_file` (the same protocol
+        /// on another machine's or a miniature copy of the data).
+        #[arg(long)]
+        datasets: Option<PathBuf>,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -122,6 +126,25 @@ enum Command {
         /// Output directory.
         #[arg(long, default_value = "reports/examples")]
         out: PathBuf,
+    },
+    /// What a dataset entry holds and what is wrong with it: counts per domain, trajectory
+    /// and visit, positives per query, bad files (real datasets are scanned frame by frame,
+    /// filling their frame cache), a contact sheet and a map. Exit 1 when problems were found.
+    Inspect {
+        dataset: String,
+        /// Datasets file.
+        #[arg(long, default_value = "datasets.toml")]
+        datasets: PathBuf,
+        /// Output directory of the images.
+        #[arg(long, default_value = "reports/inspect")]
+        out: PathBuf,
+    },
+    /// Write miniature copies of the real datasets' layouts (ALITA Urban/Campus, GPR,
+    /// KITTI, image pairs) and a datasets.toml naming them: the real-data protocols then
+    /// run without the data (`bench run protocols/kitti.toml --datasets DIR/datasets.toml`).
+    Mini {
+        /// Output directory.
+        dir: PathBuf,
     },
     /// Training-free WR (raw, row-fft) per domain on the test split: is the task sane?
     Calibrate {
@@ -210,7 +233,19 @@ fn main() -> ExitCode {
 fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
     let registry = Registry::builtin();
     match cli.command {
-        Command::Run { protocol, out, resume, methods, seeds, jobs, shard, quiet, timings, halt_after_segments } => {
+        Command::Run {
+            protocol,
+            out,
+            resume,
+            methods,
+            seeds,
+            jobs,
+            shard,
+            datasets,
+            quiet,
+            timings,
+            halt_after_segments,
+        } => {
             if jobs == Some(0) {
                 bail!("--jobs must be at least 1");
             }
@@ -223,6 +258,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 command_line: std::env::args().collect::<Vec<_>>().join(" "),
                 inspect_only: false,
                 shard,
+                datasets,
             };
             let mut ctx = runner::prepare(&protocol, registry, options)?;
             ctx.protocol.narrow(methods.as_deref(), seeds.as_deref(), &protocol)?;
@@ -322,6 +358,23 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             for p in lifelong_bench::synthetic::preview::write_preview(&ds, &out)? {
                 println!("{}", p.display());
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Inspect { dataset, datasets, out } => {
+            let file = lifelong_bench::datasets::DatasetsFile::load(&datasets)?;
+            let r = lifelong_bench::datasets::inspect::inspect(&file, &dataset, &out)?;
+            print!("{}", r.text);
+            for f in &r.files {
+                println!("{}", f.display());
+            }
+            Ok(if r.problems.is_empty() { ExitCode::SUCCESS } else { ExitCode::from(1) })
+        }
+        Command::Mini { dir } => {
+            lifelong_bench::datasets::miniature::write_all(&dir)?;
+            println!(
+                "wrote {} (alita-urban, alita-campus, gpr, kitti, image-pairs)",
+                dir.join("datasets.toml").display()
+            );
             Ok(ExitCode::SUCCESS)
         }
         Command::Calibrate { dataset, world, quiet } => {

@@ -3,6 +3,10 @@
 //! Each top-level table is one dataset: `kind` selects the implementation, the other keys
 //! are that kind's configuration (unknown keys are errors). Relative paths are resolved
 //! against the directory of `datasets.toml`.
+pub mod inspect;
+pub mod layouts;
+pub mod miniature;
+pub mod real;
 pub mod toy;
 
 use crate::data::Dataset;
@@ -14,10 +18,15 @@ pub const KINDS: &[(&str, &str)] = &[
     ("toy", "tiny analytic pillar world, built in code (tests, smoke runs; not a benchmark)"),
     ("synthetic-city", "procedural city, 3 areas of different 3-D structure, LiDAR (SYNTHETIC.md)"),
     ("synthetic-campus", "procedural campus, LiDAR + day + night panoramas on the same poses (SYNTHETIC.md)"),
+    ("alita-urban", "ALITA City: Traj_NN/{CloudGlobal.pcd, poses.csv}, local clouds cropped from the global maps"),
+    ("alita-campus", "ALITA Campus: 10 routes × 8 visits, LiDAR crops + day/night panoramas"),
+    ("gpr", "GPR competition: training folders of PCD submaps + poses_6d.npy, val_k DATABASE/QUERY"),
+    ("kitti", "KITTI odometry: sequences/NN/velodyne/*.bin, poses/NN.txt; revisits are the queries"),
+    ("image-pairs", "any image place-recognition set: ref/, query/, gt.csv (positives from gt.csv)"),
 ];
 
-/// Kinds that are designed (SPEC.md) but not implemented in this build yet.
-const PLANNED_KINDS: &[&str] = &["alita-urban", "alita-campus", "gpr", "kitti", "image-pairs"];
+/// Kinds of real datasets (read from disk; FORMATS.md).
+pub const REAL_KINDS: &[&str] = &["alita-urban", "alita-campus", "gpr", "kitti", "image-pairs"];
 
 /// What opening a dataset may do.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -142,12 +151,41 @@ impl DatasetsFile {
                 }
                 Ok(Box::new(ds))
             }
-            k if PLANNED_KINDS.contains(&k) => Err(self.error(
-                name,
-                format!("dataset kind `{k}` is not implemented in this build yet; available kinds: {}", kind_names()),
-            )),
+            k if REAL_KINDS.contains(&k) => {
+                let ds = self.open_real(name)?;
+                match mode {
+                    OpenMode::Inspect => Ok(Box::new(ds)),
+                    OpenMode::Prepare { quiet } => {
+                        let ds = ds.prepare(!quiet).map_err(|e| self.error(name, e.to_string()))?;
+                        if !quiet {
+                            for p in ds.problems() {
+                                eprintln!("{name}: {p}");
+                            }
+                        }
+                        Ok(Box::new(ds))
+                    }
+                }
+            }
             k => Err(self.error(name, format!("unknown dataset kind `{k}`; available kinds: {}", kind_names()))),
         }
+    }
+
+    /// Opens entry `name` as a real dataset (layout read, no frame loaded yet).
+    pub fn open_real(&self, name: &str) -> Result<real::RealDataset> {
+        let (kind, mut config) = self.kind_and_config(name)?;
+        let mut common = real::Common::take(&mut config, self.base_dir()).map_err(|m| self.error(name, m))?;
+        let fingerprint = format!("{} {}", common.root.display(), toml::to_string(&config).unwrap_or_default());
+        let mut problems = Vec::new();
+        let layout = match kind.as_str() {
+            "image-pairs" => layouts::image_pairs(&mut common, config, &mut problems),
+            "kitti" => layouts::kitti(&common, config),
+            "gpr" => layouts::gpr(&common, config),
+            "alita-urban" => layouts::alita_urban(&common, config),
+            "alita-campus" => layouts::alita_campus(&common, config, &mut problems),
+            k => return Err(self.error(name, format!("`{k}` is not a real-dataset kind ({})", REAL_KINDS.join(", ")))),
+        }
+        .map_err(|m| self.error(name, m))?;
+        real::RealDataset::new(name, &kind, common, fingerprint, layout).map_err(|e| self.error(name, e.to_string()))
     }
 
     /// Overrides one key of entry `name` (command-line options such as `--scale`).

@@ -44,6 +44,8 @@ pub struct RunOptions {
     pub inspect_only: bool,
     /// Run only this shard of the cells (`--shard i/n`).
     pub shard: Option<Shard>,
+    /// Use this datasets file instead of the protocol's `datasets_file` (`--datasets`).
+    pub datasets: Option<PathBuf>,
 }
 
 /// One of `count` disjoint parts of a protocol's cells (`--shard index/count`, 1-based):
@@ -172,7 +174,10 @@ pub enum RunStop {
 
 /// Loads and checks a protocol with its dataset and methods; nothing is written.
 pub fn prepare(protocol_path: &Path, registry: Registry, options: RunOptions) -> Result<RunCtx> {
-    let protocol = Protocol::load(protocol_path, &registry)?;
+    let mut protocol = Protocol::load(protocol_path, &registry)?;
+    if let Some(d) = &options.datasets {
+        protocol.datasets_file = d.clone();
+    }
     let datasets_file = DatasetsFile::load(&protocol.datasets_file)?;
     let mode = if options.inspect_only { OpenMode::Inspect } else { OpenMode::Prepare { quiet: options.quiet } };
     let dataset = datasets_file.open_with(&protocol.dataset, mode)?;

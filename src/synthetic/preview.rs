@@ -44,9 +44,9 @@ fn put_frame(img: &mut RgbImage, data: &[f32], h: usize, w: usize, channels: usi
     }
 }
 
-/// Writes `<out>/<dataset>-frames.png` and `<out>/<dataset>-map-<area>.png`; returns the paths.
-pub fn write_preview(ds: &SyntheticDataset, out: &Path) -> Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+/// The contact sheet of any dataset: one row per domain, the first test trajectory's
+/// reference frames (4 spread along it), each followed by its nearest query frame, at 2×.
+pub fn contact_sheet(ds: &dyn Dataset) -> Result<RgbImage> {
     let shape = ds.frame_shape();
     let (h, w) = (shape.height, shape.width);
     let domains = ds.domains();
@@ -69,6 +69,58 @@ pub fn write_preview(ds: &SyntheticDataset, out: &Path) -> Result<Vec<PathBuf>> 
             }
         }
     }
+    Ok(sheet)
+}
+
+/// Top-down map of every trajectory of a dataset (reference visits dark, query visits
+/// light; one colour per trajectory; test trajectories dashed), 640 px, north up.
+pub fn trajectory_map(ds: &dyn Dataset) -> RgbImage {
+    let metas = ds.metas();
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for m in metas {
+        for a in 0..2 {
+            lo[a] = lo[a].min(m.position[a]);
+            hi[a] = hi[a].max(m.position[a]);
+        }
+    }
+    let size = 640u32;
+    let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(1e-6) * 1.1;
+    let (cx, cy) = ((lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0);
+    let k = size as f64 / extent;
+    let mut img = RgbImage::from_pixel(size, size, Rgb([250, 250, 245]));
+    for (ti, t) in ds.trajectories().iter().enumerate() {
+        let base = palette(ti).0;
+        for v in &t.visits {
+            let c = if v.role == VisitRole::Reference {
+                Rgb(base)
+            } else {
+                Rgb(base.map(|b| ((b as u16 + 2 * 255) / 3) as u8))
+            };
+            for (n, id) in v.frames.iter().enumerate() {
+                if t.split == Split::Test && n % 4 >= 2 {
+                    continue;
+                }
+                let p = ds.meta(*id).position;
+                let (px, py) =
+                    ((size as f64 / 2.0 + (p[0] - cx) * k) as i64, (size as f64 / 2.0 - (p[1] - cy) * k) as i64);
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        let (u, w) = (px + dx, py + dy);
+                        if u >= 0 && w >= 0 && (u as u32) < size && (w as u32) < size {
+                            img.put_pixel(u as u32, w as u32, c);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    img
+}
+
+/// Writes `<out>/<dataset>-frames.png` and `<out>/<dataset>-map-<area>.png`; returns the paths.
+pub fn write_preview(ds: &SyntheticDataset, out: &Path) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let sheet = contact_sheet(ds)?;
     let mut written = Vec::new();
     let sheet_path = out.join(format!("{}-frames.png", ds.name()));
     save(&sheet, &sheet_path)?;
@@ -134,7 +186,8 @@ pub fn write_preview(ds: &SyntheticDataset, out: &Path) -> Result<Vec<PathBuf>> 
     Ok(written)
 }
 
-fn save(img: &RgbImage, path: &Path) -> Result<()> {
+/// Writes a PNG atomically.
+pub fn save(img: &RgbImage, path: &Path) -> Result<()> {
     let mut bytes = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
         .map_err(|e| Error::Invalid(format!("PNG encoding failed: {e}")))?;

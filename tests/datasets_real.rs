@@ -1,0 +1,247 @@
+//! The real-dataset loaders on miniature datasets written in the published layouts
+//! (`datasets::miniature`): structure, positions, positives, projection of loaded clouds,
+//! the frame cache, and every kind of bad input through the loaders.
+use lifelong_bench::data::{Dataset, FrameId, Split, VisitRole};
+use lifelong_bench::datasets::{miniature, DatasetsFile, OpenMode};
+use lifelong_bench::formats::{self, kitti, poses::Rigid};
+use lifelong_bench::projection::Projection;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn mini() -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    miniature::write_all(dir.path()).unwrap();
+    let toml = dir.path().join("datasets.toml");
+    (dir, toml)
+}
+
+fn open(toml: &Path, name: &str) -> lifelong_bench::error::Result<Box<dyn Dataset>> {
+    DatasetsFile::load(toml).unwrap().open_with(name, OpenMode::Prepare { quiet: true })
+}
+
+/// The error of opening `name`, as text.
+fn open_err(toml: &Path, name: &str) -> String {
+    match open(toml, name) {
+        Ok(_) => panic!("{name} opened"),
+        Err(e) => e.to_string(),
+    }
+}
+
+fn set(toml: &Path, name: &str, key: &str, value: &str) -> PathBuf {
+    let s = std::fs::read_to_string(toml).unwrap();
+    let s = s.replace(&format!("[{name}]\n"), &format!("[{name}]\n{key} = {value}\n"));
+    let out = toml.with_file_name(format!("datasets-{name}-{key}.toml"));
+    std::fs::write(&out, s).unwrap();
+    out
+}
+
+#[test]
+fn image_pairs_positives_are_gt_csv() {
+    let (_d, toml) = mini();
+    let ds = open(&toml, "image-pairs").unwrap();
+    assert_eq!(ds.frame_shape().height, 64);
+    let t: Vec<_> = ds.trajectories().iter().map(|t| (t.name.clone(), t.split)).collect();
+    assert_eq!(t, vec![("pairs-train".into(), Split::Train), ("pairs-test".into(), Split::Test)]);
+    let test = &ds.trajectories()[1];
+    let refs = test.frames_with_role(VisitRole::Reference);
+    let qs = test.frames_with_role(VisitRole::Query);
+    assert_eq!((refs.len(), qs.len()), (6, 6));
+    // gt.csv: q_i matches r_i and r_{i+1}; the test split holds r006..r011 and q006..q011.
+    let pos = ds.positives(&qs, &refs, 3.0);
+    let want: Vec<Vec<u32>> = (0..6).map(|i| if i < 5 { vec![i, i + 1] } else { vec![i] }).collect();
+    assert_eq!(pos, want);
+    // native_size: the files are 32 × 64.
+    let ds = open(&set(&toml, "image-pairs", "native_size", "true"), "image-pairs").unwrap();
+    let s = ds.frame_shape();
+    assert_eq!((s.channels, s.height, s.width), (3, 32, 64));
+    let f = ds.load_frame(FrameId(0)).unwrap();
+    let img = image::open(_d.path().join("image-pairs/ref/r000.png")).unwrap().to_luma8();
+    assert!((f.at(1, 10, 20) - img.get_pixel(20, 10).0[0] as f32 / 255.0).abs() < 1e-6, "native pixels kept");
+}
+
+#[test]
+fn kitti_revisits_positions_and_projection() {
+    let (d, toml) = mini();
+    let ds = open(&toml, "kitti").unwrap();
+    let names: Vec<String> = ds.domains().into_iter().map(|d| d.name).collect();
+    assert_eq!(names, ["00", "02", "05", "08"]);
+    let t = &ds.trajectories()[0];
+    assert_eq!((t.name.as_str(), t.split), ("00-train", Split::Train));
+    // Out along y = 0 (12 s), back along y = 1: the first way-back frames within 3 m of an
+    // out frame at least 4 s older are queries.
+    let qs = t.frames_with_role(VisitRole::Query);
+    assert!(!qs.is_empty() && qs.len() < 6, "{} queries", qs.len());
+    for &q in &qs {
+        let m = ds.meta(q);
+        assert!((m.position[1] - 1.0).abs() < 1e-9, "queries are on the way back (y = 1): {:?}", m.position);
+        assert!((m.position[2]).abs() < 1e-9, "z-up world: the street is at z = 0");
+    }
+    // Loader positions: the z-up velodyne poses the miniature writer started from.
+    let first = ds.meta(FrameId(0));
+    assert!((first.position[0] + 10.0).abs() < 1e-9 && first.position[1].abs() < 1e-9, "{:?}", first.position);
+    assert!(first.yaw.abs() < 1e-9);
+    // The projection of a loaded cloud equals the projection of the same points given directly.
+    let bin = d.path().join("kitti/sequences/00/velodyne/000000.bin");
+    let cloud = kitti::read_bin(&bin, &std::fs::read(&bin).unwrap()).unwrap();
+    assert_eq!(ds.load_frame(FrameId(0)).unwrap().data, Projection::default().project(&cloud.points, 3));
+}
+
+#[test]
+fn alita_crops_equal_the_points_moved_into_the_sensor_frame() {
+    let (_d, toml) = mini();
+    let ds = open(&toml, "alita-urban").unwrap();
+    let names: Vec<String> = ds.domains().into_iter().map(|d| d.name).collect();
+    assert_eq!(names, ["area1", "area2", "area3"]);
+    let world = miniature::world_points(21, 30, 60.0);
+    let poses = miniature::line_poses(10, 4.0, 0.0, false);
+    let want = Projection::default().project(&miniature::local_cloud(&world, &poses[3], 50.0).points, 3);
+    let id = ds.trajectories()[0].visits[0].frames[3];
+    let got = ds.load_frame(id).unwrap().data;
+    let diff = got.iter().zip(&want).filter(|(a, b)| (*a - *b).abs() > 1e-5).count();
+    assert!(diff <= 2, "{diff} pixels differ (f32 rounding of the map ↔ pose transform may flip a border pixel)");
+    let ds = open(&toml, "alita-campus").unwrap();
+    let lidar: Vec<_> = ds.trajectories().iter().filter(|t| t.domain == "lidar").collect();
+    assert_eq!(lidar[0].visits.len(), 8);
+    assert_eq!(ds.trajectories().iter().find(|t| t.domain == "night").unwrap().visits.len(), 4);
+    // Lidar frames of visit 5 (night_forward_2, its own map frame shifted by (25, −15) m) sit
+    // at their inter pose (the route frame), and their crop equals the route-frame cloud.
+    let t = lidar[0];
+    let id = t.visits[5].frames[2];
+    let inter = miniature::line_poses(10, 4.0, 0.6, false)[2];
+    assert!((ds.meta(id).position[0] - inter.translation[0]).abs() < 1e-9);
+    let want = Projection::default()
+        .project(&miniature::local_cloud(&miniature::world_points(41, 30, 60.0), &inter, 50.0).points, 3);
+    let got = ds.load_frame(id).unwrap().data;
+    let diff = got.iter().zip(&want).filter(|(a, b)| (*a - *b).abs() > 1e-4).count();
+    assert!(diff <= 6, "{diff} pixels differ");
+}
+
+#[test]
+fn gpr_train_and_validation_split() {
+    let (_d, toml) = mini();
+    let ds = open(&toml, "gpr").unwrap();
+    let t: Vec<_> = ds.trajectories().iter().map(|t| (t.name.as_str(), t.split, t.visits.len())).collect();
+    assert_eq!(
+        t,
+        vec![("train-round1", Split::Train, 1), ("train-round2", Split::Train, 1), ("val_1", Split::Test, 3)]
+    );
+    let v = &ds.trajectories()[2];
+    let (refs, qs) = (v.frames_with_role(VisitRole::Reference), v.frames_with_role(VisitRole::Query));
+    let pos = ds.positives(&qs, &refs, 3.0);
+    assert!(pos.iter().all(|p| p.len() == 1), "each query submap has its database submap within 3 m");
+}
+
+#[test]
+fn second_load_reads_the_cache() {
+    let (d, toml) = mini();
+    let ds = open(&toml, "gpr").unwrap();
+    let cache = d.path().join(".cache/frames/gpr");
+    let files: Vec<_> = std::fs::read_dir(&cache).unwrap().collect();
+    assert_eq!(files.len(), ds.metas().len(), "preparing cached every frame");
+    // Overwrite every cached frame with 0.5: a load that re-projected would not see it.
+    for f in std::fs::read_dir(&cache).unwrap() {
+        let p = f.unwrap().path();
+        let n = std::fs::metadata(&p).unwrap().len() as usize / 4;
+        std::fs::write(&p, std::iter::repeat_n(0.5f32.to_le_bytes(), n).flatten().collect::<Vec<u8>>()).unwrap();
+    }
+    let ds = open(&toml, "gpr").unwrap();
+    assert!(ds.load_frame(FrameId(7)).unwrap().data.iter().all(|&v| v == 0.5));
+    // A changed projection parameter is another key: re-projected.
+    let ds = open(&set(&toml, "gpr", "max_range_m", "20.0"), "gpr").unwrap();
+    assert!(ds.load_frame(FrameId(7)).unwrap().data.iter().any(|&v| v != 0.5));
+}
+
+#[test]
+fn bad_files_name_the_file_and_the_entry_or_are_skipped() {
+    let (d, toml) = mini();
+    // Truncated PCD in a GPR training folder.
+    let bad = d.path().join("gpr/train/round1/000003.pcd");
+    let bytes = std::fs::read(&bad).unwrap();
+    std::fs::write(&bad, &bytes[..bytes.len() - 10]).unwrap();
+    let e = open_err(&toml, "gpr");
+    assert!(
+        e.contains("000003.pcd") && e.contains("truncated") && e.contains("`gpr`") && e.contains("skip_bad"),
+        "{e}"
+    );
+    let skip = set(&toml, "gpr", "skip_bad", "true");
+    let file = DatasetsFile::load(&skip).unwrap();
+    let ds = file.open_real("gpr").unwrap().prepare(false).unwrap();
+    assert_eq!(ds.metas().len(), 59, "one frame left out");
+    assert!(ds.problems().iter().any(|p| p.contains("000003.pcd")), "{:?}", ds.problems());
+    // An empty cloud is a bad frame too.
+    std::fs::write(&bad, formats::pcd::write(&Default::default(), formats::pcd::Encoding::Binary)).unwrap();
+    assert!(open_err(&toml, "gpr").contains("empty point cloud"));
+    // A pose NPY of the wrong shape.
+    let npy = d.path().join("gpr/train/round2/poses_6d.npy");
+    std::fs::write(&npy, formats::npy::write_f64(&[12, 3], &[0.0; 36], false, false, false)).unwrap();
+    let e = open_err(&toml, "gpr");
+    assert!(e.contains("poses_6d.npy") && e.contains("expected N×6"), "{e}");
+
+    // An image that does not decode; a gt.csv naming a file that does not exist.
+    std::fs::write(d.path().join("image-pairs/query/q004.png"), b"not a png").unwrap();
+    let e = open_err(&toml, "image-pairs");
+    assert!(e.contains("q004.png") && e.contains("does not decode"), "{e}");
+    let gt = d.path().join("image-pairs/gt.csv");
+    let s = std::fs::read_to_string(&gt).unwrap().replace("q002.png,r002.png", "q002.png,r099.png");
+    std::fs::write(&gt, s).unwrap();
+    let e = open_err(&toml, "image-pairs");
+    assert!(e.contains("gt.csv") && e.contains("line 4") && e.contains("r099.png"), "{e}");
+    let ds = open(&set(&toml, "image-pairs", "skip_bad", "true"), "image-pairs").unwrap();
+    assert_eq!(ds.metas().len(), 23, "the undecodable query left out");
+
+    // A malformed poses line; a missing folder of the layout.
+    let p = d.path().join("alita-urban/Traj_02/poses.csv");
+    let s = std::fs::read_to_string(&p).unwrap();
+    let mut lines: Vec<&str> = s.lines().collect();
+    lines[5] = "1016.000,3,oops";
+    std::fs::write(&p, lines.join("\n")).unwrap();
+    let e = open_err(&toml, "alita-urban");
+    assert!(e.contains("Traj_02/poses.csv") && e.contains("line 6"), "{e}");
+    std::fs::remove_dir_all(d.path().join("kitti/sequences/05")).unwrap();
+    let e = open_err(&toml, "kitti");
+    assert!(e.contains("sequences/05") && e.contains("does not exist") && e.contains("`kitti`"), "{e}");
+    // NaN points: an error by default, dropped with non_finite = "drop".
+    let nan = d.path().join("gpr/val_1/DATABASE/000001.pcd");
+    let mut c = formats::pcd::read(&nan, &std::fs::read(&nan).unwrap()).unwrap();
+    c.points[0] = [f32::NAN, 0.0, 0.0];
+    std::fs::write(&nan, formats::pcd::write(&c, formats::pcd::Encoding::Ascii)).unwrap();
+    std::fs::write(&bad, &bytes).unwrap();
+    std::fs::write(&npy, formats::npy::write_f64(&[12, 6], &[0.0; 72], false, false, false)).unwrap();
+    let e = open_err(&toml, "gpr");
+    assert!(e.contains("DATABASE/000001.pcd") && e.contains("non-finite"), "{e}");
+    assert!(open(&set(&toml, "gpr", "non_finite", "\"drop\""), "gpr").is_ok());
+    let _ = Rigid::default();
+}
+
+#[test]
+fn every_real_data_protocol_runs_on_the_miniatures() {
+    let (d, toml) = mini();
+    for p in ["image-pairs", "kitti", "gpr", "alita-city", "alita-campus"] {
+        let out = d.path().join(format!("run-{p}"));
+        let o = Command::new(env!("CARGO_BIN_EXE_bench"))
+            .args(["run", &format!("protocols/{p}.toml"), "--datasets"])
+            .arg(&toml)
+            .args(["--methods", "raw,row-fft", "--seeds", "0", "--quiet", "--out"])
+            .arg(&out)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{p}: {}", String::from_utf8_lossy(&o.stderr));
+        let curves = std::fs::read_to_string(out.join("curves.csv")).unwrap();
+        assert!(curves.lines().count() > 4, "{p}: curves.csv has rows");
+        assert!(out.join("report.md").exists(), "{p}: report drawn");
+    }
+    let o = Command::new(env!("CARGO_BIN_EXE_bench"))
+        .args(["inspect", "kitti", "--datasets"])
+        .arg(&toml)
+        .arg("--out")
+        .arg(d.path().join("inspect"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success() && text.contains("| 00 | train | 00-train |") && text.contains("problems (0)"),
+        "{text}"
+    );
+    assert!(d.path().join("inspect/kitti-frames.png").exists() && d.path().join("inspect/kitti-map.png").exists());
+}
