@@ -3,7 +3,7 @@
 //! the frame cache, and every kind of bad input through the loaders.
 use lifelong_bench::data::{Dataset, FrameId, Split, VisitRole};
 use lifelong_bench::datasets::{miniature, DatasetsFile, OpenMode};
-use lifelong_bench::formats::{self, kitti, poses::Rigid};
+use lifelong_bench::formats::{self, kitti};
 use lifelong_bench::projection::Projection;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -137,10 +137,13 @@ fn second_load_reads_the_cache() {
     let ds = open(&toml, "gpr").unwrap();
     let cache = d.path().join(".cache/frames/gpr");
     let files: Vec<_> = std::fs::read_dir(&cache).unwrap().collect();
-    assert_eq!(files.len(), ds.metas().len(), "preparing cached every frame");
+    assert_eq!(files.len(), ds.metas().len() + 1, "preparing cached every frame (+ hashes.tsv)");
     // Overwrite every cached frame with 0.5: a load that re-projected would not see it.
     for f in std::fs::read_dir(&cache).unwrap() {
         let p = f.unwrap().path();
+        if p.extension().unwrap() != "f32" {
+            continue;
+        }
         let n = std::fs::metadata(&p).unwrap().len() as usize / 4;
         std::fs::write(&p, std::iter::repeat_n(0.5f32.to_le_bytes(), n).flatten().collect::<Vec<u8>>()).unwrap();
     }
@@ -149,6 +152,24 @@ fn second_load_reads_the_cache() {
     // A changed projection parameter is another key: re-projected.
     let ds = open(&set(&toml, "gpr", "max_range_m", "20.0"), "gpr").unwrap();
     assert!(ds.load_frame(FrameId(7)).unwrap().data.iter().any(|&v| v != 0.5));
+    let ds = open(&toml, "gpr").unwrap();
+    // With the hash index, a cached frame's source is not even read: a file made unreadable
+    // (same size and time) still loads from the cache.
+    let src = d.path().join("gpr/train/round1/000008.pcd");
+    let mtime = std::fs::metadata(&src).unwrap().modified().unwrap();
+    let len = std::fs::metadata(&src).unwrap().len();
+    std::fs::write(&src, vec![b'#'; len as usize]).unwrap();
+    std::fs::File::options().write(true).open(&src).unwrap().set_modified(mtime).unwrap();
+    assert!(ds.load_frame(FrameId(7)).unwrap().data.iter().all(|&v| v == 0.5), "frame 7 is round1/000008.pcd");
+    // A changed file (new modification time) is hashed again: its old frame is not used.
+    std::fs::File::options()
+        .write(true)
+        .open(&src)
+        .unwrap()
+        .set_modified(mtime + std::time::Duration::from_secs(5))
+        .unwrap();
+    let e = ds.load_frame(FrameId(7)).unwrap_err().to_string();
+    assert!(e.contains("000008.pcd"), "{e}");
 }
 
 #[test]
@@ -210,7 +231,6 @@ fn bad_files_name_the_file_and_the_entry_or_are_skipped() {
     let e = open_err(&toml, "gpr");
     assert!(e.contains("DATABASE/000001.pcd") && e.contains("non-finite"), "{e}");
     assert!(open(&set(&toml, "gpr", "non_finite", "\"drop\""), "gpr").is_ok());
-    let _ = Rigid::default();
 }
 
 #[test]

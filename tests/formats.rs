@@ -308,6 +308,7 @@ fn seeds() -> Vec<Vec<u8>> {
         kitti::write_bin(&cloud(10, true)),
         b"timestamp,x,y,z,qx,qy,qz,qw\n0,1,2,3,0,0,0,1\n1,2,3,4,0,0,0.1,1\n".to_vec(),
         b"[toy]\nkind = \"toy\"\nseed = 3\nframes_per_visit = 4\n".to_vec(),
+        b"[k]\nkind = \"kitti\"\nroot = \"/nonexistent\"\nsequences = [\"00\"]\nheight = 32\n[p]\nkind = \"image-pairs\"\nroot = \".\"\n".to_vec(),
     ]
 }
 
@@ -347,7 +348,7 @@ proptest! {
 
     #[test]
     fn mutated_valid_files_never_panic(
-        which in 0usize..9,
+        which in 0usize..10,
         edits in proptest::collection::vec((any::<u16>(), any::<u8>(), 0u8..4), 1..8),
     ) {
         let mut b = seeds()[which].clone();

@@ -8,7 +8,9 @@
 //! parallel (one global map in memory at a time), projected, and written to the cache
 //! `<cache_dir>/<entry>/<key>.f32`, keyed by the SHA-256 of the source file's content, the
 //! projection parameters and (for crops) the pose, so a second run reads 64×64 frames
-//! instead of re-projecting clouds. Bad files found by the scan stop the run with an error
+//! instead of re-projecting clouds. File hashes are kept in `<cache_dir>/<entry>/hashes.tsv`
+//! with the size and modification time they were computed at: while those are unchanged a
+//! second run does not even read the source file of a cached frame (nor load a global map). Bad files found by the scan stop the run with an error
 //! naming them, or with `skip_bad = true` are left out of the manifest and listed.
 use crate::data::{
     Dataset, DomainInfo, Frame, FrameId, FrameMeta, FrameShape, Split, TrajectoryInfo, VisitInfo, VisitRole,
@@ -162,23 +164,22 @@ impl GlobalMap {
     }
 }
 
-/// Points of a map bucketed on an x–y grid, for fast crops; and the content hash.
+/// Points of a map bucketed on an x–y grid, for fast crops.
 pub struct MapIndex {
     points: Vec<[f32; 3]>,
     cell: f64,
     grid: HashMap<(i64, i64), Vec<u32>>,
-    pub hash: String,
 }
 
 impl MapIndex {
-    fn new(points: Vec<[f32; 3]>, cell: f64, hash: String) -> Self {
+    fn new(points: Vec<[f32; 3]>, cell: f64) -> Self {
         let mut grid: HashMap<(i64, i64), Vec<u32>> = HashMap::new();
         for (i, p) in points.iter().enumerate() {
             grid.entry(((p[0] as f64 / cell).floor() as i64, (p[1] as f64 / cell).floor() as i64))
                 .or_default()
                 .push(i as u32);
         }
-        MapIndex { points, cell, grid, hash }
+        MapIndex { points, cell, grid }
     }
 
     /// Points within `r` (3-D) of `c`, in the map's frame.
@@ -247,8 +248,10 @@ pub struct RealDataset {
     gt: Option<HashMap<FrameId, Vec<FrameId>>>,
     /// Files left out (`skip_bad`) or problems noticed, one line each.
     problems: Vec<String>,
-    /// Content hashes of source files, computed once per file.
-    hashes: Mutex<HashMap<PathBuf, String>>,
+    /// Content hash of each source file with the size and modification time it was
+    /// computed at (kept in `<cache>/<entry>/hashes.tsv`, so a second run need not read a
+    /// file whose frame is cached).
+    hashes: Mutex<HashMap<PathBuf, (u64, i128, String)>>,
 }
 
 fn sha_hex(bytes: &[u8]) -> String {
@@ -336,7 +339,8 @@ impl RealDataset {
             gt,
             problems,
             hashes: Mutex::new(HashMap::new()),
-        })
+        }
+        .with_hash_index())
     }
 
     /// Problems found so far (files left out under `skip_bad`, frames without positives).
@@ -358,15 +362,62 @@ impl RealDataset {
         Error::Dataset { dataset: self.name.clone(), message: e.to_string() }
     }
 
-    fn file_hash(&self, path: &Path, bytes: &[u8]) -> String {
-        if let Some(h) = self.hashes.lock().ok().and_then(|m| m.get(path).cloned()) {
-            return h;
+    fn hash_index_path(&self) -> Option<PathBuf> {
+        (!self.common.cache_dir.as_os_str().is_empty())
+            .then(|| self.common.cache_dir.join(&self.name).join("hashes.tsv"))
+    }
+
+    /// Loads `hashes.tsv` (size, mtime in ns, SHA-256, path per line); a damaged line is ignored.
+    fn with_hash_index(self) -> Self {
+        if let Some(text) = self.hash_index_path().and_then(|p| std::fs::read_to_string(p).ok()) {
+            let mut m = HashMap::new();
+            for l in text.lines() {
+                let f: Vec<&str> = l.splitn(4, '\t').collect();
+                if let [size, mtime, hash, path] = f[..] {
+                    if let (Ok(size), Ok(mtime)) = (size.parse::<u64>(), mtime.parse::<i128>()) {
+                        m.insert(PathBuf::from(path), (size, mtime, hash.to_string()));
+                    }
+                }
+            }
+            if let Ok(mut h) = self.hashes.lock() {
+                *h = m;
+            }
         }
-        let h = sha_hex(bytes);
+        self
+    }
+
+    fn save_hash_index(&self) {
+        let (Some(p), Ok(m)) = (self.hash_index_path(), self.hashes.lock()) else { return };
+        let mut rows: Vec<String> = m
+            .iter()
+            .map(|(path, (size, mtime, hash))| format!("{size}\t{mtime}\t{hash}\t{}", path.display()))
+            .collect();
+        rows.sort();
+        rows.push(String::new());
+        let _ = crate::output::write_atomic(&p, rows.join("\n").as_bytes());
+    }
+
+    /// SHA-256 of a file's content, and the bytes when they had to be read: the hash is
+    /// reused while the file's size and modification time are unchanged.
+    fn content_hash(&self, path: &Path) -> std::result::Result<(String, Option<Vec<u8>>), FormatError> {
+        let meta = std::fs::metadata(path).map_err(|e| FormatError::new(path, format!("cannot read it: {e}")))?;
+        let mtime = meta
+            .modified()
+            .ok()
+            .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+            .map(|d| d.as_nanos() as i128)
+            .unwrap_or(-1);
+        if let Some((size, mt, h)) = self.hashes.lock().ok().and_then(|m| m.get(path).cloned()) {
+            if size == meta.len() && mt == mtime && mtime >= 0 {
+                return Ok((h, None));
+            }
+        }
+        let bytes = formats::read_file(path)?;
+        let h = sha_hex(&bytes);
         if let Ok(mut m) = self.hashes.lock() {
-            m.insert(path.to_path_buf(), h.clone());
+            m.insert(path.to_path_buf(), (bytes.len() as u64, mtime, h.clone()));
         }
-        h
+        Ok((h, Some(bytes)))
     }
 
     fn map(&self, i: usize) -> std::result::Result<Arc<MapIndex>, FormatError> {
@@ -374,13 +425,12 @@ impl RealDataset {
         m.loaded
             .get_or_init(|| {
                 let bytes = formats::read_file(&m.path)?;
-                let hash = sha_hex(&bytes);
                 let cloud = formats::pcd::read(&m.path, &bytes)?;
                 let cloud = formats::check_finite(&m.path, cloud, self.common.non_finite)?;
                 if cloud.is_empty() {
                     return Err(FormatError::new(&m.path, "the global map has no points"));
                 }
-                Ok(Arc::new(MapIndex::new(cloud.points, 10.0, hash)))
+                Ok(Arc::new(MapIndex::new(cloud.points, 10.0)))
             })
             .clone()
     }
@@ -395,26 +445,26 @@ impl RealDataset {
         format!("{LOADER_VERSION} {}x{} r{} {:?}", c.height, c.width, c.max_range_m, c.normalization)
     }
 
-    /// The cache key of a frame and the source bytes it was computed from (None for crops).
+    /// The cache key of a frame, and the source file's bytes when hashing had to read them.
     fn key_and_input(&self, id: FrameId) -> std::result::Result<(String, Option<Vec<u8>>), FormatError> {
         let mut h = Sha256::new();
         h.update(self.params_text().as_bytes());
         let src = &self.sources[id.0 as usize];
         let bytes = match src {
             Source::Cloud { path, to_sensor, .. } => {
-                let b = formats::read_file(path)?;
-                h.update(self.file_hash(path, &b).as_bytes());
+                let (hash, b) = self.content_hash(path)?;
+                h.update(hash.as_bytes());
                 h.update(format!("{to_sensor:?}").as_bytes());
-                Some(b)
+                b
             }
             Source::Image { path } => {
-                let b = formats::read_file(path)?;
-                h.update(self.file_hash(path, &b).as_bytes());
+                let (hash, b) = self.content_hash(path)?;
+                h.update(hash.as_bytes());
                 h.update(b"image");
-                Some(b)
+                b
             }
             Source::Crop { map, pose, radius_m } => {
-                h.update(self.map(*map)?.hash.as_bytes());
+                h.update(self.content_hash(&self.maps[*map].path)?.0.as_bytes());
                 h.update(format!("{pose:?} {radius_m}").as_bytes());
                 None
             }
@@ -432,7 +482,10 @@ impl RealDataset {
         let proj = self.common.projection();
         match &self.sources[id.0 as usize] {
             Source::Cloud { path, format, to_sensor } => {
-                let bytes = input.unwrap_or_default();
+                let bytes = match input {
+                    Some(b) => b,
+                    None => formats::read_file(path)?,
+                };
                 let cloud = match format {
                     CloudFormat::Pcd => formats::pcd::read(path, &bytes)?,
                     CloudFormat::KittiBin => formats::kitti::read_bin(path, &bytes)?,
@@ -462,7 +515,11 @@ impl RealDataset {
                 Ok(proj.project(&local, 3))
             }
             Source::Image { path } => {
-                decode_image(path, &input.unwrap_or_default(), self.common.height, self.common.width)
+                let bytes = match input {
+                    Some(b) => b,
+                    None => formats::read_file(path)?,
+                };
+                decode_image(path, &bytes, self.common.height, self.common.width)
             }
         }
     }
@@ -520,6 +577,7 @@ impl RealDataset {
         if progress {
             eprintln!();
         }
+        self.save_hash_index();
         errors
     }
 
