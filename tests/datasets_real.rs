@@ -249,7 +249,11 @@ fn every_real_data_protocol_runs_on_the_miniatures() {
         assert!(o.status.success(), "{p}: {}", String::from_utf8_lossy(&o.stderr));
         let curves = std::fs::read_to_string(out.join("curves.csv")).unwrap();
         assert!(curves.lines().count() > 4, "{p}: curves.csv has rows");
-        assert!(out.join("report.md").exists(), "{p}: report drawn");
+        let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+        assert!(
+            md.contains("**Synthetic data**") && md.contains("miniature"),
+            "{p}: a miniature's report is labelled synthetic"
+        );
     }
     let o = Command::new(env!("CARGO_BIN_EXE_bench"))
         .args(["inspect", "kitti", "--datasets"])

@@ -236,6 +236,7 @@ pub const DATASETS_TOML: &str = r#"# Miniature copies of the real datasets' layo
 [alita-urban]
 kind = "alita-urban"
 root = "alita-urban"
+miniature = true
 min_gap_s = 10.0
 [alita-urban.domains]
 area1 = ["Traj_01", "Traj_02"]
@@ -245,19 +246,23 @@ area3 = ["Traj_05", "Traj_06"]
 [alita-campus]
 kind = "alita-campus"
 root = "alita-campus"
+miniature = true
 
 [gpr]
 kind = "gpr"
 root = "gpr"
+miniature = true
 
 [kitti]
 kind = "kitti"
 root = "kitti"
+miniature = true
 min_gap_s = 4.0
 
 [image-pairs]
 kind = "image-pairs"
 root = "image-pairs"
+miniature = true
 "#;
 
 /// Writes all five miniature datasets and their `datasets.toml` under `root`.

@@ -44,11 +44,13 @@ pub struct Common {
     pub normalization: DepthNormalization,
     /// Where projected frames are cached; `""` turns the cache off.
     pub cache_dir: PathBuf,
+    /// A miniature written by `bench mini` (reports label its results synthetic).
+    pub miniature: bool,
 }
 
 /// Keys of [`Common`] in a dataset entry.
 const COMMON_KEYS: &[&str] =
-    &["root", "skip_bad", "non_finite", "height", "width", "max_range_m", "normalization", "cache_dir"];
+    &["root", "skip_bad", "non_finite", "height", "width", "max_range_m", "normalization", "cache_dir", "miniature"];
 
 impl Common {
     /// Takes the common keys out of `table` (the rest is the kind's own configuration).
@@ -73,6 +75,8 @@ impl Common {
             #[serde(default)]
             normalization: DepthNormalization,
             cache_dir: Option<PathBuf>,
+            #[serde(default)]
+            miniature: bool,
         }
         let raw: Raw = t.try_into().map_err(|e: toml::de::Error| e.message().to_string())?;
         let root = raw.root.ok_or("missing `root` (the folder of the dataset)")?;
@@ -100,6 +104,7 @@ impl Common {
             max_range_m,
             normalization: raw.normalization,
             cache_dir,
+            miniature: raw.miniature,
         })
     }
 

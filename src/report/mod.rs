@@ -65,6 +65,8 @@ pub struct RunData {
     pub name: String,
     pub dataset: String,
     pub dataset_kind: String,
+    /// The dataset entry says `miniature = true` (written by `bench mini`: synthetic).
+    pub dataset_miniature: bool,
     pub domains: Vec<String>,
     pub segments: usize,
     pub epochs_per_segment: u64,
@@ -128,6 +130,7 @@ impl RunData {
             name: s(p, "name"),
             dataset: s(p, "dataset"),
             dataset_kind: s(&rec.dataset, "kind"),
+            dataset_miniature: rec.dataset.get("miniature").and_then(|v| v.as_bool()).unwrap_or(false),
             domains,
             segments: rec.run.get("segments").and_then(|v| v.as_integer()).unwrap_or(0).max(0) as usize,
             epochs_per_segment: p.get("epochs_per_segment").and_then(|v| v.as_integer()).unwrap_or(0).max(0) as u64,
@@ -149,7 +152,7 @@ impl RunData {
     /// Whether the data comes from a built-in world (every result is then synthetic).
     pub fn synthetic(&self) -> bool {
         let k = if self.dataset_kind.is_empty() { &self.dataset } else { &self.dataset_kind };
-        k.starts_with("synthetic") || k.starts_with("toy")
+        k.starts_with("synthetic") || k.starts_with("toy") || self.dataset_miniature
     }
 
     fn table(&self, name: &str) -> Option<&Csv> {
@@ -311,7 +314,12 @@ impl Writer<'_> {
 pub fn report(dir: &Path) -> Result<ReportSummary> {
     let data = RunData::load(dir)?;
     let mut w = Writer { data: &data, files: Vec::new(), md: String::new(), missing: Vec::new() };
-    let label = if data.synthetic() {
+    let label = if data.dataset_miniature {
+        format!(
+            "**Synthetic data**: dataset `{}` is a miniature in the `{}` layout written by `bench mini`; these numbers check the plumbing, nothing more.",
+            data.dataset, data.dataset_kind
+        )
+    } else if data.synthetic() {
         format!(
             "**Synthetic data**: dataset `{}` is a built-in synthetic world; these numbers are not the paper's real-data results.",
             data.dataset
