@@ -209,6 +209,11 @@ fn bad_files_name_the_file_and_the_entry_or_are_skipped() {
     assert!(e.contains("gt.csv") && e.contains("line 4") && e.contains("r099.png"), "{e}");
     let ds = open(&set(&toml, "image-pairs", "skip_bad", "true"), "image-pairs").unwrap();
     assert_eq!(ds.metas().len(), 23, "the undecodable query left out");
+    // Ids renumbered, gt.csv still right: q002's bad reference r099 dropped (r003 kept),
+    // q004 gone; q005's second match r006 is in the test split.
+    let t = &ds.trajectories()[0];
+    let (refs, qs) = (t.frames_with_role(VisitRole::Reference), t.frames_with_role(VisitRole::Query));
+    assert_eq!(ds.positives(&qs, &refs, 3.0), vec![vec![0, 1], vec![1, 2], vec![3], vec![3, 4], vec![5]]);
 
     // A malformed poses line; a missing folder of the layout.
     let p = d.path().join("alita-urban/Traj_02/poses.csv");

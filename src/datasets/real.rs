@@ -617,14 +617,13 @@ impl RealDataset {
     /// The same dataset with the frames `bad` left out (ids renumbered densely).
     fn rebuild_without(self, bad: &[usize], problems: Vec<String>) -> Result<RealDataset> {
         let bad: std::collections::HashSet<usize> = bad.iter().copied().collect();
-        let role_of = |id: FrameId| {
-            self.trajectories
-                .iter()
-                .flat_map(|t| t.visits.iter())
-                .find(|v| v.frames.contains(&id))
-                .map(|v| v.role)
-                .unwrap_or(VisitRole::Reference)
-        };
+        let roles: HashMap<FrameId, VisitRole> = self
+            .trajectories
+            .iter()
+            .flat_map(|t| t.visits.iter())
+            .flat_map(|v| v.frames.iter().map(move |&id| (id, v.role)))
+            .collect();
+        let role_of = |id: FrameId| roles.get(&id).copied().unwrap_or(VisitRole::Reference);
         let split_of: HashMap<&str, Split> = self.trajectories.iter().map(|t| (t.name.as_str(), t.split)).collect();
         let gt_names: HashMap<FrameId, String> = self.metas.iter().map(|m| (m.id, format!("#{}", m.id.0))).collect();
         let mut candidates = Vec::new();
