@@ -64,11 +64,20 @@ pub trait Dataset: Send + Sync {
     /// Metric ground truth by default: references within `radius_m` of the query.
     /// Datasets without metric poses (image pairs) override this with their own table.
     fn positives(&self, queries: &[FrameId], references: &[FrameId], radius_m: f64) -> Vec<Vec<u32>> {
-        let metas = self.metas();
-        let q: Vec<&FrameMeta> = queries.iter().map(|id| &metas[id.0 as usize]).collect();
-        let r: Vec<&FrameMeta> = references.iter().map(|id| &metas[id.0 as usize]).collect();
-        ground_truth_by_radius(&q, &r, radius_m)
+        positives_by_radius(self.metas(), queries, references, radius_m)
     }
+}
+
+/// The metric ground truth of [`Dataset::positives`] over frames given by id into `metas`.
+pub fn positives_by_radius(
+    metas: &[FrameMeta],
+    queries: &[FrameId],
+    references: &[FrameId],
+    radius_m: f64,
+) -> Vec<Vec<u32>> {
+    let q: Vec<&FrameMeta> = queries.iter().map(|id| &metas[id.0 as usize]).collect();
+    let r: Vec<&FrameMeta> = references.iter().map(|id| &metas[id.0 as usize]).collect();
+    ground_truth_by_radius(&q, &r, radius_m)
 }
 
 /// For each query, the sorted indices of references within `radius_m` (Euclidean, 3-D).

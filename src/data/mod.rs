@@ -4,7 +4,7 @@
 //! can cross a process boundary unchanged: a subprocess learner receives exactly these.
 mod dataset;
 
-pub use dataset::{ground_truth_by_radius, Dataset};
+pub use dataset::{ground_truth_by_radius, positives_by_radius, Dataset};
 
 use serde::{Deserialize, Serialize};
 

@@ -729,11 +729,7 @@ impl Dataset for RealDataset {
 
     fn positives(&self, queries: &[FrameId], references: &[FrameId], radius_m: f64) -> Vec<Vec<u32>> {
         match &self.gt {
-            None => {
-                let q: Vec<&FrameMeta> = queries.iter().map(|id| &self.metas[id.0 as usize]).collect();
-                let r: Vec<&FrameMeta> = references.iter().map(|id| &self.metas[id.0 as usize]).collect();
-                crate::data::ground_truth_by_radius(&q, &r, radius_m)
-            }
+            None => crate::data::positives_by_radius(&self.metas, queries, references, radius_m),
             Some(gt) => {
                 let index: HashMap<FrameId, u32> =
                     references.iter().enumerate().map(|(i, &id)| (id, i as u32)).collect();
