@@ -239,14 +239,7 @@ fn npy_round_trips_in_every_byte_order_and_layout() {
 }
 
 fn npy_with_header(dict: &str, payload: &[u8]) -> Vec<u8> {
-    let mut d = dict.to_string();
-    while !(10 + d.len() + 1).is_multiple_of(64) {
-        d.push(' ');
-    }
-    d.push('\n');
-    let mut out = b"\x93NUMPY\x01\x00".to_vec();
-    out.extend_from_slice(&(d.len() as u16).to_le_bytes());
-    out.extend_from_slice(d.as_bytes());
+    let mut out = npy::header(dict);
     out.extend_from_slice(payload);
     out
 }

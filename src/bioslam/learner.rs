@@ -12,7 +12,11 @@
 //!      augmented copy A(q̂) as its positive). Positives are rows of the same domain within
 //!      the positive radius (so other replayed traces near the same place count too);
 //!      negatives are rows beyond the negative radius, real or replayed (hard negatives
-//!      from the segment and from the replay). The replayed images enter L_loc detached
+//!      from the segment and from the replay). One tuple set over real and replayed rows
+//!      is the paper's reading ("given the combination of both new streaming data and
+//!      retrieved synthetic samples {P_data, P_z}, we can obtain … tuple sets"), which
+//!      decides over METHODS.md's replay-only tuples (replayed anchors with replayed
+//!      positives and negatives only). The replayed images enter L_loc detached
 //!      from G: L_loc trains F; G is trained by the generative terms (a choice: otherwise
 //!      G could learn to produce easy tuples).
 //!    - generative terms: the L1 image reconstruction ‖G(E(q)) − q‖₁ of the real rows (what

@@ -73,10 +73,16 @@ pub struct MemoryConfig {
 
 /// The feature-spatial code c = [z/‖z‖, λ·p] of a trace.
 pub fn code(t: &Trace, lambda: f32) -> Vec<f32> {
-    let n = t.z.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12);
-    let mut c: Vec<f32> = t.z.iter().map(|v| v / n).collect();
-    c.extend(t.p.iter().map(|v| lambda * *v as f32));
+    let mut c = Vec::with_capacity(t.z.len() + 3);
+    push_code(&mut c, t, lambda);
     c
+}
+
+/// Appends the code of [`code`] to `out`.
+fn push_code(out: &mut Vec<f32>, t: &Trace, lambda: f32) {
+    let n = t.z.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12);
+    out.extend(t.z.iter().map(|v| v / n));
+    out.extend(t.p.iter().map(|v| lambda * *v as f32));
 }
 
 /// Sampling weight w = γ^n · R (negative rewards count as 0).
@@ -123,9 +129,63 @@ pub fn sample_without_replacement(w: &[f64], m: usize, rng: &mut ChaCha8Rng) -> 
 }
 
 /// Static memory M_S.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct StaticMemory {
     pub clusters: Vec<Cluster>,
+    /// Centroid distances of the clusters the last forgetting kept (a cache, not state).
+    #[serde(skip)]
+    distances: DistanceCache,
+}
+
+impl PartialEq for StaticMemory {
+    fn eq(&self, other: &Self) -> bool {
+        self.clusters == other.clusters
+    }
+}
+
+/// Squared centroid distances between clusters, addressed by a 64-bit hash of each
+/// centroid's bits: a pair is reused only when both centroids are unchanged, whatever
+/// happened to `clusters` in between (equal centroids hash alike and have equal
+/// distances, so duplicates are harmless). Between two segments the K_max clusters kept
+/// are unchanged, so forgetting computes only the new clusters' K·(K_max + K) distances
+/// instead of all (K_max + K)² / 2.
+#[derive(Debug, Clone, Default)]
+struct DistanceCache {
+    keys: Vec<u64>,
+    /// Upper triangle: `d[i][j - i - 1]` between `keys[i]` and `keys[j]`.
+    d: Vec<Vec<f32>>,
+}
+
+impl DistanceCache {
+    fn get(&self, at: &std::collections::HashMap<u64, usize>, a: u64, b: u64) -> Option<f32> {
+        let (i, j) = (*at.get(&a)?, *at.get(&b)?);
+        match i.cmp(&j) {
+            std::cmp::Ordering::Less => Some(self.d[i][j - i - 1]),
+            std::cmp::Ordering::Greater => Some(self.d[j][i - j - 1]),
+            std::cmp::Ordering::Equal => None,
+        }
+    }
+}
+
+/// 64-bit hash of a centroid's bits (four interleaved multiply–xor lanes, then mixed).
+fn centroid_key(c: &[f32]) -> u64 {
+    const M: u64 = 0x9E37_79B9_7F4A_7C15;
+    let mut h = [0x243F_6A88_85A3_08D3u64, 0x1319_8A2E_0370_7344, 0xA409_3822_299F_31D0, 0x082E_FA98_EC4E_6C89];
+    let chunks = c.chunks_exact(4);
+    let rest = chunks.remainder();
+    for x in chunks {
+        for l in 0..4 {
+            h[l] = (h[l] ^ x[l].to_bits() as u64).wrapping_mul(M).rotate_left(29);
+        }
+    }
+    for (l, x) in rest.iter().enumerate() {
+        h[l] = (h[l] ^ x.to_bits() as u64).wrapping_mul(M).rotate_left(29);
+    }
+    let mut out = (c.len() as u64).wrapping_mul(M);
+    for v in h {
+        out = (out ^ v).wrapping_mul(M).rotate_left(31);
+    }
+    out ^ (out >> 33)
 }
 
 impl StaticMemory {
@@ -158,9 +218,9 @@ impl StaticMemory {
             }
             return 0;
         }
-        let codes: Vec<Vec<f32>> = traces.iter().map(|t| code(t, cfg.lambda)).collect();
-        let dim = codes[0].len();
-        let flat: Vec<f32> = codes.concat();
+        let dim = traces[0].z.len() + 3;
+        let mut flat: Vec<f32> = Vec::with_capacity(traces.len() * dim);
+        traces.iter().for_each(|t| push_code(&mut flat, t, cfg.lambda));
         let km = kmeans(&flat, dim, cfg.clusters, 25, rng);
         let mut groups: Vec<Vec<Trace>> = vec![Vec::new(); km.k];
         for (t, &l) in traces.into_iter().zip(&km.labels) {
@@ -195,9 +255,18 @@ impl StaticMemory {
             return 0;
         }
         let cl = &self.clusters;
+        let keys: Vec<u64> = cl.par_iter().map(|c| centroid_key(&c.centroid)).collect();
+        let cache = std::mem::take(&mut self.distances);
+        let at: std::collections::HashMap<u64, usize> = cache.keys.iter().enumerate().map(|(i, &k)| (k, i)).collect();
         let d: Vec<Vec<f32>> = (0..n)
             .into_par_iter()
-            .map(|i| (i + 1..n).map(|j| sq_dist(&cl[i].centroid, &cl[j].centroid)).collect())
+            .map(|i| {
+                (i + 1..n)
+                    .map(|j| {
+                        cache.get(&at, keys[i], keys[j]).unwrap_or_else(|| sq_dist(&cl[i].centroid, &cl[j].centroid))
+                    })
+                    .collect()
+            })
             .collect();
         let means: Vec<f32> = cl.iter().map(Cluster::mean_reward).collect();
         let mut alive = vec![true; n];
@@ -219,6 +288,15 @@ impl StaticMemory {
             k += 1;
             alive[k - 1]
         });
+        let kept: Vec<usize> = (0..n).filter(|&i| alive[i]).collect();
+        self.distances = DistanceCache {
+            keys: kept.iter().map(|&i| keys[i]).collect(),
+            d: kept
+                .iter()
+                .enumerate()
+                .map(|(a, &i)| kept[a + 1..].iter().map(|&j| d[i][j - i - 1]).collect())
+                .collect(),
+        };
         n - self.clusters.len()
     }
 
@@ -353,7 +431,7 @@ mod tests {
                     }
                 }
             }
-            let mut m = StaticMemory { clusters: clusters.clone() };
+            let mut m = StaticMemory { clusters: clusters.clone(), ..Default::default() };
             assert_eq!(m.forget(7), 1);
             let gone: Vec<usize> = (0..8).filter(|&i| !m.clusters.contains(&clusters[i])).collect();
             assert_eq!(gone.len(), 1);
@@ -381,10 +459,45 @@ mod tests {
                 let drop = if reference[i].mean_reward() <= reference[j].mean_reward() { i } else { j };
                 reference.remove(drop);
             }
-            let mut m = StaticMemory { clusters };
+            let mut m = StaticMemory { clusters, ..Default::default() };
             assert_eq!(m.forget(9), 21);
             assert_eq!(m.clusters, reference);
         }
+    }
+
+    #[test]
+    fn forgetting_with_remembered_distances_equals_forgetting_from_scratch() {
+        // A memory consolidating segment after segment (its distance cache warm) ends equal
+        // to one rebuilt from the same clusters before every consolidation (cache cold);
+        // then a kept centroid is moved onto another one: the stale distance is not reused.
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let mut warm = StaticMemory::default();
+        let mut id = 0;
+        for seg in 0..6 {
+            let traces: Vec<Trace> = (0..30)
+                .map(|k| {
+                    id += 1;
+                    let z = (0..6).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+                    trace(id, z, [seg as f64 * 3.0 + k as f64 * 0.1, 0.0, 0.0], rng.random_range(0.0..1.0))
+                })
+                .collect();
+            let mut cold = StaticMemory { clusters: warm.clusters.clone(), ..Default::default() };
+            let (mut r1, mut r2) = (ChaCha8Rng::seed_from_u64(seg), ChaCha8Rng::seed_from_u64(seg));
+            let f1 = warm.consolidate(traces.clone(), &cfg(), &mut r1);
+            let f2 = cold.consolidate(traces, &cfg(), &mut r2);
+            assert_eq!((f1, &warm.clusters), (f2, &cold.clusters), "segment {seg}");
+        }
+        assert_eq!(warm.clusters.len(), cfg().max_clusters);
+        // Move cluster 4 onto cluster 1 and add one far cluster: the pair (1, 4) is now the
+        // closest, although the cache remembers their old distance.
+        warm.clusters[4].centroid = warm.clusters[1].centroid.clone();
+        let far = Cluster { centroid: vec![50.0; warm.clusters[0].centroid.len()], traces: vec![] };
+        warm.clusters.push(far);
+        let before = warm.clusters.clone();
+        assert_eq!(closest_pair(&before), Some((1, 4)));
+        assert_eq!(warm.forget(cfg().max_clusters), 1);
+        let gone: Vec<usize> = (0..before.len()).filter(|&i| !warm.clusters.contains(&before[i])).collect();
+        assert!(gone == [1] || gone == [4], "removed {gone:?}, not a member of the closest pair (1, 4)");
     }
 
     #[test]

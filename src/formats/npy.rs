@@ -126,6 +126,20 @@ pub fn read_matrix(path: &Path, bytes: &[u8], cols: usize) -> FormatResult<(usiz
     }
 }
 
+/// An NPY v1.0 header (magic, version, length, `dict` padded with spaces and a newline so
+/// the data starts at a multiple of 64 bytes), as `numpy.save` writes it.
+pub fn header(dict: &str) -> Vec<u8> {
+    let mut d = dict.to_string();
+    while !(10 + d.len() + 1).is_multiple_of(64) {
+        d.push(' ');
+    }
+    d.push('\n');
+    let mut out = b"\x93NUMPY\x01\x00".to_vec();
+    out.extend_from_slice(&(d.len() as u16).to_le_bytes());
+    out.extend_from_slice(d.as_bytes());
+    out
+}
+
 /// Writes a C-order little-endian f64 (`<f8`) or f32 (`<f4`) array (tests, tools).
 pub fn write_f64(shape: &[usize], data: &[f64], f32_values: bool, fortran: bool, big_endian: bool) -> Vec<u8> {
     let descr = format!("{}{}", if big_endian { '>' } else { '<' }, if f32_values { "f4" } else { "f8" });
@@ -133,17 +147,11 @@ pub fn write_f64(shape: &[usize], data: &[f64], f32_values: bool, fortran: bool,
         1 => format!("({},)", shape[0]),
         _ => format!("({})", shape.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(", ")),
     };
-    let mut dict = format!(
+    let dict = format!(
         "{{'descr': '{descr}', 'fortran_order': {}, 'shape': {shape_txt}, }}",
         if fortran { "True" } else { "False" }
     );
-    while !(10 + dict.len() + 1).is_multiple_of(64) {
-        dict.push(' ');
-    }
-    dict.push('\n');
-    let mut out = b"\x93NUMPY\x01\x00".to_vec();
-    out.extend_from_slice(&(dict.len() as u16).to_le_bytes());
-    out.extend_from_slice(dict.as_bytes());
+    let mut out = header(&dict);
     let ordered: Vec<f64> = if fortran && shape.len() == 2 {
         let (r, c) = (shape[0], shape[1]);
         (0..c).flat_map(|j| (0..r).map(move |i| (i, j))).map(|(i, j)| data[i * c + j]).collect()

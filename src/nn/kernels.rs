@@ -20,7 +20,6 @@ pub fn gemm(dst: &mut [f32], m: usize, n: usize, k: usize, a: &[f32], ta: bool, 
 /// Images per partial sum of a parallel reduction over a batch (fixed: deterministic sums).
 pub const IMG_CHUNK: usize = 4;
 
-/// `a += b` element-wise.
 /// Squared Euclidean distance, summed in 16 interleaved lanes (vectorized; the order is
 /// fixed, so the result is the same on every machine and thread count).
 pub fn sq_dist(a: &[f32], b: &[f32]) -> f32 {
@@ -38,6 +37,7 @@ pub fn sq_dist(a: &[f32], b: &[f32]) -> f32 {
     acc.iter().sum::<f32>() + tail
 }
 
+/// `a += b` element-wise.
 pub fn add_into(a: &mut [f32], b: &[f32]) {
     a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
 }
