@@ -254,7 +254,7 @@ impl GenerativeReplay {
         // D: the current frames and the replays are "real", G(ε) is "fake".
         let (real_t, fake_t) = (g.value(x).clone(), g.value(fake).clone());
         drop(g);
-        if let Some(dg) =
+        if let Some((dg, _)) =
             discriminator_grads(&self.net, &self.is_disc, real_t, fake_t, self.params.w_gan).expect("gr builds D")
         {
             add_grads(&mut grads, &dg, 1.0);
@@ -303,7 +303,11 @@ impl Learner for GenerativeReplay {
             }
             total += loss as f64;
         }
-        Ok(EpochStats { loss: Some(if steps > 0 { total / steps as f64 } else { 0.0 }), samples: done })
+        Ok(EpochStats {
+            loss: Some(if steps > 0 { total / steps as f64 } else { 0.0 }),
+            samples: done,
+            ..Default::default()
+        })
     }
 
     fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {

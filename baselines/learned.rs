@@ -330,7 +330,11 @@ impl Sequential {
             total += loss as f64;
             done += rows.len();
         }
-        Ok(EpochStats { loss: Some(if steps > 0 { total / steps as f64 } else { 0.0 }), samples: done })
+        Ok(EpochStats {
+            loss: Some(if steps > 0 { total / steps as f64 } else { 0.0 }),
+            samples: done,
+            ..Default::default()
+        })
     }
 
     fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {

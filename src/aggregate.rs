@@ -26,6 +26,7 @@ const TABLES: &[(&str, &[&str], &[&str])] = &[
     ("r_matrix.csv", &["wr"], &[]),
     ("continual_metrics.csv", &["value"], &[]),
     ("train.csv", &["loss", "samples"], &[]),
+    ("losses.csv", &["value"], &[]),
     ("memory.csv", &["value"], &[]),
     ("timings.csv", &["seconds"], &[]),
     ("resources.csv", &["parameters", "memory_store_bytes", "process_peak_rss_bytes"], &[]),

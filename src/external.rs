@@ -452,7 +452,21 @@ impl Learner for External {
         let reply = self.call_frames("train_epoch", h, &segment.frames)?;
         let loss = reply.header.get("loss").and_then(|v| v.as_f64());
         let samples = reply.header.get("samples").and_then(|v| v.as_u64()).unwrap_or(0) as usize;
-        Ok(EpochStats { loss, samples })
+        let terms = match reply.header.get("terms") {
+            None | Some(serde_json::Value::Null) => Default::default(),
+            Some(serde_json::Value::Object(m)) => m
+                .iter()
+                .map(|(k, v)| {
+                    v.as_f64()
+                        .map(|x| (k.clone(), x))
+                        .ok_or_else(|| self.fatal("train_epoch", format!("reply's `terms.{k}` is not a number: {v}")))
+                })
+                .collect::<Result<_>>()?,
+            Some(v) => {
+                return Err(self.fatal("train_epoch", format!("reply's `terms` must be an object of numbers, got {v}")))
+            }
+        };
+        Ok(EpochStats { loss, samples, terms })
     }
 
     fn end_segment(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<()> {

@@ -59,6 +59,7 @@ use crate::data::{DomainInfo, Frame, Segment};
 use crate::error::{Error, Result};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 /// The contract between the harness and a place-recognition method.
@@ -260,6 +261,10 @@ pub struct EpochStats {
     pub loss: Option<f64>,
     /// Number of training samples (tuples, frames) used.
     pub samples: usize,
+    /// Mean of each term of the loss over the epoch's steps, by name (written to
+    /// `losses.csv`; empty when the method does not break its loss down).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub terms: BTreeMap<String, f64>,
 }
 
 /// Per-call context of training: seeds, epoch counters, radii, a phase timer.

@@ -67,6 +67,33 @@ fn python_raw_client_matches_the_builtin_raw_to_the_last_digit() {
     }
 }
 
+/// A client's loss terms reach `losses.csv`, one row per epoch and term, next to the
+/// total in `train.csv`.
+#[test]
+fn a_clients_loss_terms_are_written_to_losses_csv() {
+    let dir = tempfile::tempdir().unwrap();
+    let script = repo().join("tests/fixtures/external/misbehave.py");
+    let methods = format!(
+        "[methods.ok]\nkind = \"external\"\ncommand = [\"python3\", \"{}\", \"terms\", \"{}\"]\n",
+        script.display(),
+        dir.path().join("pid").display()
+    );
+    let p = protocol(dir.path(), &methods, "[0]");
+    let out = dir.path().join("o");
+    let o = bench().args(["run", "--quiet", "--out"]).arg(&out).arg(&p).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let train = std::fs::read_to_string(out.join("train.csv")).unwrap();
+    let losses = std::fs::read_to_string(out.join("losses.csv")).unwrap();
+    let epochs = train.lines().skip(1).count();
+    assert!(epochs > 0);
+    assert_eq!(losses.lines().next(), Some("method,variant,seed,epoch,segment,train_domain,term,value"));
+    let rows: Vec<&str> = losses.lines().skip(1).collect();
+    assert_eq!(rows.len(), 2 * epochs, "two terms per epoch");
+    assert!(rows[0].starts_with("ok,default,0,1,0,area1,") && rows[0].ends_with(",gan,0.5"), "{}", rows[0]);
+    assert!(rows[1].ends_with(",loc,1"), "{}", rows[1]);
+    assert!(train.lines().nth(1).unwrap().ends_with(",1.5,3"), "{train}");
+}
+
 fn alive(pid: u32) -> bool {
     // A zombie counts as gone only once reaped; the harness reaps its children itself.
     std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok()

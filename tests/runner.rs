@@ -69,7 +69,7 @@ impl Learner for MeanSub {
                 used += 1;
             }
         }
-        Ok(EpochStats { loss: Some(self.seed as f64 + used as f64 / 100.0), samples: used })
+        Ok(EpochStats { loss: Some(self.seed as f64 + used as f64 / 100.0), samples: used, ..Default::default() })
     }
     fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
         let mut d = Descriptors::zeros(frames.len(), self.mean.len());
@@ -290,7 +290,7 @@ impl Learner for NanLoss {
     }
     fn train_epoch(&mut self, _s: &Segment, _c: &mut TrainCtx) -> Result<EpochStats> {
         self.epochs += 1;
-        Ok(EpochStats { loss: Some(if self.epochs == 2 { f64::NAN } else { 1.0 }), samples: 1 })
+        Ok(EpochStats { loss: Some(if self.epochs == 2 { f64::NAN } else { 1.0 }), samples: 1, ..Default::default() })
     }
     fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
         Descriptors::from_vec(frames.len(), 1, vec![1.0; frames.len()])

@@ -22,12 +22,21 @@
 //!    - generative terms: the L1 image reconstruction ‖G(E(q)) − q‖₁ of the real rows (what
 //!      teaches G to decode memory codes at all), the latent consistency
 //!      L_rec = ‖E(G(z')) − z'‖² (mean squared) of the replayed codes, and the
-//!      non-saturating GAN generator loss −log D(·) of the generated images (reconstructions
-//!      of the real rows and q̂). Weights `w_image`, `w_latent`, `w_gan` (default 1: the
-//!      paper's unweighted sum).
+//!      non-saturating GAN generator loss −log D(G(z')) of the generated images. Weights
+//!      `w_image`, `w_latent`, `w_gan` (default 1: the paper's unweighted sum).
+//!    - The fakes of the GAN (`gan_fakes`): by default the replayed images q̂ = G(z') only,
+//!      as in the paper's eq. (the expectation over z' ∼ P_z, the retrieved memory): the
+//!      codes are constants, so the generator loss trains G and never reaches the encoder E
+//!      that the place descriptor shares; while M_D is empty (the first segment) there is no
+//!      GAN term. `gan_fakes = "all"` adds the reconstructions G(E(q)) of the real rows,
+//!      whose generator gradient reaches E through E(q): the earlier default of this
+//!      implementation, measured to cost most of BioSLAM's learning on Campus (README).
 //!    - D is trained in the same step on −log D(q) − log(1 − D(fake)) with the generated
 //!      images detached; each loss's gradient reaches only its own side (the generator
 //!      loss never updates D, the discriminator loss only updates D).
+//!    - Each term's epoch mean is reported (`losses.csv`): `loc`, `image`, `latent`,
+//!      `gan_generator`, `discriminator` (unweighted values; `latent`, `gan_generator` and
+//!      `discriminator` over the steps that had them; no GAN term at all with w_gan = 0).
 //! 3. One Adam step on all parameters.
 //!
 //! After the segment's epochs (`end_segment`, once):
@@ -66,7 +75,7 @@ use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, MemorySha
 use crate::methods::{BuildCtx, Method, MethodParams};
 use crate::nn::checkpoint;
 use crate::nn::optim::{add_grads, Adam, AdamConfig};
-use crate::nn::{Graph, Tensor};
+use crate::nn::{Graph, Tensor, Var};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -81,6 +90,16 @@ pub enum Rewards {
     External,
     /// R = R_in (`no-rex`).
     Internal,
+}
+
+/// Which generated images the GAN's discriminator judges (and the generator loss covers).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GanFakes {
+    /// The replayed images G(z') only (the paper's eq.; the generator loss never reaches E).
+    Replay,
+    /// Also the reconstructions G(E(q)) of the real rows (the generator loss reaches E).
+    All,
 }
 
 /// Parameters of `bioslam`: the GPL network's and training's (shared with the learned
@@ -102,6 +121,7 @@ pub struct BioslamParams {
     pub w_image: f32,
     pub w_latent: f32,
     pub w_gan: f32,
+    pub gan_fakes: GanFakes,
 }
 
 impl Default for BioslamParams {
@@ -121,6 +141,7 @@ impl Default for BioslamParams {
             w_image: 1.0,
             w_latent: 1.0,
             w_gan: 1.0,
+            gan_fakes: GanFakes::Replay,
         }
     }
 }
@@ -153,7 +174,8 @@ impl MethodParams for BioslamParams {
         ("replay_batch", "traces replayed per Adam step, each with an augmented copy as positive (0: batch / 2, as many rows as the real batch)"),
         ("w_image", "weight of the L1 image reconstruction ‖G(E(q)) − q‖₁ of the real rows"),
         ("w_latent", "weight of the latent consistency L_rec = ‖E(G(z')) − z'‖² of the replayed codes"),
-        ("w_gan", "weight of the GAN generator loss"),
+        ("w_gan", "weight of the GAN generator loss (and of the discriminator's)"),
+        ("gan_fakes", "what D judges as fake: `replay` (the replayed G(z') only, the paper's eq.; the generator loss never reaches E) or `all` (also the reconstructions G(E(q)) of the real rows)"),
     );
 
     fn check(&self) -> std::result::Result<(), String> {
@@ -198,10 +220,15 @@ struct Replay {
     metas: Vec<FrameMeta>,
 }
 
-/// Losses of one step.
+/// Losses of one step: the weighted total and each term's unweighted value (absent when
+/// the step had no such term).
 struct StepLosses {
     total: f32,
+    terms: [Option<f32>; 5],
 }
+
+/// Names of [`StepLosses::terms`], as written to `losses.csv`.
+const TERMS: [&str; 5] = ["loc", "image", "latent", "gan_generator", "discriminator"];
 
 impl Method for Bioslam {
     type Params = BioslamParams;
@@ -317,35 +344,46 @@ impl Bioslam {
         let x_real = g.gather(x, &real_rows);
         let q_real = self.net.decode(&mut g, z_real).expect("bioslam builds G");
         let l_img = g.l1(q_real, x_real);
-        let fake = match q_rep {
-            Some(q) => g.concat(&[q_real, q]),
-            None => q_real,
+        let fake = match (self.params.gan_fakes, q_rep) {
+            (GanFakes::All, Some(q)) => Some(g.concat(&[q_real, q])),
+            (GanFakes::All, None) => Some(q_real),
+            (GanFakes::Replay, q) => q,
         };
-        let d_fake = self.net.discriminate(&mut g, fake).expect("bioslam builds D");
-        let l_gen = g.bce_with_logits(d_fake, 1.0);
+        // No GAN at all when w_gan = 0 (D would neither train nor matter).
+        let fake = fake.filter(|_| w_gan > 0.0);
+        let l_gen = fake.map(|f| {
+            let d_fake = self.net.discriminate(&mut g, f).expect("bioslam builds D");
+            g.bce_with_logits(d_fake, 1.0)
+        });
         let mut total = l_loc;
-        for (term, w) in [(Some(l_img), w_image), (l_lat, w_latent), (Some(l_gen), w_gan)] {
+        for (term, w) in [(Some(l_img), w_image), (l_lat, w_latent), (l_gen, w_gan)] {
             if let (Some(t), true) = (term, w > 0.0) {
                 let s = g.scale(t, w);
                 total = g.add(total, s);
             }
         }
         let loss = g.value(total).item();
+        let value = |g: &Graph, v: Option<Var>| v.map(|v| g.value(v).item());
+        let mut terms =
+            [Some(g.value(l_loc).item()), Some(g.value(l_img).item()), value(&g, l_lat), value(&g, l_gen), None];
         if !loss.is_finite() {
-            return StepLosses { total: loss };
+            return StepLosses { total: loss, terms };
         }
         let mut grads = g.backward(total, self.net.store.len());
         keep_grads(&mut grads, &self.is_disc, false);
         // The discriminator's step, on detached real and generated images.
-        let (real_t, fake_t) = (g.value(x_real).clone(), g.value(fake).clone());
+        let detached = fake.map(|f| (g.value(x_real).clone(), g.value(f).clone()));
         drop(g);
-        if let Some(dg) =
-            discriminator_grads(&self.net, &self.is_disc, real_t, fake_t, w_gan).expect("bioslam builds D")
-        {
-            add_grads(&mut grads, &dg, 1.0);
+        if let Some((real_t, fake_t)) = detached {
+            if let Some((dg, l_disc)) =
+                discriminator_grads(&self.net, &self.is_disc, real_t, fake_t, w_gan).expect("bioslam builds D")
+            {
+                add_grads(&mut grads, &dg, 1.0);
+                terms[4] = Some(l_disc);
+            }
         }
         self.adam.step(&mut self.net.store, &grads);
-        StepLosses { total: loss }
+        StepLosses { total: loss, terms }
     }
 
     /// Per group (trajectory or domain): share of M_D's traces and normalized reward ratio
@@ -420,6 +458,7 @@ impl Learner for Bioslam {
         let frames: Vec<&Frame> = segment.frames.iter().collect();
         let plan = plan_epoch(self.state.lists(), self.train.batch, &mut ctx.rng);
         let (mut total, mut done) = (0.0f64, 0usize);
+        let mut sums = [(0.0f64, 0usize); 5];
         let steps = plan.len();
         for rows in plan {
             let b = make_batch(&frames, &rows, &self.train, ctx.positive_radius_m, ctx.negative_radius_m, &mut ctx.rng);
@@ -431,9 +470,20 @@ impl Learner for Bioslam {
                 return Err(nonfinite_loss(Self::NAME, losses.total, segment, ctx));
             }
             total += losses.total as f64;
+            for (s, t) in sums.iter_mut().zip(losses.terms) {
+                if let Some(t) = t {
+                    *s = (s.0 + t as f64, s.1 + 1);
+                }
+            }
             done += rows.len() + replayed;
         }
-        Ok(EpochStats { loss: Some(if steps > 0 { total / steps as f64 } else { 0.0 }), samples: done })
+        let terms = TERMS
+            .iter()
+            .zip(sums)
+            .filter(|(_, (_, n))| *n > 0)
+            .map(|(name, (sum, n))| (name.to_string(), sum / n as f64))
+            .collect();
+        Ok(EpochStats { loss: Some(if steps > 0 { total / steps as f64 } else { 0.0 }), samples: done, terms })
     }
 
     fn end_segment(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<()> {
@@ -618,28 +668,109 @@ mod tests {
         l.net.store.iter().filter(|(n, _)| n.starts_with(prefix)).flat_map(|(_, t)| t.data.clone()).collect()
     }
 
+    fn small(w_gan: f32, gan_fakes: GanFakes) -> BioslamParams {
+        BioslamParams {
+            w_gan,
+            gan_fakes,
+            net: GplParams { clusters: 4, batch: 8, ..GplParams::default() },
+            ..BioslamParams::default()
+        }
+    }
+
+    /// A learner after one epoch and the end of one segment: its dynamic memory holds
+    /// traces, so the next epoch replays.
+    fn primed(p: BioslamParams, seg: &Segment) -> Bioslam {
+        let mut l = Bioslam::build(p, &BuildCtx { seed: 3, shape: seg.frames[0].shape }).unwrap();
+        l.train_epoch(seg, &mut TrainCtx::new(3, 0, 1, 1, 3.0, 10.0)).unwrap();
+        l.end_segment(seg, &mut TrainCtx::new(3, 0, 1, 0, 3.0, 10.0)).unwrap();
+        assert!(!l.dynamic.traces.is_empty());
+        l
+    }
+
     /// D only moves through its own loss: with w_gan = 0 it stays put while E, G learn;
-    /// with w_gan > 0 it moves.
+    /// with w_gan > 0 it moves, once there are fakes (replay; or any real batch with
+    /// `gan_fakes = all`).
     #[test]
     fn the_discriminator_learns_only_from_its_own_loss() {
         let seg = segment(16);
-        let shape = seg.frames[0].shape;
-        for w_gan in [0.0, 1.0] {
-            let p = BioslamParams {
-                w_gan,
-                net: GplParams { clusters: 4, batch: 8, ..GplParams::default() },
-                ..BioslamParams::default()
-            };
-            let mut l = Bioslam::build(p, &BuildCtx { seed: 3, shape }).unwrap();
-            let (d0, e0, g0) = (params_with("disc.", &l), params_with("enc.", &l), params_with("dec.", &l));
+        for (w_gan, fakes) in
+            [(0.0, GanFakes::Replay), (1.0, GanFakes::Replay), (0.0, GanFakes::All), (1.0, GanFakes::All)]
+        {
+            let mut l = Bioslam::build(small(w_gan, fakes), &BuildCtx { seed: 3, shape: seg.frames[0].shape }).unwrap();
+            let d0 = params_with("disc.", &l);
             l.train_epoch(&seg, &mut TrainCtx::new(3, 0, 1, 1, 3.0, 10.0)).unwrap();
+            let moved = params_with("disc.", &l) != d0;
+            assert_eq!(moved, w_gan > 0.0 && fakes == GanFakes::All, "no replay yet: w_gan {w_gan}, {fakes:?}");
+            l.end_segment(&seg, &mut TrainCtx::new(3, 0, 1, 0, 3.0, 10.0)).unwrap();
+            let (d0, e0, g0) = (params_with("disc.", &l), params_with("enc.", &l), params_with("dec.", &l));
+            l.train_epoch(&seg, &mut TrainCtx::new(3, 1, 2, 1, 3.0, 10.0)).unwrap();
             assert_ne!(params_with("enc.", &l), e0, "E learns");
-            assert_ne!(params_with("dec.", &l), g0, "G learns from the L1 reconstruction");
+            assert_ne!(params_with("dec.", &l), g0, "G learns");
             assert_eq!(
                 params_with("disc.", &l) == d0,
                 w_gan == 0.0,
                 "D moves only through the GAN loss (w_gan {w_gan})"
             );
         }
+    }
+
+    /// With `gan_fakes = replay` the generator loss trains G and not E: one step with
+    /// w_gan = 1 leaves E exactly where the same step with w_gan = 0 puts it (and moves G
+    /// elsewhere); with `all` it reaches E through G(E(q)).
+    #[test]
+    fn the_generator_loss_reaches_the_encoder_only_with_all_fakes() {
+        let seg = segment(16);
+        for fakes in [GanFakes::Replay, GanFakes::All] {
+            let after_one_step = |w_gan: f32| {
+                // Primed identically (w_gan does not matter before replay with `replay`
+                // fakes; with `all` both are primed at w_gan = 0), then one step.
+                let mut l = primed(small(0.0, fakes), &seg);
+                l.params.w_gan = w_gan;
+                let frames: Vec<&Frame> = seg.frames.iter().collect();
+                let mut ctx = TrainCtx::new(3, 1, 2, 1, 3.0, 10.0);
+                let rows: Vec<usize> = (0..8).collect();
+                let b = make_batch(&frames, &rows, &l.train, 3.0, 10.0, &mut ctx.rng);
+                let metas: Vec<&FrameMeta> = rows.iter().map(|&i| &frames[i].meta).collect();
+                let replay = l.draw_replay(&mut ctx.rng);
+                assert!(replay.is_some());
+                let losses = l.step(b, metas, replay, &mut ctx);
+                assert!(losses.total.is_finite());
+                (params_with("enc.", &l), params_with("dec.", &l), losses)
+            };
+            let (e0, g0, l0) = after_one_step(0.0);
+            let (e1, g1, l1) = after_one_step(1.0);
+            assert_eq!(e0 == e1, fakes == GanFakes::Replay, "{fakes:?}: E's step depends on w_gan");
+            assert_ne!(g0, g1, "{fakes:?}: G's step depends on w_gan");
+            // Same forward pass: the same terms, the total differs by the generator loss.
+            assert_eq!(l0.terms[..3], l1.terms[..3]);
+            assert!(l0.terms[3].is_none(), "no generator loss with w_gan = 0");
+            let gen = l1.terms[3].expect("a generator loss with replay");
+            assert!(
+                (l1.total - l0.total - gen).abs() < 1e-4 * l1.total.abs().max(1.0),
+                "{} {} {gen}",
+                l1.total,
+                l0.total
+            );
+            assert!(l0.terms[4].is_none() && l1.terms[4].is_some(), "D's loss only when it trains");
+        }
+    }
+
+    /// The epoch's loss is the weighted sum of its terms' epoch means when every step has
+    /// every term (the mean is linear), and the terms are named as in `losses.csv`.
+    #[test]
+    fn epoch_terms_add_up_to_the_weighted_loss() {
+        let seg = segment(16);
+        let mut p = small(0.7, GanFakes::Replay);
+        p.w_image = 0.5;
+        p.w_latent = 2.0;
+        let mut l = primed(p, &seg);
+        let s = l.train_epoch(&seg, &mut TrainCtx::new(3, 1, 2, 1, 3.0, 10.0)).unwrap();
+        let names: Vec<&str> = s.terms.keys().map(|k| k.as_str()).collect();
+        assert_eq!(names, ["discriminator", "gan_generator", "image", "latent", "loc"]);
+        let t = |k: &str| s.terms[k];
+        let sum = t("loc") + 0.5 * t("image") + 2.0 * t("latent") + 0.7 * t("gan_generator");
+        let loss = s.loss.unwrap();
+        assert!((loss - sum).abs() < 1e-5 * loss.abs().max(1.0), "loss {loss} vs terms {sum}");
+        assert!(t("discriminator") > 0.0 && t("image") > 0.0);
     }
 }

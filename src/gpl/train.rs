@@ -365,8 +365,15 @@ pub fn keep_grads(grads: &mut Grads, mask: &[bool], keep: bool) {
 }
 
 /// Gradient of the discriminator loss w · (−log D(real) − log(1 − D(fake))) on detached
-/// images, restricted to D's parameters (None when w = 0 or the loss is not finite).
-pub fn discriminator_grads(net: &Gpl, mask: &[bool], real: Tensor, fake: Tensor, w: f32) -> Result<Option<Grads>> {
+/// images, restricted to D's parameters, with the unweighted loss (None when w = 0 or the
+/// loss is not finite).
+pub fn discriminator_grads(
+    net: &Gpl,
+    mask: &[bool],
+    real: Tensor,
+    fake: Tensor,
+    w: f32,
+) -> Result<Option<(Grads, f32)>> {
     if w <= 0.0 {
         return Ok(None);
     }
@@ -376,13 +383,14 @@ pub fn discriminator_grads(net: &Gpl, mask: &[bool], real: Tensor, fake: Tensor,
     let df = net.discriminate(&mut g, xf)?;
     let (a, b) = (g.bce_with_logits(dr, 1.0), g.bce_with_logits(df, 0.0));
     let l = g.add(a, b);
+    let unweighted = g.value(l).item();
     let l = g.scale(l, w);
     if !g.value(l).item().is_finite() {
         return Ok(None);
     }
     let mut grads = g.backward(l, net.store.len());
     keep_grads(&mut grads, mask, true);
-    Ok(Some(grads))
+    Ok(Some((grads, unweighted)))
 }
 
 #[cfg(test)]

@@ -1,6 +1,10 @@
 //! Figures as data: a [`Chart`] of panels (lines with bands, grouped bars, stacked
 //! horizontal bars, heat maps, scatter) rendered by one function to PNG and SVG with
 //! plotters, with the DejaVu Sans font compiled in (no system font needed).
+//!
+//! Heat maps go into the SVG as one embedded PNG image per panel (one pixel per cell,
+//! scaled to the plotting area without smoothing) rather than one `<rect>` per cell: a
+//! 200 × 200 similarity matrix is then ≈ 40 KB instead of ≈ 10 MB, and prints the same.
 use crate::error::{Error, Result};
 use crate::output::write_atomic;
 use plotters::coord::Shift;
@@ -139,8 +143,31 @@ fn perr<E: std::fmt::Debug>(e: E) -> String {
     format!("{e:?}")
 }
 
-/// Renders `chart` on any plotters backend.
+/// A heat map left to be embedded as an image: its plotting area in pixels of the
+/// figure and its cells' colours (row-major RGB, `cols × rows` pixels).
+#[derive(Debug, Clone)]
+struct Raster {
+    x: i32,
+    y: i32,
+    w: u32,
+    h: u32,
+    cols: u32,
+    rows: u32,
+    rgb: Vec<u8>,
+}
+
+/// Renders `chart` on any plotters backend (heat maps as one rectangle per cell).
 pub fn render<DB: DrawingBackend>(chart: &Chart, root: DrawingArea<DB, Shift>) -> std::result::Result<(), String> {
+    render_with(chart, root, None)
+}
+
+/// [`render`], with the heat maps' cells handed back in `rasters` instead of drawn when
+/// it is given.
+fn render_with<DB: DrawingBackend>(
+    chart: &Chart,
+    root: DrawingArea<DB, Shift>,
+    mut rasters: Option<&mut Vec<Raster>>,
+) -> std::result::Result<(), String> {
     register_font();
     root.fill(&WHITE).map_err(perr)?;
     let root = root.titled(&chart.title, (FONT, 20).into_font().style(FontStyle::Bold)).map_err(perr)?;
@@ -155,7 +182,7 @@ pub fn render<DB: DrawingBackend>(chart: &Chart, root: DrawingArea<DB, Shift>) -
     let rows = chart.panels.len().div_ceil(cols).max(1);
     let areas = grid.split_evenly((rows, cols));
     for (panel, area) in chart.panels.iter().zip(areas) {
-        draw_panel(panel, &area)?;
+        draw_panel(panel, &area, rasters.as_deref_mut())?;
     }
     if let Some(l) = legend {
         for (i, (label, color, dashed)) in chart.legend.iter().enumerate() {
@@ -175,7 +202,11 @@ pub fn render<DB: DrawingBackend>(chart: &Chart, root: DrawingArea<DB, Shift>) -
     Ok(())
 }
 
-fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>) -> std::result::Result<(), String> {
+fn draw_panel<DB: DrawingBackend>(
+    p: &Panel,
+    area: &DrawingArea<DB, Shift>,
+    rasters: Option<&mut Vec<Raster>>,
+) -> std::result::Result<(), String> {
     let caption = (FONT, 15);
     let label_style = (FONT, 12);
     match &p.kind {
@@ -324,13 +355,23 @@ fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>) -> s
                 .draw()
                 .map_err(perr)?;
             let span = (range.1 - range.0).max(1e-12);
-            ch.draw_series((0..*rows).flat_map(|r| {
-                (0..*cols).map(move |c| {
-                    let t = ((values[r * cols + c] - range.0) / span).clamp(0.0, 1.0);
-                    Rectangle::new([(c as f64, r as f64), (c as f64 + 1.0, r as f64 + 1.0)], scale(t).filled())
-                })
-            }))
-            .map_err(perr)?;
+            let color = |r: usize, c: usize| scale(((values[r * cols + c] - range.0) / span).clamp(0.0, 1.0));
+            if let Some(out) = rasters {
+                let pa = ch.plotting_area();
+                let ((x, y), (w, h)) = (pa.get_base_pixel(), pa.dim_in_pixel());
+                let rgb = (0..rows * cols).flat_map(|i| {
+                    let RGBColor(r, g, b) = color(i / cols, i % cols);
+                    [r, g, b]
+                });
+                out.push(Raster { x, y, w, h, cols: *cols as u32, rows: *rows as u32, rgb: rgb.collect() });
+            } else {
+                ch.draw_series((0..*rows).flat_map(|r| {
+                    (0..*cols).map(move |c| {
+                        Rectangle::new([(c as f64, r as f64), (c as f64 + 1.0, r as f64 + 1.0)], color(r, c).filled())
+                    })
+                }))
+                .map_err(perr)?;
+            }
         }
         PanelKind::Scatter { clouds } => {
             let (xr, yr) = bounds(clouds.iter().flat_map(|c| c.points.iter().copied()));
@@ -441,22 +482,127 @@ pub fn heat(v: f64) -> RGBColor {
     }
 }
 
-/// Writes `<dir>/<name>.png` and `<dir>/<name>.svg` (atomically); returns both paths.
-pub fn save(chart: &Chart, dir: &Path, name: &str) -> Result<Vec<PathBuf>> {
-    let (w, h) = chart.size();
-    let mut svg = String::new();
-    render(chart, SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area())
-        .map_err(|e| Error::Invalid(format!("figure {name}: {e}")))?;
-    let mut rgb = vec![0u8; (w * h * 3) as usize];
-    render(chart, BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area())
-        .map_err(|e| Error::Invalid(format!("figure {name}: {e}")))?;
+/// PNG bytes of a `w × h` RGB buffer.
+fn png_bytes(w: u32, h: u32, rgb: Vec<u8>, name: &str) -> Result<Vec<u8>> {
     let img = image::RgbImage::from_raw(w, h, rgb)
         .ok_or_else(|| Error::Invalid(format!("figure {name}: buffer size mismatch")))?;
     let mut png = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
         .map_err(|e| Error::Invalid(format!("figure {name}: PNG encoding failed: {e}")))?;
+    Ok(png)
+}
+
+/// The SVG of `chart`, heat maps embedded as PNG images (see the module documentation).
+pub fn svg(chart: &Chart, name: &str) -> Result<String> {
+    use base64::Engine;
+    let (w, h) = chart.size();
+    let mut svg = String::new();
+    let mut rasters = Vec::new();
+    render_with(chart, SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area(), Some(&mut rasters))
+        .map_err(|e| Error::Invalid(format!("figure {name}: {e}")))?;
+    let mut images = String::new();
+    for r in rasters {
+        let png = png_bytes(r.cols, r.rows, r.rgb, name)?;
+        images.push_str(&format!(
+            "<image x=\"{}\" y=\"{}\" width=\"{}\" height=\"{}\" preserveAspectRatio=\"none\" \
+             image-rendering=\"pixelated\" style=\"image-rendering:pixelated\" href=\"data:image/png;base64,{}\"/>\n",
+            r.x,
+            r.y,
+            r.w,
+            r.h,
+            base64::engine::general_purpose::STANDARD.encode(png)
+        ));
+    }
+    let end = svg.rfind("</svg>").ok_or_else(|| Error::Invalid(format!("figure {name}: SVG without </svg>")))?;
+    svg.insert_str(end, &images);
+    Ok(svg)
+}
+
+/// Writes `<dir>/<name>.png` and `<dir>/<name>.svg` (atomically); returns both paths.
+pub fn save(chart: &Chart, dir: &Path, name: &str) -> Result<Vec<PathBuf>> {
+    let (w, h) = chart.size();
+    let svg = svg(chart, name)?;
+    let mut rgb = vec![0u8; (w * h * 3) as usize];
+    render(chart, BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area())
+        .map_err(|e| Error::Invalid(format!("figure {name}: {e}")))?;
+    let png = png_bytes(w, h, rgb, name)?;
     let (p_png, p_svg) = (dir.join(format!("{name}.png")), dir.join(format!("{name}.svg")));
     write_atomic(&p_png, &png)?;
     write_atomic(&p_svg, svg.as_bytes())?;
     Ok(vec![p_png, p_svg])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn heatmap(rows: usize, cols: usize) -> (Chart, Vec<f64>) {
+        let values: Vec<f64> = (0..rows * cols).map(|i| ((i * 37) % 101) as f64 / 100.0).collect();
+        let panel = Panel {
+            title: "m".into(),
+            x_label: "query".into(),
+            y_label: "reference".into(),
+            kind: PanelKind::Heatmap { rows, cols, values: values.clone(), range: (0.0, 1.0) },
+        };
+        let chart = Chart {
+            title: "t".into(),
+            panels: vec![panel.clone(), panel],
+            columns: 2,
+            panel_size: (300, 280),
+            legend: vec![],
+        };
+        (chart, values)
+    }
+
+    /// The SVG holds one image per heat map, decoding to `cols × rows` pixels of the cells'
+    /// colours, placed on the plotting area; no per-cell rectangles.
+    #[test]
+    fn svg_heatmaps_are_embedded_images_of_the_cells() {
+        use base64::Engine;
+        let (rows, cols) = (30, 50);
+        let (chart, values) = heatmap(rows, cols);
+        let text = svg(&chart, "t").unwrap();
+        let doc = roxmltree::Document::parse(&text).unwrap();
+        let images: Vec<_> = doc.descendants().filter(|n| n.has_tag_name("image")).collect();
+        assert_eq!(images.len(), 2);
+        let rects = doc.descendants().filter(|n| n.has_tag_name("rect")).count();
+        assert!(rects < 50, "{rects} rects: cells drawn as vectors");
+        let (fw, fh) = chart.size();
+        for (k, im) in images.iter().enumerate() {
+            let num = |a: &str| im.attribute(a).unwrap().parse::<f64>().unwrap();
+            let (x, y, w, h) = (num("x"), num("y"), num("width"), num("height"));
+            assert!(x >= k as f64 * 300.0 && x + w <= (k as f64 + 1.0) * 300.0 && w > 150.0, "panel {k}: x {x} w {w}");
+            assert!(y > 0.0 && y + h <= fh as f64 && h > 120.0 && x + w <= fw as f64);
+            let href = im.attribute("href").unwrap();
+            let b64 = href.strip_prefix("data:image/png;base64,").unwrap();
+            let png = base64::engine::general_purpose::STANDARD.decode(b64).unwrap();
+            let img = image::load_from_memory(&png).unwrap().to_rgb8();
+            assert_eq!(img.dimensions(), (cols as u32, rows as u32));
+            for (r, c) in [(0, 0), (7, 31), (rows - 1, cols - 1)] {
+                let RGBColor(er, eg, eb) = scale(values[r * cols + c]);
+                assert_eq!(img.get_pixel(c as u32, r as u32).0, [er, eg, eb], "cell ({r}, {c})");
+            }
+        }
+    }
+
+    /// The PNG still draws the cells: the centre of a cell of the first panel has its colour.
+    #[test]
+    fn png_heatmaps_draw_the_cells() {
+        let (rows, cols) = (4, 5);
+        let (chart, values) = heatmap(rows, cols);
+        let dir = tempfile::tempdir().unwrap();
+        save(&chart, dir.path(), "h").unwrap();
+        let img = image::open(dir.path().join("h.png")).unwrap().to_rgb8();
+        let text = svg(&chart, "t").unwrap();
+        let doc = roxmltree::Document::parse(&text).unwrap();
+        let im = doc.descendants().find(|n| n.has_tag_name("image")).unwrap();
+        let num = |a: &str| im.attribute(a).unwrap().parse::<f64>().unwrap();
+        let (x, y, w, h) = (num("x"), num("y"), num("width"), num("height"));
+        for (r, c) in [(0usize, 0usize), (2, 3), (3, 4)] {
+            let px = x + (c as f64 + 0.5) * w / cols as f64;
+            let py = y + (r as f64 + 0.5) * h / rows as f64;
+            let RGBColor(er, eg, eb) = scale(values[r * cols + c]);
+            assert_eq!(img.get_pixel(px as u32, py as u32).0, [er, eg, eb], "cell ({r}, {c})");
+        }
+    }
 }

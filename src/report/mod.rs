@@ -410,8 +410,9 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
                 &name,
                 &format!(
                     "`{key}`: share of each trajectory and each domain among the dynamic memory's traces, and their \
-                     normalized reward ratio R̄(i)/Σⱼ R̄(j) (paper §VII-E), after every epoch; and the static memory's size. \
-                     Shares that follow the reward ratios are what the paper reports."
+                     normalized reward ratio R̄(i)/Σⱼ R̄(j) (paper §VII-E), after every epoch and, half an epoch after each \
+                     segment's last epoch, after its consolidation; and the static memory's size. Shares that follow the \
+                     reward ratios are what the paper reports."
                 ),
             )?;
         }
@@ -711,8 +712,15 @@ fn memory_figure(data: &RunData, key: &str, tag: &str) -> Option<Chart> {
         (t.col("epoch")?, t.col("stage")?, t.col("quantity")?, t.col("group_kind")?, t.col("group")?, t.col("value")?);
     // (quantity, group_kind) → group → samples
     let mut per: BTreeMap<(String, String), BTreeMap<String, Samples>> = BTreeMap::new();
-    for r in t.rows.iter().filter(|r| key_of(&r[0], &r[1]) == key && r[cst] == "epoch") {
+    // After every epoch, and after each segment's consolidation half an epoch later (the
+    // state the next segment starts from; the last one is drawn nowhere else).
+    for r in t.rows.iter().filter(|r| key_of(&r[0], &r[1]) == key) {
         let (Ok(e), Ok(v)) = (r[ce].parse::<f64>(), r[cv].parse::<f64>()) else { continue };
+        let e = match r[cst].as_str() {
+            "epoch" => e,
+            "consolidated" => e + 0.5,
+            _ => continue,
+        };
         let group = if r[cgk].is_empty() { r[cq].clone() } else { r[cg].clone() };
         per.entry((r[cq].clone(), r[cgk].clone())).or_default().entry(group).or_default().push((r[2].clone(), e, v));
     }
@@ -1197,4 +1205,54 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<CompareSummary> {
     write_atomic(&md, text.as_bytes())?;
     write_atomic(&tex, table.latex().as_bytes())?;
     Ok(CompareSummary { files: vec![md, tex], table: table.markdown() })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run_with_memory(rows: &[&str]) -> RunData {
+        let header = "method,variant,seed,epoch,segment,stage,quantity,group_kind,group,value";
+        let csv = Csv {
+            header: header.split(',').map(String::from).collect(),
+            rows: rows.iter().map(|r| r.split(',').map(String::from).collect()).collect(),
+        };
+        RunData {
+            dir: PathBuf::from("."),
+            name: "t".into(),
+            dataset: "d".into(),
+            dataset_kind: "synthetic".into(),
+            dataset_miniature: false,
+            domains: vec!["a".into()],
+            segments: 2,
+            epochs_per_segment: 2,
+            methods: vec![("bioslam".into(), "bioslam".into())],
+            seeds: vec![0],
+            aggregate_of: 0,
+            tables: BTreeMap::from([("memory.csv", csv)]),
+        }
+    }
+
+    /// The state after a segment's consolidation is drawn half an epoch after its last
+    /// epoch: the last trajectory, which enters the memory only at the last
+    /// consolidation, is drawn and named in the legend.
+    #[test]
+    fn memory_figure_draws_the_state_after_each_consolidation() {
+        let data = run_with_memory(&[
+            "bioslam,default,0,1,0,epoch,share,trajectory,t1,0",
+            "bioslam,default,0,2,0,epoch,share,trajectory,t1,0",
+            "bioslam,default,0,2,0,consolidated,share,trajectory,t1,1",
+            "bioslam,default,0,3,1,epoch,share,trajectory,t1,1",
+            "bioslam,default,0,4,1,epoch,share,trajectory,t1,1",
+            "bioslam,default,0,4,1,consolidated,share,trajectory,t1,0.25",
+            "bioslam,default,0,4,1,consolidated,share,trajectory,t2,0.75",
+        ]);
+        let chart = memory_figure(&data, "bioslam", "").unwrap();
+        assert!(chart.legend.iter().any(|(l, _, _)| l == "last trajectory (t2)"), "{:?}", chart.legend);
+        let PanelKind::Lines { series, x_range, .. } = &chart.panels[0].kind else { panic!("a line panel") };
+        let points = |g: &str| series.iter().find(|s| s.label == g).unwrap().points.clone();
+        assert_eq!(points("t1"), [(1.0, 0.0), (2.0, 0.0), (2.5, 1.0), (3.0, 1.0), (4.0, 1.0), (4.5, 0.25)]);
+        assert_eq!(points("t2"), [(4.5, 0.75)]);
+        assert_eq!(x_range.1, 4.5);
+    }
 }

@@ -58,6 +58,9 @@ pub struct TrainRow {
     pub train_domain: String,
     pub loss: Option<f64>,
     pub samples: usize,
+    /// The loss's terms (epoch means), when the learner reports them.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub terms: std::collections::BTreeMap<String, f64>,
 }
 
 /// One quantity of a learner's memory report.
@@ -400,6 +403,7 @@ pub fn run_cell(
                 train_domain: seg.domain.clone(),
                 loss: stats.loss,
                 samples: stats.samples,
+                terms: stats.terms,
             });
             memory_rows(learner, &mut progress, sidx, "epoch")?;
             if e < p.epochs_per_segment && progress.global_epoch.is_multiple_of(p.eval_every as u64) {

@@ -132,6 +132,7 @@ pub fn write_csvs(ctx: &RunCtx, dir: &Path, cells: &[(CellId, CellResults)]) -> 
     let mut rmat = CsvTable::new(["method", "variant", "seed", "split", "after_domain", "eval_domain", "wr"]);
     let mut metrics = CsvTable::new(["method", "variant", "seed", "split", "metric", "value"]);
     let mut train = CsvTable::new(["method", "variant", "seed", "epoch", "segment", "train_domain", "loss", "samples"]);
+    let mut losses = CsvTable::new(["method", "variant", "seed", "epoch", "segment", "train_domain", "term", "value"]);
     let mut memory = CsvTable::new([
         "method",
         "variant",
@@ -244,6 +245,17 @@ pub fn write_csvs(ctx: &RunCtx, dir: &Path, cells: &[(CellId, CellResults)]) -> 
                 t.samples.to_string(),
             ]);
             train.push(row);
+            for (term, v) in &t.terms {
+                let mut row = id_cols(id);
+                row.extend([
+                    t.epoch.to_string(),
+                    t.segment.to_string(),
+                    t.train_domain.clone(),
+                    term.clone(),
+                    fmt_f64(*v),
+                ]);
+                losses.push(row);
+            }
         }
         for m in &res.memory {
             let mut row = id_cols(id);
@@ -321,6 +333,7 @@ pub fn write_csvs(ctx: &RunCtx, dir: &Path, cells: &[(CellId, CellResults)]) -> 
     write("r_matrix.csv", &rmat)?;
     write("continual_metrics.csv", &metrics)?;
     write("train.csv", &train)?;
+    write("losses.csv", &losses)?;
     write("memory.csv", &memory)?;
     write("timings.csv", &timings)?;
     write("resources.csv", &resources)?;

@@ -78,7 +78,9 @@ class Method:
 
     def train_epoch(self, segment):
         """One epoch over `segment`. Return None (nothing learned: 0 samples), the mean loss
-        (float; samples = the segment's frames), or a (loss or None, samples) pair."""
+        (float; samples = the segment's frames), a (loss or None, samples) pair, or a
+        (loss or None, samples, terms) triple with terms a dict of the loss's terms (name:
+        float, written to losses.csv)."""
         return None
 
     def end_segment(self, segment):
@@ -215,13 +217,19 @@ def run(factory):
                 seg = Segment(header, Frames(header["shape"], _floats(payload)))
                 if kind == "train_epoch":
                     r = method.train_epoch(seg)
+                    terms = None
                     if r is None:
                         loss, samples = None, 0
+                    elif isinstance(r, tuple) and len(r) == 3:
+                        loss, samples, terms = r
                     elif isinstance(r, tuple):
                         loss, samples = r
                     else:
                         loss, samples = r, len(seg.metas)
-                    _write(out, {"type": "epoch", "loss": None if loss is None else float(loss), "samples": int(samples)})
+                    reply = {"type": "epoch", "loss": None if loss is None else float(loss), "samples": int(samples)}
+                    if terms:
+                        reply["terms"] = {str(k): float(v) for k, v in terms.items()}
+                    _write(out, reply)
                 else:
                     method.end_segment(seg)
                     _write(out, {"type": "ok"})
