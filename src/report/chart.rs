@@ -482,12 +482,18 @@ pub fn heat(v: f64) -> RGBColor {
     }
 }
 
-/// PNG bytes of a `w × h` RGB buffer.
+/// PNG bytes of a `w × h` RGB buffer, at the encoder's best compression (figures are
+/// mostly flat colour: the smoke report's figures 12 MB → 6.3 MB, recall_at_k.png 502 →
+/// 184 KB, against its fast default).
 fn png_bytes(w: u32, h: u32, rgb: Vec<u8>, name: &str) -> Result<Vec<u8>> {
-    let img = image::RgbImage::from_raw(w, h, rgb)
-        .ok_or_else(|| Error::Invalid(format!("figure {name}: buffer size mismatch")))?;
+    use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+    use image::ImageEncoder;
+    if rgb.len() != (w as usize) * (h as usize) * 3 {
+        return Err(Error::Invalid(format!("figure {name}: buffer size mismatch")));
+    }
     let mut png = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+    PngEncoder::new_with_quality(&mut png, CompressionType::Best, FilterType::Adaptive)
+        .write_image(&rgb, w, h, image::ExtendedColorType::Rgb8)
         .map_err(|e| Error::Invalid(format!("figure {name}: PNG encoding failed: {e}")))?;
     Ok(png)
 }
