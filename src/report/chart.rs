@@ -3,8 +3,9 @@
 //! plotters, with the DejaVu Sans font compiled in (no system font needed).
 //!
 //! Heat maps go into the SVG as one embedded PNG image per panel (one pixel per cell,
-//! scaled to the plotting area without smoothing) rather than one `<rect>` per cell: a
-//! 200 × 200 similarity matrix is then ≈ 40 KB instead of ≈ 10 MB, and prints the same.
+//! scaled to the plotting area without smoothing) rather than one `<rect>` per cell: the
+//! similarity figure of a City bioslam run (12 panels of ≤ 100 × 100 cells) is then 286 KB
+//! instead of 10.4 MB (measured), and prints the same.
 use crate::error::{Error, Result};
 use crate::output::write_atomic;
 use plotters::coord::Shift;
