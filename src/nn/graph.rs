@@ -59,7 +59,7 @@ pub struct Tuple {
 enum Op {
     Leaf,
     Param(ParamId),
-    Conv { x: Var, w: Var, b: Var, geom: ConvGeom, n: usize, cols: Vec<f32>, relu: bool },
+    Conv { x: Var, w: Var, b: Var, geom: ConvGeom, n: usize, relu: bool },
     Pad { x: Var, map: Vec<Option<usize>>, in_plane: usize },
     Relu(Var),
     LeakyRelu(Var, f32),
@@ -156,14 +156,12 @@ impl Graph {
         let geom = ConvGeom { c: xs[1], h: xs[2], w: xs[3], o: ws[0], k: ws[2], stride };
         let n = xs[0];
         let grad = self.g(x) || self.g(w) || self.g(b);
-        let keep = grad && self.train;
-        let (mut out, cols) =
-            kernels::conv_forward(&geom, n, &self.value(x).data, &self.value(w).data, &self.value(b).data, keep);
+        let mut out = kernels::conv_forward(&geom, n, &self.value(x).data, &self.value(w).data, &self.value(b).data);
         if relu {
             out.par_chunks_mut(4096).for_each(|c| c.iter_mut().for_each(|v| *v = if *v < 0.0 { 0.0 } else { *v }));
         }
         let t = Tensor::new(&[n, geom.o, geom.ho(), geom.wo()], out);
-        self.push(t, Op::Conv { x, w, b, geom, n, cols, relu }, grad)
+        self.push(t, Op::Conv { x, w, b, geom, n, relu }, grad)
     }
 
     /// Padding of an NCHW map.
@@ -221,9 +219,11 @@ impl Graph {
         self.map_unary(x, move |v| if v > 0.0 { v } else { slope * v }, Op::LeakyRelu(x, slope))
     }
 
-    /// 1 / (1 + e^−x).
+    /// 1 / (1 + e^−x), from e^−|x| by [`exp_nonpositive`] (libm's `expf` took ~12 % of a
+    /// BioSLAM training step here, on G's output): 1 / (1 + e^−x) for x ≥ 0,
+    /// e^x / (1 + e^x) otherwise; NaN stays NaN.
     pub fn sigmoid(&mut self, x: Var) -> Var {
-        self.map_unary(x, |v| 1.0 / (1.0 + (-v).exp()), Op::Sigmoid(x))
+        self.map_unary(x, sigmoid, Op::Sigmoid(x))
     }
 
     /// Nearest-neighbour upsampling ×2 of an NCHW map.
@@ -569,7 +569,7 @@ impl Graph {
                 Some(t) => t.add_assign(&gy),
                 slot => *slot = Some(gy),
             },
-            Op::Conv { x, w, b, geom, n, cols, relu } => {
+            Op::Conv { x, w, b, geom, n, relu } => {
                 let mut gy = gy;
                 if *relu {
                     gy.data.par_chunks_mut(4096).zip(y.data.par_chunks(4096)).for_each(|(g, v)| {
@@ -581,7 +581,7 @@ impl Graph {
                     });
                 }
                 let wv = &self.value(*w).data;
-                let (dw, db, dx) = kernels::conv_backward(geom, *n, &gy.data, cols, wv, self.g(*x));
+                let (dw, db, dx) = kernels::conv_backward(geom, *n, &gy.data, &self.value(*x).data, wv, self.g(*x));
                 acc(*w, like(*w, dw));
                 acc(*b, like(*b, db));
                 if let Some(dx) = dx {
@@ -891,6 +891,20 @@ pub fn exp_nonpositive(x: f32) -> f32 {
     p * f32::from_bits(bits)
 }
 
+/// The logistic function 1 / (1 + e^−x) through [`exp_nonpositive`] (see [`Graph::sigmoid`]).
+#[inline]
+pub fn sigmoid(x: f32) -> f32 {
+    if x.is_nan() {
+        return x;
+    }
+    let e = exp_nonpositive(-x.abs());
+    if x >= 0.0 {
+        1.0 / (1.0 + e)
+    } else {
+        e / (1.0 + e)
+    }
+}
+
 fn sign(v: f32) -> f32 {
     if v > 0.0 {
         1.0
@@ -944,5 +958,22 @@ mod tests {
         assert!(worst < 3e-7, "relative error {worst}");
         assert_eq!(super::exp_nonpositive(0.0), 1.0);
         assert_eq!(super::exp_nonpositive(-100.0), 0.0);
+    }
+
+    #[test]
+    fn fast_sigmoid_matches_the_logistic_function() {
+        let mut x = -120.0f32;
+        while x < 120.0 {
+            let exact = 1.0 / (1.0 + (-(x as f64)).exp());
+            let got = super::sigmoid(x) as f64;
+            assert!((got - exact).abs() <= 1e-6 * exact.max(1e-30) + 1e-38, "σ({x}) = {got}, exact {exact}");
+            // σ(−x) = 1 − σ(x) (exactly representable sums aside, to f32 rounding).
+            assert!((super::sigmoid(-x) as f64 - (1.0 - exact)).abs() < 1e-7, "symmetry at {x}");
+            x += 0.0173;
+        }
+        assert_eq!(super::sigmoid(0.0), 0.5);
+        assert_eq!(super::sigmoid(f32::INFINITY), 1.0);
+        assert_eq!(super::sigmoid(f32::NEG_INFINITY), 0.0);
+        assert!(super::sigmoid(f32::NAN).is_nan());
     }
 }

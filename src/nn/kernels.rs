@@ -130,55 +130,53 @@ fn col2im_add(g: &ConvGeom, cols: &[f32], dx: &mut [f32]) {
     }
 }
 
-/// Forward convolution of `n` images: `out[n, o, :]` = W · im2col(x[n]) + b. Returns the
-/// lowered inputs when `keep` (for the backward pass).
-pub fn conv_forward(g: &ConvGeom, n: usize, x: &[f32], w: &[f32], b: &[f32], keep: bool) -> (Vec<f32>, Vec<f32>) {
+/// Forward convolution of `n` images: `out[n, o, :]` = W · im2col(x[n]) + b. The lowered
+/// inputs live in one buffer per thread, reused image after image: the backward pass
+/// lowers `x` again ([`conv_backward`]) instead of keeping C·k² floats per output
+/// position of every image on the tape (≈ 300 MB per BioSLAM step, whose allocation,
+/// page faults and memory traffic cost more than lowering twice).
+pub fn conv_forward(g: &ConvGeom, n: usize, x: &[f32], w: &[f32], b: &[f32]) -> Vec<f32> {
     let (ckk, howo) = (g.ckk(), g.howo());
     let mut out = vec![0.0f32; n * g.o * howo];
     let in_len = g.c * g.h * g.w;
-    let run = |xi: &[f32], oi: &mut [f32], cols: &mut [f32]| {
-        im2col(g, xi, cols);
-        for (o, row) in oi.chunks_mut(howo).enumerate() {
-            row.fill(b[o]);
-        }
-        gemm(oi, g.o, howo, ckk, w, false, cols, false, true);
-    };
-    if keep {
-        let mut cols = vec![0.0f32; n * ckk * howo];
-        out.par_chunks_mut(g.o * howo)
-            .zip(cols.par_chunks_mut(ckk * howo))
-            .zip(x.par_chunks(in_len))
-            .for_each(|((oi, ci), xi)| run(xi, oi, ci));
-        (out, cols)
-    } else {
-        out.par_chunks_mut(g.o * howo)
-            .zip(x.par_chunks(in_len))
-            .for_each_init(|| vec![0.0f32; ckk * howo], |ci, (oi, xi)| run(xi, oi, ci));
-        (out, Vec::new())
-    }
+    out.par_chunks_mut(g.o * howo).zip(x.par_chunks(in_len)).for_each_init(
+        || vec![0.0f32; ckk * howo],
+        |cols, (oi, xi)| {
+            im2col(g, xi, cols);
+            for (o, row) in oi.chunks_mut(howo).enumerate() {
+                row.fill(b[o]);
+            }
+            gemm(oi, g.o, howo, ckk, w, false, cols, false, true);
+        },
+    );
+    out
 }
 
 /// Backward convolution: gradients of weights and bias (always) and of the input (when
-/// `want_dx`), from the output gradient `dy` and the lowered inputs `cols`.
+/// `want_dx`), from the output gradient `dy` and the forward pass's input `x` (lowered
+/// again here, image by image).
 pub fn conv_backward(
     g: &ConvGeom,
     n: usize,
     dy: &[f32],
-    cols: &[f32],
+    x: &[f32],
     w: &[f32],
     want_dx: bool,
 ) -> (Vec<f32>, Vec<f32>, Option<Vec<f32>>) {
     let (ckk, howo) = (g.ckk(), g.howo());
     let in_len = g.c * g.h * g.w;
+    debug_assert_eq!(x.len(), n * in_len);
     // Weight and bias gradients: partial sums over fixed chunks of images, added in chunk
     // order, so the result does not depend on the thread count or on work stealing.
     let partials: Vec<(Vec<f32>, Vec<f32>)> = dy
         .par_chunks(IMG_CHUNK * g.o * howo)
-        .zip(cols.par_chunks(IMG_CHUNK * ckk * howo))
-        .map(|(dyc, cc)| {
+        .zip(x.par_chunks(IMG_CHUNK * in_len))
+        .map(|(dyc, xc)| {
             let (mut dw, mut db) = (vec![0.0f32; g.o * ckk], vec![0.0f32; g.o]);
-            for (dyi, ci) in dyc.chunks(g.o * howo).zip(cc.chunks(ckk * howo)) {
-                gemm(&mut dw, g.o, ckk, howo, dyi, false, ci, true, true);
+            let mut cols = vec![0.0f32; ckk * howo];
+            for (dyi, xi) in dyc.chunks(g.o * howo).zip(xc.chunks(in_len)) {
+                im2col(g, xi, &mut cols);
+                gemm(&mut dw, g.o, ckk, howo, dyi, false, &cols, true, true);
                 for (o, row) in dyi.chunks(howo).enumerate() {
                     db[o] += row.iter().sum::<f32>();
                 }

@@ -236,24 +236,15 @@ pub fn write_csvs(ctx: &RunCtx, dir: &Path, cells: &[(CellId, CellResults)]) -> 
             }
         }
         for t in &res.train {
-            let mut row = id_cols(id);
-            row.extend([
-                t.epoch.to_string(),
-                t.segment.to_string(),
-                t.train_domain.clone(),
-                t.loss.map(fmt_f64).unwrap_or_default(),
-                t.samples.to_string(),
-            ]);
+            // The key of a train row (cell and epoch), shared by train.csv and losses.csv.
+            let mut key = id_cols(id);
+            key.extend([t.epoch.to_string(), t.segment.to_string(), t.train_domain.clone()]);
+            let mut row = key.clone();
+            row.extend([t.loss.map(fmt_f64).unwrap_or_default(), t.samples.to_string()]);
             train.push(row);
             for (term, v) in &t.terms {
-                let mut row = id_cols(id);
-                row.extend([
-                    t.epoch.to_string(),
-                    t.segment.to_string(),
-                    t.train_domain.clone(),
-                    term.clone(),
-                    fmt_f64(*v),
-                ]);
+                let mut row = key.clone();
+                row.extend([term.clone(), fmt_f64(*v)]);
                 losses.push(row);
             }
         }
