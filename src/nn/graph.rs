@@ -845,7 +845,7 @@ impl Graph {
             Op::Bce { x, target } => {
                 let t = self.value(*x);
                 let s = gy.item() / t.numel() as f32;
-                let d = t.data.iter().map(|&z| s * (1.0 / (1.0 + (-z).exp()) - target)).collect();
+                let d = t.data.iter().map(|&z| s * (sigmoid(z) - target)).collect();
                 acc(*x, like(*x, d));
             }
             Op::Gather { x, idx } => {
@@ -967,7 +967,7 @@ mod tests {
             let exact = 1.0 / (1.0 + (-(x as f64)).exp());
             let got = super::sigmoid(x) as f64;
             assert!((got - exact).abs() <= 1e-6 * exact.max(1e-30) + 1e-38, "σ({x}) = {got}, exact {exact}");
-            // σ(−x) = 1 − σ(x) (exactly representable sums aside, to f32 rounding).
+            // σ(−x) = 1 − σ(x), to f32 rounding.
             assert!((super::sigmoid(-x) as f64 - (1.0 - exact)).abs() < 1e-7, "symmetry at {x}");
             x += 0.0173;
         }
