@@ -36,6 +36,8 @@ struct ProtocolFile {
     domains: Vec<String>,
     #[serde(default)]
     segment_length: usize,
+    #[serde(default)]
+    trajectories_per_domain: usize,
     epochs_per_segment: u32,
     eval_every: Option<u32>,
     #[serde(default = "default_recall_k")]
@@ -92,6 +94,10 @@ pub struct Protocol {
     pub domains: Vec<String>,
     /// Frames of a trajectory's reference visit per segment (0: one segment per trajectory).
     pub segment_length: usize,
+    /// Train trajectories streamed per domain, the first ones in dataset order (0: all).
+    /// Left out of `run.toml` when 0, so the hash of a protocol without it is unchanged.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub trajectories_per_domain: usize,
     pub epochs_per_segment: u32,
     pub eval_every: u32,
     pub recall_k: usize,
@@ -100,6 +106,10 @@ pub struct Protocol {
     pub negative_radius_m: f64,
     pub output_dir: PathBuf,
     pub methods: Vec<MethodRun>,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// 1-based line where `key = ...` is written, for error messages.
@@ -251,6 +261,7 @@ impl Protocol {
             datasets_file,
             domains: file.domains,
             segment_length: file.segment_length,
+            trajectories_per_domain: file.trajectories_per_domain,
             epochs_per_segment: file.epochs_per_segment,
             eval_every,
             recall_k: file.recall_k,
@@ -341,6 +352,13 @@ mod tests {
         assert_eq!(p.eval_every, 3, "eval_every defaults to epochs_per_segment");
         assert_eq!((p.recall_k, p.seeds.clone(), p.segment_length), (25, vec![0], 0));
         assert_eq!((p.positive_radius_m, p.negative_radius_m), (3.0, 10.0));
+        assert_eq!(p.trajectories_per_domain, 0);
+        assert!(!p.to_toml().contains("trajectories_per_domain"), "left out at 0: older run hashes stay valid");
+        let limited = parse(&format!("{BASE}trajectories_per_domain = 2\n[methods.raw]\n")).unwrap();
+        assert_eq!(limited.trajectories_per_domain, 2);
+        assert_ne!(limited.hash(), p.hash());
+        let back: Protocol = toml::from_str(&limited.to_toml()).unwrap();
+        assert_eq!(back, limited);
         assert_eq!(p.datasets_file, Path::new("protocols").join("..").join("datasets.toml"));
         // Method parameters come back with every default filled in.
         assert_eq!(p.methods[0].params.get("height").and_then(|v| v.as_integer()), Some(16));

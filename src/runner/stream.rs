@@ -23,12 +23,15 @@ pub struct StreamSegment {
 /// A trajectory's reference visit is cut into runs of `segment_length` frames (the whole
 /// visit when 0); every frame of the other visits joins the run holding its nearest
 /// reference frame, so each segment covers one stretch of road in every visit and tuples
-/// can be mined inside it.
+/// can be mined inside it. With `trajectories_per_domain` = N > 0 only the first N train
+/// trajectories of each domain (dataset order) are streamed.
 pub fn build_stream(dataset: &dyn Dataset, protocol: &Protocol) -> Vec<StreamSegment> {
     let mut out: Vec<StreamSegment> = Vec::new();
     for (di, domain) in protocol.domains.iter().enumerate() {
         let start = out.len();
-        for traj in dataset.trajectories().iter().filter(|t| &t.domain == domain && t.split == Split::Train) {
+        let limit = if protocol.trajectories_per_domain == 0 { usize::MAX } else { protocol.trajectories_per_domain };
+        let trains = dataset.trajectories().iter().filter(|t| &t.domain == domain && t.split == Split::Train);
+        for traj in trains.take(limit) {
             let refs = traj.frames_with_role(VisitRole::Reference);
             let anchors = if refs.is_empty() { traj.all_frames() } else { refs };
             if anchors.is_empty() {
@@ -109,6 +112,20 @@ mod tests {
         assert_eq!(names, vec!["b-train0", "b-train1", "a-train0", "a-train1"], "protocol order, not dataset order");
         assert_eq!(s.iter().map(|x| x.last_of_domain).collect::<Vec<_>>(), vec![false, true, false, true]);
         assert!(s.iter().all(|x| x.frames.len() == 30), "all 3 visits × 10 frames");
+    }
+
+    #[test]
+    fn trajectories_per_domain_streams_the_first_ones() {
+        let ds = dataset();
+        let mut p = protocol(4);
+        p.trajectories_per_domain = 1;
+        let s = build_stream(&ds, &p);
+        let names: Vec<&str> = s.iter().map(|x| x.trajectory.as_str()).collect();
+        // 10 reference frames in runs of 4, 4, 2: three segments of the first trajectory per domain.
+        assert_eq!(names, vec!["b-train0"; 3].into_iter().chain(vec!["a-train0"; 3]).collect::<Vec<_>>());
+        assert_eq!(s.iter().filter(|x| x.last_of_domain).map(|x| x.index).collect::<Vec<_>>(), vec![2, 5]);
+        p.trajectories_per_domain = 5;
+        assert_eq!(build_stream(&ds, &p), build_stream(&ds, &protocol(4)), "more than there are: all of them");
     }
 
     #[test]
