@@ -946,6 +946,48 @@ fn transpose(inp: &[f32], a: usize, b: usize, out: &mut [f32]) {
 
 #[cfg(test)]
 mod tests {
+    use super::{Graph, Pad, PadMode, Tensor};
+
+    /// Every padding mode, every side, against the definition: out[y, x] = in[src(y), src(x)],
+    /// with zero, clamped or wrapped indices.
+    #[test]
+    fn pad_matches_its_definition() {
+        let (n, c, h, w) = (2usize, 3usize, 4usize, 5usize);
+        let data: Vec<f32> = (0..n * c * h * w).map(|i| (i as f32 * 0.37).sin()).collect();
+        let modes = [PadMode::Zero, PadMode::Replicate, PadMode::Circular];
+        let src = |i: isize, len: usize, mode: PadMode| -> Option<usize> {
+            match mode {
+                _ if (0..len as isize).contains(&i) => Some(i as usize),
+                PadMode::Zero => None,
+                PadMode::Replicate => Some(i.clamp(0, len as isize - 1) as usize),
+                PadMode::Circular => Some(i.rem_euclid(len as isize) as usize),
+            }
+        };
+        for height in modes {
+            for width in modes {
+                for (top, bottom, left, right) in [(1, 1, 1, 1), (2, 0, 0, 3), (0, 0, 0, 0), (0, 3, 2, 1)] {
+                    let p = Pad { top, bottom, left, right, height, width };
+                    let mut g = Graph::new(false);
+                    let x = g.input(Tensor::new(&[n, c, h, w], data.clone()));
+                    let out = g.pad(x, p);
+                    let (ho, wo) = (h + top + bottom, w + left + right);
+                    let got = &g.value(out).data;
+                    assert_eq!(g.value(out).shape, vec![n, c, ho, wo]);
+                    for plane in 0..n * c {
+                        for y in 0..ho {
+                            for xx in 0..wo {
+                                let sy = src(y as isize - top as isize, h, height);
+                                let sx = src(xx as isize - left as isize, w, width);
+                                let want = sy.zip(sx).map_or(0.0, |(a, b)| data[plane * h * w + a * w + b]);
+                                assert_eq!(got[(plane * ho + y) * wo + xx], want, "{p:?} plane {plane} ({y}, {xx})");
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn fast_exp_matches_libm() {
         let mut worst = 0.0f32;

@@ -211,6 +211,73 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// The lowering by its definition: row (c, ky, kx), column (oy, ox) holds
+    /// x[c, oy·s + ky, ox·s + kx].
+    fn im2col_naive(g: &ConvGeom, x: &[f32]) -> Vec<f32> {
+        let (ho, wo) = (g.ho(), g.wo());
+        let mut out = Vec::with_capacity(g.ckk() * ho * wo);
+        for c in 0..g.c {
+            for ky in 0..g.k {
+                for kx in 0..g.k {
+                    for oy in 0..ho {
+                        for ox in 0..wo {
+                            out.push(x[(c * g.h + oy * g.stride + ky) * g.w + ox * g.stride + kx]);
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// The adjoint by its definition, scattered element by element in row order.
+    fn col2im_naive(g: &ConvGeom, cols: &[f32]) -> Vec<f32> {
+        let (ho, wo) = (g.ho(), g.wo());
+        let mut dx = vec![0.0f32; g.c * g.h * g.w];
+        let mut i = 0;
+        for c in 0..g.c {
+            for ky in 0..g.k {
+                for kx in 0..g.k {
+                    for oy in 0..ho {
+                        for ox in 0..wo {
+                            dx[(c * g.h + oy * g.stride + ky) * g.w + ox * g.stride + kx] += cols[i];
+                            i += 1;
+                        }
+                    }
+                }
+            }
+        }
+        dx
+    }
+
+    proptest! {
+        /// im2col and col2im_add equal their definitions bit for bit, for strides 1–3, odd
+        /// and even sizes and kernels of 1–4.
+        #[test]
+        fn lowering_and_its_adjoint_match_their_definitions(
+            c in 1usize..4, h in 4usize..12, w in 4usize..12, k in 1usize..5, stride in 1usize..4, seed in 0u64..1000,
+        ) {
+            prop_assume!(k <= h && k <= w);
+            let g = ConvGeom { c, h, w, o: 1, k, stride };
+            let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+            let mut next = || {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+            };
+            let x: Vec<f32> = (0..c * h * w).map(|_| next()).collect();
+            let mut cols = vec![f32::NAN; g.ckk() * g.howo()];
+            im2col(&g, &x, &mut cols);
+            prop_assert_eq!(&cols, &im2col_naive(&g, &x));
+            let dy: Vec<f32> = (0..cols.len()).map(|_| next()).collect();
+            let mut dx = vec![0.0f32; x.len()];
+            col2im_add(&g, &dy, &mut dx);
+            let want = col2im_naive(&g, &dy);
+            prop_assert!(dx.iter().zip(&want).all(|(a, b)| a.to_bits() == b.to_bits()), "{:?} vs {:?}", dx, want);
+        }
+    }
+
     proptest! {
         /// The laned sum equals the plain sum in f64 up to rounding, for every length
         /// (chunks and remainder).
