@@ -1,10 +1,9 @@
 #!/usr/bin/env bash
 # Copies a finished run (or an aggregate) into a committed example report: report.md,
-# run.toml, tables/, every PNG, the CSVs no larger than MAX_CSV_KB (default 512) and the
-# SVGs no larger than MAX_SVG_KB (default 128);
-# bigger files (per-query rows, PCA coordinates, memory activity of many cells, SVGs of
-# dense maps) and the similarity matrices (`similarity/`, one CSV per cell, domain and
-# stage) stay in the run directory. report.md's links to files left out
+# run.toml, tables/, every PNG, the CSVs up to MAX_CSV_KB (default 512) and the SVGs up to
+# MAX_SVG_KB (default 128). Bigger files (per-query rows, PCA coordinates, the memory
+# activity of many cells, SVGs of dense maps) and the similarity matrices (`similarity/`,
+# one CSV per cell, domain and stage) stay in the run directory: report.md's links to them
 # are removed and a closing section lists them with their sizes, so the copy has no broken
 # link. The copy is built in a temporary directory next to DEST and renamed over it.
 #
