@@ -167,22 +167,25 @@ pub fn conv_backward(
     let in_len = g.c * g.h * g.w;
     debug_assert_eq!(x.len(), n * in_len);
     // Weight and bias gradients: partial sums over fixed chunks of images, added in chunk
-    // order, so the result does not depend on the thread count or on work stealing.
+    // order, so the result does not depend on the thread count or on work stealing (the
+    // lowering buffer is reused across the chunks a thread takes; it is overwritten).
     let partials: Vec<(Vec<f32>, Vec<f32>)> = dy
         .par_chunks(IMG_CHUNK * g.o * howo)
         .zip(x.par_chunks(IMG_CHUNK * in_len))
-        .map(|(dyc, xc)| {
-            let (mut dw, mut db) = (vec![0.0f32; g.o * ckk], vec![0.0f32; g.o]);
-            let mut cols = vec![0.0f32; ckk * howo];
-            for (dyi, xi) in dyc.chunks(g.o * howo).zip(xc.chunks(in_len)) {
-                im2col(g, xi, &mut cols);
-                gemm(&mut dw, g.o, ckk, howo, dyi, false, &cols, true, true);
-                for (o, row) in dyi.chunks(howo).enumerate() {
-                    db[o] += row.iter().sum::<f32>();
+        .map_init(
+            || vec![0.0f32; ckk * howo],
+            |cols, (dyc, xc)| {
+                let (mut dw, mut db) = (vec![0.0f32; g.o * ckk], vec![0.0f32; g.o]);
+                for (dyi, xi) in dyc.chunks(g.o * howo).zip(xc.chunks(in_len)) {
+                    im2col(g, xi, cols);
+                    gemm(&mut dw, g.o, ckk, howo, dyi, false, cols, true, true);
+                    for (o, row) in dyi.chunks(howo).enumerate() {
+                        db[o] += row.iter().sum::<f32>();
+                    }
                 }
-            }
-            (dw, db)
-        })
+                (dw, db)
+            },
+        )
         .collect();
     let (dw, db) = sum_partials(
         partials,
