@@ -18,8 +18,18 @@ fn copy_dir(from: &Path, to: &Path) {
     }
 }
 
-const FIGURES: &[&str] =
-    &["wr_test", "wr_seen", "recall_at_k", "ablation", "memory_bioslam", "memory_bioslam_no-rex", "runtime"];
+const FIGURES: &[&str] = &[
+    "wr_test",
+    "wr_test_variants",
+    "wr_seen",
+    "wr_seen_variants",
+    "recall_at_k",
+    "recall_at_k_variants",
+    "ablation",
+    "memory_bioslam",
+    "memory_bioslam_no-rex",
+    "runtime",
+];
 const TABLES: &[&str] = &["final_wr", "memory", "runtime"];
 
 /// Width and height attributes of an SVG's root element (the document must parse).
@@ -30,6 +40,18 @@ fn svg_size(path: &Path) -> (u32, u32) {
     assert_eq!(root.tag_name().name(), "svg");
     let num = |a: &str| root.attribute(a).unwrap().trim_end_matches("px").parse::<u32>().unwrap();
     (num("width"), num("height"))
+}
+
+/// The texts of an SVG's `<text>` elements, trimmed (titles, axis labels, legend entries).
+fn svg_texts(path: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let doc = roxmltree::Document::parse(&text).unwrap();
+    doc.descendants()
+        .filter(|n| n.has_tag_name("text"))
+        .map(|n| {
+            n.descendants().filter(|t| t.is_text()).filter_map(|t| t.text()).collect::<String>().trim().to_string()
+        })
+        .collect()
 }
 
 #[test]
@@ -56,6 +78,15 @@ fn report_draws_every_figure_and_table_and_is_reproducible() {
         for ext in ["md", "tex"] {
             assert!(run.join("tables").join(format!("{t}.{ext}")).exists(), "{t}.{ext}");
         }
+    }
+    // The run holds finetune, bioslam and bioslam/no-rex: the main curves show the defaults,
+    // the variants figure bioslam next to its ablation.
+    for f in ["wr_test", "wr_seen", "recall_at_k"] {
+        let main = svg_texts(&run.join("figures").join(format!("{f}.svg")));
+        let var = svg_texts(&run.join("figures").join(format!("{f}_variants.svg")));
+        let has = |t: &[String], s: &str| t.iter().any(|x| x == s);
+        assert!(has(&main, "finetune") && has(&main, "bioslam") && !has(&main, "bioslam/no-rex"), "{f}: {main:?}");
+        assert!(has(&var, "bioslam") && has(&var, "bioslam/no-rex") && !has(&var, "finetune"), "{f}: {var:?}");
     }
     let md = std::fs::read_to_string(run.join("report.md")).unwrap();
     assert!(md.contains("**Synthetic data**"), "{md}");

@@ -342,15 +342,28 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
 
     w.md.push_str("## Weighted recall over training\n\n");
     for split in ["test", "seen"] {
-        if let Some(c) = wr_curves(&data, split, tag) {
+        if let Some(c) = wr_curves(&data, split, Lines::Defaults, tag) {
             let what = if split == "test" { "held-out test trajectories" } else { "the trajectories streamed so far" };
             w.figure(
                 &c,
                 &format!("wr_{split}"),
                 &format!(
                     "WR on {what} of every domain after each evaluation, and their mean; dashed lines mark the \
-                     domain switches. A drop after a switch is forgetting."
+                     domain switches. A drop after a switch is forgetting.{}",
+                    if keys_for(&data.keys_in("curves.csv"), Lines::Variants).is_empty() {
+                        ""
+                    } else {
+                        " Default variants only; the variants follow in the next figure."
+                    }
                 ),
+            )?;
+        }
+        if let Some(c) = wr_curves(&data, split, Lines::Variants, tag) {
+            w.figure(
+                &c,
+                &format!("wr_{split}_variants"),
+                "The same for the variants of the run's methods (dashed lines, e.g. BioSLAM's ablations), next to \
+                 their default variant (solid).",
             )?;
         }
     }
@@ -367,7 +380,7 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
     } else {
         w.missing.push("final WR table: no r_matrix.csv or continual_metrics.csv".into());
     }
-    if let Some(c) = recall_curves(&data, tag) {
+    if let Some(c) = recall_curves(&data, Lines::Defaults, tag) {
         w.figure(
             &c,
             "recall_at_k",
@@ -375,6 +388,9 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
         )?;
     } else {
         w.missing.push("recall@k figure: no recall_at_k.csv".into());
+    }
+    if let Some(c) = recall_curves(&data, Lines::Variants, tag) {
+        w.figure(&c, "recall_at_k_variants", "The same for the variants of the run's methods, next to their default.")?;
     }
     w.md.push_str("## Ablations\n\n");
     match ablation(&data, tag) {
@@ -585,19 +601,67 @@ fn domain_chart(
     }
 }
 
-fn wr_curves(data: &RunData, split: &str, tag: &str) -> Option<Chart> {
+/// Which lines a figure of curves holds: every method key, or (when the run holds variants,
+/// e.g. BioSLAM's ablations) the default variants in one figure and each method's variants
+/// next to its default in a second, so that neither figure carries every line of the run.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Lines {
+    Defaults,
+    Variants,
+}
+
+/// The keys of `lines` among `keys` (protocol order). `Defaults`: the keys without a
+/// variant, and variants whose default is not in the run (nothing to sit next to);
+/// `Variants`: each method that has variants and its default in the run, its default
+/// first. Without variants, `Defaults` is every key and `Variants` is empty.
+fn keys_for(keys: &[String], lines: Lines) -> Vec<String> {
+    let base = |k: &str| k.split('/').next().unwrap_or(k).to_string();
+    let has_default = |k: &str| keys.iter().any(|d| *d == base(k));
+    match lines {
+        Lines::Defaults => keys.iter().filter(|k| !k.contains('/') || !has_default(k)).cloned().collect(),
+        Lines::Variants => {
+            let mut out = Vec::new();
+            for d in keys.iter().filter(|k| !k.contains('/')) {
+                let variants: Vec<String> =
+                    keys.iter().filter(|k| k.contains('/') && base(k) == **d).cloned().collect();
+                if !variants.is_empty() {
+                    out.push(d.clone());
+                    out.extend(variants);
+                }
+            }
+            out
+        }
+    }
+}
+
+fn lines_title(lines: Lines) -> &'static str {
+    match lines {
+        Lines::Defaults => "",
+        Lines::Variants => ", variants",
+    }
+}
+
+fn wr_curves(data: &RunData, split: &str, lines: Lines, tag: &str) -> Option<Chart> {
     let per = by_key_domain(data, "curves.csv", split, "epoch", "wr")?;
-    let keys: Vec<String> = data.keys_in("curves.csv").into_iter().filter(|k| per.contains_key(k)).collect();
+    let all: Vec<String> = data.keys_in("curves.csv").into_iter().filter(|k| per.contains_key(k)).collect();
+    let keys = keys_for(&all, lines);
+    if keys.is_empty() {
+        return None;
+    }
     let max_epoch = per.values().flat_map(|d| d.values().flatten()).map(|s| s.1).fold(0.0, f64::max).max(1.0);
-    let title = format!("{}: weighted recall vs epoch, {split} split{tag}", data.name);
+    let title = format!("{}: weighted recall vs epoch, {split} split{}{tag}", data.name, lines_title(lines));
     Some(domain_chart(data, &per, &keys, ("epoch", "weighted recall"), (0.0, max_epoch), &domain_switches(data), title))
 }
 
-fn recall_curves(data: &RunData, tag: &str) -> Option<Chart> {
+fn recall_curves(data: &RunData, lines: Lines, tag: &str) -> Option<Chart> {
     let per = by_key_domain(data, "recall_at_k.csv", "test", "k", "recall")?;
-    let keys: Vec<String> = data.keys_in("recall_at_k.csv").into_iter().filter(|k| per.contains_key(k)).collect();
+    let all: Vec<String> = data.keys_in("recall_at_k.csv").into_iter().filter(|k| per.contains_key(k)).collect();
+    let keys = keys_for(&all, lines);
+    if keys.is_empty() {
+        return None;
+    }
     let kmax = per.values().flat_map(|d| d.values().flatten()).map(|s| s.1).fold(1.0, f64::max);
-    let title = format!("{}: recall@k after the last domain, test split{tag}", data.name);
+    let title = format!("{}: recall@k after the last domain, test split{}{tag}", data.name, lines_title(lines));
     Some(domain_chart(data, &per, &keys, ("k (top-k candidates)", "recall@k"), (1.0, kmax), &[], title))
 }
 
@@ -1210,6 +1274,21 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<CompareSummary> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn variants_get_a_figure_of_their_own_next_to_their_default() {
+        let k = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let keys = k(&["raw", "bioslam", "finetune", "bioslam/no-rex", "gr/x", "bioslam/no-rin"]);
+        // gr/x has no default in the run: it stays with the defaults.
+        assert_eq!(keys_for(&keys, Lines::Defaults), k(&["raw", "bioslam", "finetune", "gr/x"]));
+        assert_eq!(keys_for(&keys, Lines::Variants), k(&["bioslam", "bioslam/no-rex", "bioslam/no-rin"]));
+        let plain = k(&["raw", "finetune"]);
+        assert_eq!(keys_for(&plain, Lines::Defaults), plain);
+        assert!(keys_for(&plain, Lines::Variants).is_empty());
+        let only_variants = k(&["bioslam/no-rex", "bioslam/no-rin"]);
+        assert_eq!(keys_for(&only_variants, Lines::Defaults), only_variants);
+        assert!(keys_for(&only_variants, Lines::Variants).is_empty());
+    }
 
     fn run_with_memory(rows: &[&str]) -> RunData {
         let header = "method,variant,seed,epoch,segment,stage,quantity,group_kind,group,value";
