@@ -168,7 +168,7 @@ fn committed_protocols_parse() {
     // City: 18 variants (with scan-context); Campus: 17 (scan-context is LiDAR only).
     // The paper-scale ones: the paper's 7 methods with bioslam's 4 ablations, 60 epochs.
     for (p, n, epochs) in
-        [("city.toml", 18, 20), ("campus.toml", 17, 20), ("paper/city.toml", 11, 60), ("paper/campus.toml", 11, 60)]
+        [("city.toml", 18, 20), ("campus.toml", 17, 5), ("paper/city.toml", 11, 60), ("paper/campus.toml", 11, 60)]
     {
         let out = bench().arg("validate").arg(repo().join("protocols").join(p)).output().unwrap();
         let s = String::from_utf8_lossy(&out.stdout);
