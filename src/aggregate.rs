@@ -45,11 +45,28 @@ pub struct RunRecord {
     pub run: toml::Table,
     pub protocol: toml::Table,
     pub dataset: toml::Table,
+    /// How many runs a `bench aggregate` directory merged (its `[[sources]]`; 0 for a run).
+    pub sources: usize,
 }
 
 impl RunRecord {
     /// Reads `dir/run.toml`; the run must be complete.
     pub fn load(dir: &Path) -> Result<RunRecord> {
+        let rec = RunRecord::read(dir)?;
+        let status = rec.str("status");
+        if status != "complete" {
+            return Err(Error::Run {
+                path: dir.join("run.toml"),
+                message: format!(
+                    "the run is not complete (status `{status}`); finish it with `bench run … --resume` first"
+                ),
+            });
+        }
+        Ok(rec)
+    }
+
+    /// Reads `dir/run.toml` of a run in any state (running, interrupted, complete).
+    pub fn read(dir: &Path) -> Result<RunRecord> {
         let path = dir.join("run.toml");
         let text = std::fs::read_to_string(&path).map_err(|e| Error::Run {
             path: dir.to_path_buf(),
@@ -62,19 +79,12 @@ impl RunRecord {
         let run = table("run").ok_or_else(|| Error::Run { path: path.clone(), message: "no [run] table".into() })?;
         let protocol = table("protocol")
             .ok_or_else(|| Error::Run { path: path.clone(), message: "no [protocol] table".into() })?;
-        let status = run.get("status").and_then(|v| v.as_str()).unwrap_or("");
-        if status != "complete" {
-            return Err(Error::Run {
-                path: path.clone(),
-                message: format!(
-                    "the run is not complete (status `{status}`); finish it with `bench run … --resume` first"
-                ),
-            });
-        }
-        Ok(RunRecord { dir: dir.to_path_buf(), run, protocol, dataset: table("dataset").unwrap_or_default() })
+        let sources = doc.get("sources").and_then(|s| s.as_array()).map_or(0, |a| a.len());
+        Ok(RunRecord { dir: dir.to_path_buf(), run, protocol, dataset: table("dataset").unwrap_or_default(), sources })
     }
 
-    fn str(&self, key: &str) -> &str {
+    /// A string of the `[run]` table ("" when absent).
+    pub fn str(&self, key: &str) -> &str {
         self.run.get(key).and_then(|v| v.as_str()).unwrap_or("")
     }
 

@@ -102,6 +102,13 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// How far run directories have got (running, interrupted or complete): each cell done, at
+    /// segment k of n, or not started, with the time of its last checkpoint (e.g. every shard
+    /// of a cluster run: `bench status reports/paper-city/shard-*`).
+    Status {
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+    },
     /// Check a protocol (dataset, domains, methods, parameters, output dir) without running it.
     Validate { protocol: PathBuf },
     /// List every method with its parameters and defaults.
@@ -334,6 +341,19 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 println!("  {}", f.display());
             }
             print_report(&lifelong_bench::report::report(&out)?);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Status { runs } => {
+            let (mut cells, mut done) = (0, 0);
+            for dir in &runs {
+                let st = runner::status::status(dir)?;
+                print!("{st}");
+                cells += st.cells.len();
+                done += st.counts().0;
+            }
+            if runs.len() > 1 {
+                println!("all {} runs: {done} of {cells} cells done", runs.len());
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Methods => {

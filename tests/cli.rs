@@ -199,6 +199,9 @@ fn smoke_protocol_is_byte_identical_across_runs_and_after_resume() {
     let halted = run(&c, &["--halt-after-segments", "1"]);
     assert_eq!(halted.status.code(), Some(3), "{}", String::from_utf8_lossy(&halted.stderr));
     assert!(String::from_utf8_lossy(&halted.stderr).contains("--resume"));
+    let st = bench().arg("status").arg(&c).output().unwrap();
+    let text = String::from_utf8_lossy(&st.stdout);
+    assert!(st.status.success() && text.contains("running;") && text.contains(" 0 done, "), "{text}");
     let resumed = run(&c, &["--resume"]);
     assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
     let mut files: Vec<String> = [

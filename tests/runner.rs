@@ -2,6 +2,7 @@
 //! lifelong contract as seen from inside a learner.
 use lifelong_bench::data::FrameId;
 use lifelong_bench::prelude::*;
+use lifelong_bench::runner::status::CellState;
 use lifelong_bench::runner::{self, RunOptions, RunStop};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -144,9 +145,26 @@ fn same_seed_gives_byte_identical_csvs_and_resume_continues_identically() {
     }
     assert!(!c.join("curves.csv").exists(), "a halted run writes no final CSV");
     assert!(std::fs::read_to_string(c.join("run.toml")).unwrap().contains("status = \"running\""));
+    // `bench status` of the halted run: 2 methods × seeds 3, 4, each checkpointed after one
+    // segment; a complete run's cells are all done.
+    let st = runner::status::status(&c).unwrap();
+    assert_eq!(st.status, "running");
+    let cells: Vec<(String, u64, CellState)> =
+        st.cells.iter().map(|x| (x.id.label.clone(), x.id.seed, x.state.clone())).collect();
+    let one = CellState::InProgress { segments_done: 1 };
+    assert_eq!(
+        cells,
+        [("mean-sub", 3), ("mean-sub", 4), ("raw", 3), ("raw", 4)]
+            .map(|(m, s)| (m.to_string(), s, one.clone()))
+            .to_vec()
+    );
+    assert!(st.to_string().contains("4 cells: 0 done, 4 in progress, 0 not started"), "{st}");
+    assert!(st.to_string().contains(&format!("1/{} segments", st.segments)), "{st}");
     run(&p, &c, true, None).unwrap();
     assert_same_csvs(&a, &c);
     assert!(std::fs::read_to_string(c.join("run.toml")).unwrap().contains("status = \"complete\""));
+    let st = runner::status::status(&c).unwrap();
+    assert_eq!((st.status.as_str(), st.counts()), ("complete", (4, 0, 0)));
 
     // The learned state matters: mean-sub differs from raw, and the seeds differ.
     let curves = std::fs::read_to_string(a.join("curves.csv")).unwrap();

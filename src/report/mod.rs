@@ -140,11 +140,7 @@ impl RunData {
                 .and_then(|v| v.as_array())
                 .map(|a| a.iter().filter_map(|v| v.as_integer()).collect())
                 .unwrap_or_default(),
-            aggregate_of: std::fs::read_to_string(dir.join("run.toml"))
-                .ok()
-                .and_then(|t| t.parse::<toml::Table>().ok())
-                .and_then(|d| d.get("sources").and_then(|s| s.as_array()).map(|a| a.len()))
-                .unwrap_or(0),
+            aggregate_of: rec.sources,
             tables,
         })
     }

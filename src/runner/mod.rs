@@ -6,6 +6,7 @@
 //! the untrained model is evaluated first (epoch 0), and descriptors are checked.
 pub mod cell;
 pub mod outputs;
+pub mod status;
 pub mod stream;
 pub mod views;
 
@@ -86,14 +87,21 @@ impl std::fmt::Display for Shard {
 /// Every cell of the protocol in order (methods as listed, each variant, then seeds), or
 /// only those of `shard`.
 pub fn protocol_cells(p: &Protocol, shard: Option<Shard>) -> Vec<CellId> {
-    p.methods
+    let methods: Vec<(String, String)> = p.methods.iter().map(|m| (m.label.clone(), m.variant.clone())).collect();
+    cells_of(&methods, &p.seeds, shard)
+}
+
+/// The cells of (label, variant) method variants in order × `seeds`, or only those of
+/// `shard` (the order `--shard` and `bench status` count in).
+pub fn cells_of(methods: &[(String, String)], seeds: &[u64], shard: Option<Shard>) -> Vec<CellId> {
+    methods
         .iter()
         .enumerate()
-        .flat_map(|(i, m)| {
-            p.seeds.iter().map(move |&s| CellId {
+        .flat_map(|(i, (label, variant))| {
+            seeds.iter().map(move |&s| CellId {
                 method_index: i,
-                label: m.label.clone(),
-                variant: m.variant.clone(),
+                label: label.clone(),
+                variant: variant.clone(),
                 seed: s,
             })
         })
@@ -232,7 +240,13 @@ pub fn check_writable(dir: &Path) -> Result<()> {
 
 /// `YYYYMMDD-HHMMSS` in UTC, for run ids.
 fn utc_stamp() -> String {
-    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let (y, m, d, h, min, s) = utc_civil(std::time::SystemTime::now());
+    format!("{y:04}{m:02}{d:02}-{h:02}{min:02}{s:02}")
+}
+
+/// (year, month, day, hour, minute, second) of `t` in UTC.
+pub(crate) fn utc_civil(t: std::time::SystemTime) -> (i64, i64, i64, u64, u64, u64) {
+    let secs = t.duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
     let (days, rem) = (secs / 86_400, secs % 86_400);
     // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
     let z = days as i64 + 719_468;
@@ -244,7 +258,7 @@ fn utc_stamp() -> String {
     let d = doy - (153 * mp + 2) / 5 + 1;
     let m = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = yoe + era * 400 + i64::from(m <= 2);
-    format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem % 3600 / 60, rem % 60)
+    (y, m, d, rem / 3600, rem % 3600 / 60, rem % 60)
 }
 
 #[derive(Debug, Serialize, Deserialize)]
