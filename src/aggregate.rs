@@ -89,7 +89,7 @@ impl RunRecord {
     }
 
     /// (label, variant) → (kind, params) of the protocol's methods, in order.
-    fn methods(&self) -> Vec<((String, String), toml::Value)> {
+    pub fn methods(&self) -> Vec<((String, String), toml::Value)> {
         let mut out = Vec::new();
         if let Some(arr) = self.protocol.get("methods").and_then(|v| v.as_array()) {
             for m in arr {
@@ -103,7 +103,8 @@ impl RunRecord {
         out
     }
 
-    fn seeds(&self) -> Vec<i64> {
+    /// The protocol's seeds.
+    pub fn seeds(&self) -> Vec<i64> {
         self.protocol
             .get("seeds")
             .and_then(|v| v.as_array())

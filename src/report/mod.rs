@@ -103,18 +103,13 @@ impl RunData {
         if domains.is_empty() {
             return Err(Error::Run { path: dir.join("run.toml"), message: "the protocol names no domains".into() });
         }
-        let methods = p
-            .get("methods")
-            .and_then(|v| v.as_array())
-            .map(|a| {
-                a.iter()
-                    .map(|m| {
-                        let g = |k: &str| m.get(k).and_then(|v| v.as_str()).unwrap_or("").to_string();
-                        (key_of(&g("label"), &g("variant")), g("kind"))
-                    })
-                    .collect()
+        let methods = rec
+            .methods()
+            .into_iter()
+            .map(|((label, variant), body)| {
+                (key_of(&label, &variant), body.get("kind").and_then(|v| v.as_str()).unwrap_or("").to_string())
             })
-            .unwrap_or_default();
+            .collect();
         let mut tables = BTreeMap::new();
         for &name in CSVS {
             let path = dir.join(name);
@@ -135,11 +130,7 @@ impl RunData {
             segments: rec.run.get("segments").and_then(|v| v.as_integer()).unwrap_or(0).max(0) as usize,
             epochs_per_segment: p.get("epochs_per_segment").and_then(|v| v.as_integer()).unwrap_or(0).max(0) as u64,
             methods,
-            seeds: p
-                .get("seeds")
-                .and_then(|v| v.as_array())
-                .map(|a| a.iter().filter_map(|v| v.as_integer()).collect())
-                .unwrap_or_default(),
+            seeds: rec.seeds(),
             aggregate_of: rec.sources,
             tables,
         })

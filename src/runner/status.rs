@@ -65,25 +65,8 @@ pub fn status(dir: &Path) -> Result<RunStatus> {
         "" => None,
         s => Some(Shard::parse(s).map_err(|e| bad(format!("[run] shard: {e}")))?).filter(|s| s.count > 1),
     };
-    let methods: Vec<(String, String)> = rec
-        .protocol
-        .get("methods")
-        .and_then(|v| v.as_array())
-        .map(|a| {
-            a.iter()
-                .map(|m| {
-                    let g = |k: &str| m.get(k).and_then(|v| v.as_str()).unwrap_or("").to_string();
-                    (g("label"), g("variant"))
-                })
-                .collect()
-        })
-        .unwrap_or_default();
-    let seeds: Vec<u64> = rec
-        .protocol
-        .get("seeds")
-        .and_then(|v| v.as_array())
-        .map(|a| a.iter().filter_map(|v| v.as_integer()).filter_map(|s| u64::try_from(s).ok()).collect())
-        .unwrap_or_default();
+    let methods: Vec<(String, String)> = rec.methods().into_iter().map(|(key, _)| key).collect();
+    let seeds: Vec<u64> = rec.seeds().into_iter().filter_map(|s| u64::try_from(s).ok()).collect();
     let status = rec.str("status").to_string();
     let mut cells = Vec::new();
     if aggregate_of == 0 {
