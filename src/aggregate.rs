@@ -13,6 +13,11 @@
 //! `summary/<name>` with `mean`, `std` (sample standard deviation over seeds, empty
 //! below two) and `n` per cell of the table (rows of one seed with the same key, such as
 //! the phases of timings.csv, are summed first).
+//!
+//! Runs computed by different builds may be merged (a protocol's cells finished over
+//! several sessions or machines): each source in `run.toml` keeps its `git_revision` (an
+//! aggregate merged again, its sources' `git_revisions`), `bench aggregate` prints a note
+//! when they differ, and the report says so in bold.
 use crate::error::{Error, Result};
 use crate::output::{fmt_f64, write_atomic, CsvTable};
 use std::collections::HashMap;
@@ -47,6 +52,9 @@ pub struct RunRecord {
     pub dataset: toml::Table,
     /// How many runs a `bench aggregate` directory merged (its `[[sources]]`; 0 for a run).
     pub sources: usize,
+    /// Distinct git revisions of the binaries that computed the results, in order of first
+    /// appearance: the run's own, or those of an aggregate's sources (empty when unknown).
+    pub revisions: Vec<String>,
 }
 
 impl RunRecord {
@@ -79,8 +87,33 @@ impl RunRecord {
         let run = table("run").ok_or_else(|| Error::Run { path: path.clone(), message: "no [run] table".into() })?;
         let protocol = table("protocol")
             .ok_or_else(|| Error::Run { path: path.clone(), message: "no [protocol] table".into() })?;
-        let sources = doc.get("sources").and_then(|s| s.as_array()).map_or(0, |a| a.len());
-        Ok(RunRecord { dir: dir.to_path_buf(), run, protocol, dataset: table("dataset").unwrap_or_default(), sources })
+        let source_tables = doc.get("sources").and_then(|s| s.as_array()).cloned().unwrap_or_default();
+        let mut revisions: Vec<String> = Vec::new();
+        let mut add = |v: Option<&toml::Value>| {
+            let list = match v {
+                Some(toml::Value::String(r)) => vec![r.clone()],
+                Some(toml::Value::Array(a)) => a.iter().filter_map(|r| r.as_str().map(String::from)).collect(),
+                _ => Vec::new(),
+            };
+            for r in list {
+                if !r.is_empty() && !revisions.contains(&r) {
+                    revisions.push(r);
+                }
+            }
+        };
+        add(run.get("git_revision"));
+        for src in &source_tables {
+            add(src.get("git_revision"));
+            add(src.get("git_revisions"));
+        }
+        Ok(RunRecord {
+            dir: dir.to_path_buf(),
+            run,
+            protocol,
+            dataset: table("dataset").unwrap_or_default(),
+            sources: source_tables.len(),
+            revisions,
+        })
     }
 
     /// A string of the `[run]` table ("" when absent).
@@ -111,6 +144,13 @@ impl RunRecord {
             .map(|a| a.iter().filter_map(|v| v.as_integer()).collect())
             .unwrap_or_default()
     }
+}
+
+/// The first 7 characters of a git revision, as `git log --oneline` shows it, keeping the
+/// `-dirty` mark of a build from a modified tree.
+pub fn short_revision(r: &str) -> String {
+    let (rev, dirty) = r.strip_suffix("-dirty").map_or((r, ""), |h| (h, "-dirty"));
+    format!("{}{dirty}", rev.get(..7).unwrap_or(rev))
 }
 
 /// Keys of the protocol and dataset entry that depend on the machine, not the experiment.
@@ -231,6 +271,8 @@ pub struct AggregateSummary {
     pub cells: usize,
     pub seeds: Vec<i64>,
     pub files: Vec<PathBuf>,
+    /// Distinct git revisions of the merged runs' binaries (more than one: say so).
+    pub revisions: Vec<String>,
 }
 
 /// Merges the runs in `dirs` into `out` (see the module documentation).
@@ -416,6 +458,13 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path) -> Result<AggregateSummary> {
                 t.insert(k.into(), v.clone());
             }
         }
+        if r.sources > 0 && !r.revisions.is_empty() {
+            // An aggregate merged again: keep the revisions of its own sources.
+            t.insert(
+                "git_revisions".into(),
+                toml::Value::Array(r.revisions.iter().map(|v| toml::Value::String(v.clone())).collect()),
+            );
+        }
         sources.push(toml::Value::Table(t));
     }
     let mut doc = toml::Table::new();
@@ -432,7 +481,13 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path) -> Result<AggregateSummary> {
     );
     write_atomic(&out.join("run.toml"), text.as_bytes())?;
     files.push(out.join("run.toml"));
-    Ok(AggregateSummary { cells: owner.len(), seeds, files })
+    let mut revisions: Vec<String> = Vec::new();
+    for r in runs.iter().flat_map(|r| &r.revisions) {
+        if !revisions.contains(r) {
+            revisions.push(r.clone());
+        }
+    }
+    Ok(AggregateSummary { cells: owner.len(), seeds, files, revisions })
 }
 
 /// Mean, sample std and n over seeds of each value column per key (see module doc).
@@ -495,6 +550,14 @@ pub fn mean_std(v: &[f64]) -> (f64, Option<f64>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn short_revisions_keep_the_dirty_mark() {
+        assert_eq!(short_revision("3b02ee7f87b0712e32e9c877c5f100bc42b0ebbe"), "3b02ee7");
+        assert_eq!(short_revision("3b02ee7f87b0712e32e9c877c5f100bc42b0ebbe-dirty"), "3b02ee7-dirty");
+        assert_eq!(short_revision("fixture"), "fixture");
+        assert_eq!(short_revision("abc-dirty"), "abc-dirty");
+    }
 
     #[test]
     fn mean_and_sample_std_by_hand() {

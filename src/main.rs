@@ -337,6 +337,17 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Aggregate { runs, out } => {
             let s = lifelong_bench::aggregate::aggregate(&runs, &out)?;
             println!("aggregated {} run(s): {} cells, seeds {:?} → {}", runs.len(), s.cells, s.seeds, out.display());
+            if s.revisions.len() > 1 {
+                eprintln!(
+                    "note: the runs were computed by {} different builds ({}); run.toml lists each source's",
+                    s.revisions.len(),
+                    s.revisions
+                        .iter()
+                        .map(|r| lifelong_bench::aggregate::short_revision(r))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
+            }
             for f in &s.files {
                 println!("  {}", f.display());
             }

@@ -166,3 +166,33 @@ fn compare_tabulates_methods_against_protocols() {
     assert!(md.contains("synthetic data") && md.contains("fixture mean WR"), "{md}");
     assert!(std::fs::read_to_string(dir.path().join("compare.tex")).unwrap().contains("0.750 $\\pm$ 0.071"));
 }
+
+/// report.md names the build that computed the results, and says so in bold when an
+/// aggregate merged runs of different builds (each counted once, nested aggregates
+/// included).
+#[test]
+fn report_names_the_builds_that_computed_the_results() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    copy_dir(&fixture(), &run);
+    report(&run).unwrap();
+    let md = std::fs::read_to_string(run.join("report.md")).unwrap();
+    assert!(md.contains("Computed by the build of git revision `fixture`."), "{md}");
+    assert!(!md.contains("different builds"));
+
+    let text = std::fs::read_to_string(run.join("run.toml")).unwrap();
+    let merged = format!(
+        "{}\n[[sources]]\nid = \"a\"\ngit_revision = \"3b02ee7f87b0712e\"\n\n[[sources]]\nid = \"b\"\n\
+         git_revision = \"0330fb3aaaaaaaaa\"\n\n[[sources]]\nid = \"c\"\ngit_revision = \"3b02ee7f87b0712e\"\n\n\
+         [[sources]]\nid = \"nested\"\ngit_revisions = [\"0330fb3aaaaaaaaa\", \"ecc04acbbbbbbbbb\"]\n",
+        text.replace("git_revision = \"fixture\"\n", "")
+    );
+    std::fs::write(run.join("run.toml"), merged).unwrap();
+    let rec = lifelong_bench::aggregate::RunRecord::load(&run).unwrap();
+    assert_eq!(rec.sources, 4);
+    assert_eq!(rec.revisions, ["3b02ee7f87b0712e", "0330fb3aaaaaaaaa", "ecc04acbbbbbbbbb"]);
+    report(&run).unwrap();
+    let md = std::fs::read_to_string(run.join("report.md")).unwrap();
+    assert!(md.contains("**Computed by 3 different builds** (git revisions `3b02ee7`, `0330fb3`, `ecc04ac`;"), "{md}");
+    assert!(!md.contains("Computed by the build of"));
+}

@@ -74,6 +74,8 @@ pub struct RunData {
     pub methods: Vec<(String, String)>,
     pub seeds: Vec<i64>,
     pub aggregate_of: usize,
+    /// Git revisions of the binaries that computed the results (see `RunRecord::revisions`).
+    pub revisions: Vec<String>,
     tables: BTreeMap<&'static str, Csv>,
 }
 
@@ -132,6 +134,7 @@ impl RunData {
             methods,
             seeds: rec.seeds(),
             aggregate_of: rec.sources,
+            revisions: rec.revisions.clone(),
             tables,
         })
     }
@@ -325,6 +328,17 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
         data.epochs_per_segment,
         if data.aggregate_of > 0 { format!(" (aggregate of {} runs)", data.aggregate_of) } else { String::new() },
     ));
+    let short: Vec<String> =
+        data.revisions.iter().map(|r| format!("`{}`", crate::aggregate::short_revision(r))).collect();
+    match short.len() {
+        0 => {}
+        1 => w.md.push_str(&format!("Computed by the build of git revision {}.\n\n", short[0])),
+        n => w.md.push_str(&format!(
+            "**Computed by {n} different builds** (git revisions {}; `run.toml` lists each source's): results \
+             of different builds may differ if a method changed between them.\n\n",
+            short.join(", ")
+        )),
+    }
     let tag = if data.synthetic() { " (synthetic)" } else { "" };
 
     w.md.push_str("## Weighted recall over training\n\n");
@@ -1294,6 +1308,7 @@ mod tests {
             epochs_per_segment: 2,
             methods: vec![("bioslam".into(), "bioslam".into())],
             seeds: vec![0],
+            revisions: Vec::new(),
             aggregate_of: 0,
             tables: BTreeMap::from([("memory.csv", csv)]),
         }
