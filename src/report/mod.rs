@@ -440,7 +440,9 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
             &t,
             "memory",
             "Parameters, descriptor length, bytes held by each method's memory store at the end, and the peak \
-             resident memory of the process that ran it (shared by the cells the process ran together).",
+             resident memory of the process that ran it: from the cell's start when the process ran one cell at \
+             a time (on top of the pages it still held), shared by the cells it ran together, the largest of \
+             its processes for a cell resumed from a checkpoint.",
         )?;
     }
     if let Some((c, t)) = runtime(&data, tag) {

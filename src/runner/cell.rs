@@ -151,6 +151,10 @@ pub struct CellResults {
     pub similarity: Vec<SimilarityView>,
     #[serde(default)]
     pub pca: Vec<PcaRow>,
+    /// Peak RSS of the process(es) that ran the cell (`crate::resources`; absent from
+    /// checkpoints written before it).
+    #[serde(default)]
+    pub peak_rss_bytes: Option<u64>,
 }
 
 /// Where a cell is in the stream, with what it measured so far (checkpointed).

@@ -381,7 +381,7 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
             scope.spawn(|| loop {
                 let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
                 let Some(id) = cells.get(i) else { break };
-                let r = run_one(&ctx, &cache, &dir, id, &bar);
+                let r = run_one(&ctx, &cache, &dir, id, &bar, jobs == 1);
                 *slots[i].lock().expect("cell result slot") = Some(r);
             });
         }
@@ -413,6 +413,7 @@ fn run_one(
     dir: &Path,
     id: &CellId,
     bar: &ProgressBar,
+    solo: bool,
 ) -> std::result::Result<CellResults, CellStop> {
     let cdir = dir.join(".cells").join(id.dir_name());
     let done_path = cdir.join("done.json");
@@ -422,6 +423,8 @@ fn run_one(
         bar.inc(total);
         return Ok(read_json(&done_path)?);
     }
+    // From before the learner is built: its parameters are part of the cell's peak.
+    crate::resources::start_cell(solo);
     let method = &ctx.protocol.methods[id.method_index];
     let mut learner: Box<dyn Learner> = build_learner(ctx, method, id.seed)?;
     let mut progress = CellProgress::default();
@@ -443,14 +446,17 @@ fn run_one(
             }
             None => None,
         };
-        write_json(&state_path, &CellState { progress: prog.clone(), learner_file: learner_file.clone() })?;
+        let mut state = CellState { progress: prog.clone(), learner_file: learner_file.clone() };
+        crate::resources::update_peak(&mut state.progress.results.peak_rss_bytes);
+        write_json(&state_path, &state)?;
         if prog.segments_done > 0 {
             let _ = std::fs::remove_file(cdir.join(format!("learner-{}.bin", prog.segments_done - 1)));
         }
         Ok(())
     };
     let on_epoch = || bar.inc(1);
-    let results = run_cell(ctx, cache, id, learner.as_mut(), progress, &on_epoch, &mut checkpoint)?;
+    let mut results = run_cell(ctx, cache, id, learner.as_mut(), progress, &on_epoch, &mut checkpoint)?;
+    crate::resources::update_peak(&mut results.peak_rss_bytes);
     write_json(&done_path, &results)?;
     if let Ok(entries) = std::fs::read_dir(&cdir) {
         for e in entries.flatten() {

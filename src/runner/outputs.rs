@@ -156,7 +156,8 @@ pub fn write_csvs(ctx: &RunCtx, dir: &Path, cells: &[(CellId, CellResults)]) -> 
         "keeps_raw_frames",
         "process_peak_rss_bytes",
     ]);
-    let peak = crate::resources::peak_rss_bytes().map(|b| b.to_string()).unwrap_or_default();
+    // Cells of checkpoints written before the per-cell peaks: this process's.
+    let peak = crate::resources::peak_rss_bytes();
     let mut queries = CsvTable::new([
         "method",
         "variant",
@@ -315,7 +316,7 @@ pub fn write_csvs(ctx: &RunCtx, dir: &Path, cells: &[(CellId, CellResults)]) -> 
             res.descriptor_dim.to_string(),
             res.memory_store_bytes.to_string(),
             res.keeps_raw_frames.to_string(),
-            peak.clone(),
+            res.peak_rss_bytes.or(peak).map(|b| b.to_string()).unwrap_or_default(),
         ]);
         resources.push(row);
     }
