@@ -89,17 +89,12 @@ impl RunRecord {
             .ok_or_else(|| Error::Run { path: path.clone(), message: "no [protocol] table".into() })?;
         let source_tables = doc.get("sources").and_then(|s| s.as_array()).cloned().unwrap_or_default();
         let mut revisions: Vec<String> = Vec::new();
-        let mut add = |v: Option<&toml::Value>| {
-            let list = match v {
-                Some(toml::Value::String(r)) => vec![r.clone()],
-                Some(toml::Value::Array(a)) => a.iter().filter_map(|r| r.as_str().map(String::from)).collect(),
-                _ => Vec::new(),
-            };
-            for r in list {
-                if !r.is_empty() && !revisions.contains(&r) {
-                    revisions.push(r);
-                }
+        let mut add = |v: Option<&toml::Value>| match v {
+            Some(toml::Value::String(r)) => push_new(&mut revisions, r),
+            Some(toml::Value::Array(a)) => {
+                a.iter().filter_map(|r| r.as_str()).for_each(|r| push_new(&mut revisions, r))
             }
+            _ => {}
         };
         add(run.get("git_revision"));
         for src in &source_tables {
@@ -143,6 +138,13 @@ impl RunRecord {
             .and_then(|v| v.as_array())
             .map(|a| a.iter().filter_map(|v| v.as_integer()).collect())
             .unwrap_or_default()
+    }
+}
+
+/// Appends `r` to `list` unless it is empty or already there (first appearance order).
+fn push_new(list: &mut Vec<String>, r: &str) {
+    if !r.is_empty() && !list.iter().any(|x| x == r) {
+        list.push(r.to_string());
     }
 }
 
@@ -482,11 +484,7 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path) -> Result<AggregateSummary> {
     write_atomic(&out.join("run.toml"), text.as_bytes())?;
     files.push(out.join("run.toml"));
     let mut revisions: Vec<String> = Vec::new();
-    for r in runs.iter().flat_map(|r| &r.revisions) {
-        if !revisions.contains(r) {
-            revisions.push(r.clone());
-        }
-    }
+    runs.iter().flat_map(|r| &r.revisions).for_each(|r| push_new(&mut revisions, r));
     Ok(AggregateSummary { cells: owner.len(), seeds, files, revisions })
 }
 

@@ -21,18 +21,10 @@ pub fn peak_rss_bytes() -> Option<u64> {
     Some(kb * 1024)
 }
 
-/// Resets the process's RSS high-water mark to its current RSS (Linux ≥ 4.0); whether it
-/// could.
-pub fn reset_peak_rss() -> bool {
-    std::fs::write("/proc/self/clear_refs", "5").is_ok()
-}
-
-/// Starts measuring a cell's peak RSS; `solo`: the process runs no other cell meanwhile
-/// (the high-water mark is then reset).
-pub fn start_cell(solo: bool) {
-    if solo {
-        reset_peak_rss();
-    }
+/// Resets the process's RSS high-water mark to its current RSS (Linux ≥ 4.0; elsewhere,
+/// or where /proc is read-only, the mark stays and a cell's figure is the process's).
+pub fn reset_peak_rss() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
 }
 
 /// Raises `rss` to this process's peak RSS (it may hold the peak of an earlier process of

@@ -423,8 +423,11 @@ fn run_one(
         bar.inc(total);
         return Ok(read_json(&done_path)?);
     }
-    // From before the learner is built: its parameters are part of the cell's peak.
-    crate::resources::start_cell(solo);
+    // From before the learner is built: its parameters are part of the cell's peak. With
+    // cells running together the mark is theirs to share, so it is not reset.
+    if solo {
+        crate::resources::reset_peak_rss();
+    }
     let method = &ctx.protocol.methods[id.method_index];
     let mut learner: Box<dyn Learner> = build_learner(ctx, method, id.seed)?;
     let mut progress = CellProgress::default();
