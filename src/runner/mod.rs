@@ -449,7 +449,7 @@ fn run_one(
             }
             None => None,
         };
-        let mut state = CellState { progress: prog.clone(), learner_file: learner_file.clone() };
+        let mut state = CellState { progress: prog.clone(), learner_file };
         crate::resources::update_peak(&mut state.progress.results.peak_rss_bytes);
         write_json(&state_path, &state)?;
         if prog.segments_done > 0 {
