@@ -1,28 +1,11 @@
 //! Per-cell peak RSS (`resources.csv`) end to end. Alone in its test binary: the RSS
 //! high-water mark is process-wide, so tests running beside it would move it.
+mod common;
+
+use common::{write_protocol, NoParams};
 use lifelong_bench::prelude::*;
 use lifelong_bench::runner::{self, RunOptions, RunStop};
-use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-struct NoParams {}
-
-impl MethodParams for NoParams {
-    const DOCS: &'static [(&'static str, &'static str)] = &[];
-}
-
-fn write_protocol(dir: &Path, methods: &str) -> PathBuf {
-    let p = dir.join("p.toml");
-    let text = format!(
-        "name = \"t\"\ndatasets_file = \"{}\"\ndataset = \"toy-city-small\"\ndomains = [\"area1\", \"area2\", \"area3\"]\n\
-         segment_length = 6\nepochs_per_segment = 2\neval_every = 3\nrecall_k = 8\nseeds = [3, 4]\n{methods}",
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("datasets.toml").display()
-    );
-    std::fs::write(&p, text).unwrap();
-    p
-}
 
 const HOG_BYTES: usize = 32 << 20;
 

@@ -1,5 +1,8 @@
 //! The runner end to end: byte-identical reruns, resume after an interruption, and the
 //! lifelong contract as seen from inside a learner.
+mod common;
+
+use common::{repo, write_protocol, NoParams};
 use lifelong_bench::data::FrameId;
 use lifelong_bench::prelude::*;
 use lifelong_bench::runner::status::CellState;
@@ -22,24 +25,12 @@ const DETERMINISTIC: &[&str] = &[
     "similarity/raw__default__seed4__after-none__area3.csv",
 ];
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
 /// A stateful learner: describes frames relative to a mean image built from a random
 /// subset (drawn with `ctx.rng`) of every training epoch's frames.
 struct MeanSub {
     mean: Vec<f32>,
     seen: u64,
     seed: u64,
-}
-
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-struct NoParams {}
-
-impl MethodParams for NoParams {
-    const DOCS: &'static [(&'static str, &'static str)] = &[];
 }
 
 impl Method for MeanSub {
@@ -92,17 +83,6 @@ impl Learner for MeanSub {
         self.seen = s;
         Ok(())
     }
-}
-
-fn write_protocol(dir: &Path, methods: &str) -> PathBuf {
-    let p = dir.join("p.toml");
-    let text = format!(
-        "name = \"t\"\ndatasets_file = \"{}\"\ndataset = \"toy-city-small\"\ndomains = [\"area1\", \"area2\", \"area3\"]\n\
-         segment_length = 6\nepochs_per_segment = 2\neval_every = 3\nrecall_k = 8\nseeds = [3, 4]\n{methods}",
-        repo().join("datasets.toml").display()
-    );
-    std::fs::write(&p, text).unwrap();
-    p
 }
 
 fn registry() -> Registry {
