@@ -5,7 +5,7 @@ mod common;
 use common::{write_protocol, NoParams};
 use lifelong_bench::prelude::*;
 use lifelong_bench::runner::{self, RunOptions, RunStop};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 const HOG_BYTES: usize = 32 << 20;
 
