@@ -219,16 +219,21 @@ fn draw_panel<DB: DrawingBackend>(
                 .y_label_area_size(52)
                 .build_cartesian_2d(x_range.0..x_range.1, y_range.0..y_range.1)
                 .map_err(perr)?;
-            // Whole numbers on the x axis when it counts epochs or k.
+            // Whole numbers on the x axis when it counts epochs or k, and on the y axis
+            // when its span is a count (traces, clusters: "500", not "500.0").
             let integral = x_range.1 - x_range.0 >= 4.0;
-            ch.configure_mesh()
-                .x_desc(&p.x_label)
+            let x_fmt = |x: &f64| if integral { format!("{x:.0}") } else { format!("{x:.2}") };
+            let y_fmt = |y: &f64| format!("{y:.0}");
+            let mut mesh = ch.configure_mesh();
+            mesh.x_desc(&p.x_label)
                 .y_desc(&p.y_label)
-                .x_label_formatter(&|x| if integral { format!("{x:.0}") } else { format!("{x:.2}") })
+                .x_label_formatter(&x_fmt)
                 .label_style(label_style)
-                .light_line_style(RGBColor(238, 238, 238))
-                .draw()
-                .map_err(perr)?;
+                .light_line_style(RGBColor(238, 238, 238));
+            if y_range.1 - y_range.0 >= 10.0 {
+                mesh.y_label_formatter(&y_fmt);
+            }
+            mesh.draw().map_err(perr)?;
             for &v in vlines {
                 ch.draw_series(DashedLineSeries::new(
                     vec![(v, y_range.0), (v, y_range.1)],
