@@ -203,6 +203,14 @@ fn render_with<DB: DrawingBackend>(
     Ok(())
 }
 
+/// An axis spanning at least this much gets whole-number labels (plotters then puts its
+/// labels at steps of 1 or more).
+const WHOLE_SPAN: f64 = 10.0;
+
+fn whole(v: &f64) -> String {
+    format!("{v:.0}")
+}
+
 fn draw_panel<DB: DrawingBackend>(
     p: &Panel,
     area: &DrawingArea<DB, Shift>,
@@ -222,16 +230,15 @@ fn draw_panel<DB: DrawingBackend>(
             // Whole numbers on the x axis when it counts epochs or k, and on the y axis
             // when its span is a count (traces, clusters: "500", not "500.0").
             let integral = x_range.1 - x_range.0 >= 4.0;
-            let x_fmt = |x: &f64| if integral { format!("{x:.0}") } else { format!("{x:.2}") };
-            let y_fmt = |y: &f64| format!("{y:.0}");
+            let x_fmt = |x: &f64| if integral { whole(x) } else { format!("{x:.2}") };
             let mut mesh = ch.configure_mesh();
             mesh.x_desc(&p.x_label)
                 .y_desc(&p.y_label)
                 .x_label_formatter(&x_fmt)
                 .label_style(label_style)
                 .light_line_style(RGBColor(238, 238, 238));
-            if y_range.1 - y_range.0 >= 10.0 {
-                mesh.y_label_formatter(&y_fmt);
+            if y_range.1 - y_range.0 >= WHOLE_SPAN {
+                mesh.y_label_formatter(&whole);
             }
             mesh.draw().map_err(perr)?;
             for &v in vlines {
@@ -317,16 +324,19 @@ fn draw_panel<DB: DrawingBackend>(
                 .build_cartesian_2d(0f64..x_max, -0.5f64..n as f64 - 0.5)
                 .map_err(perr)?;
             let names = rows.clone();
-            ch.configure_mesh()
-                .disable_y_mesh()
+            let row_fmt = |v: &f64| category_label(&names, *v);
+            let mut mesh = ch.configure_mesh();
+            mesh.disable_y_mesh()
                 .y_labels(n + 1)
-                .y_label_formatter(&|v| category_label(&names, *v))
+                .y_label_formatter(&row_fmt)
                 .x_desc(&p.x_label)
                 .y_desc(&p.y_label)
                 .label_style(label_style)
-                .light_line_style(RGBColor(238, 238, 238))
-                .draw()
-                .map_err(perr)?;
+                .light_line_style(RGBColor(238, 238, 238));
+            if x_max >= WHOLE_SPAN {
+                mesh.x_label_formatter(&whole);
+            }
+            mesh.draw().map_err(perr)?;
             for r in 0..rows.len() {
                 let mut x = 0.0;
                 for (_, color, v) in parts {
