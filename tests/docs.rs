@@ -1,0 +1,103 @@
+//! The committed documents point at files that exist: every relative link and image of the
+//! README, ARCHITECTURE.md, reports/README.md and the committed example reports resolves, and
+//! every example report says its data is synthetic.
+
+use std::path::{Path, PathBuf};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The targets of `[text](target)` and `![alt](target)` in Markdown, without `#anchors`;
+/// absolute URLs and pure anchors are left out. Inline code spans are skipped.
+fn relative_links(md: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    for line in md.lines() {
+        let mut in_code = false;
+        let b = line.as_bytes();
+        let mut i = 0;
+        while i < b.len() {
+            match b[i] {
+                b'`' => in_code = !in_code,
+                b']' if !in_code && b.get(i + 1) == Some(&b'(') => {
+                    if let Some(end) = line[i + 2..].find(')') {
+                        let target = &line[i + 2..i + 2 + end];
+                        let target = target.split('#').next().unwrap_or("").trim();
+                        if !target.is_empty() && !target.contains("://") && !target.starts_with("mailto:") {
+                            out.push(target.to_string());
+                        }
+                        i += 2 + end;
+                    }
+                }
+                _ => {}
+            }
+            i += 1;
+        }
+    }
+    out
+}
+
+fn documents() -> Vec<PathBuf> {
+    let root = repo();
+    let mut docs: Vec<PathBuf> =
+        ["README.md", "ARCHITECTURE.md", "reports/README.md"].iter().map(|p| root.join(p)).collect();
+    if let Ok(entries) = std::fs::read_dir(root.join("reports/examples")) {
+        for e in entries.flatten() {
+            let report = e.path().join("report.md");
+            if report.is_file() {
+                docs.push(report);
+            }
+        }
+    }
+    docs.retain(|p| p.is_file());
+    docs
+}
+
+fn broken_links(doc: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(doc).unwrap();
+    let dir = doc.parent().unwrap();
+    relative_links(&text).into_iter().filter(|t| !dir.join(t).exists()).collect()
+}
+
+#[test]
+fn the_link_parser_finds_links_and_images_and_skips_code_and_urls() {
+    let md = "See [a](x/a.md#top), ![fig](figures/f.png) and `[no](code.md)`;\n\
+              [web](https://example.org) [anchor](#here) [b](b.csv).";
+    assert_eq!(relative_links(md), vec!["x/a.md", "figures/f.png", "b.csv"]);
+}
+
+#[test]
+fn a_missing_target_is_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("there.png"), b"x").unwrap();
+    let doc = dir.path().join("doc.md");
+    std::fs::write(&doc, "![a](there.png) [b](gone.csv)\n").unwrap();
+    assert_eq!(broken_links(&doc), vec!["gone.csv"]);
+}
+
+#[test]
+fn every_relative_link_of_the_committed_documents_resolves() {
+    let docs = documents();
+    assert!(docs.iter().any(|d| d.ends_with("README.md")), "no README.md found");
+    let broken: Vec<String> =
+        docs.iter().flat_map(|d| broken_links(d).into_iter().map(move |t| format!("{}: {t}", d.display()))).collect();
+    assert!(broken.is_empty(), "links to files that do not exist:\n{}", broken.join("\n"));
+}
+
+#[test]
+fn the_example_reports_are_labelled_synthetic_and_hold_their_tables() {
+    for doc in documents().into_iter().filter(|d| d.to_string_lossy().contains("reports/examples/")) {
+        let text = std::fs::read_to_string(&doc).unwrap();
+        let dir = doc.parent().unwrap();
+        assert!(text.contains("**Synthetic data**"), "{} is not labelled synthetic", doc.display());
+        for needed in ["run.toml", "tables/final_wr.md", "tables/final_wr.tex", "figures/wr_test.png"] {
+            assert!(dir.join(needed).is_file(), "{}: {needed} missing", dir.display());
+        }
+        // The committed PNGs are whole images: they decode.
+        for e in std::fs::read_dir(dir.join("figures")).unwrap().flatten() {
+            if e.path().extension().is_some_and(|x| x == "png") {
+                image::open(e.path()).unwrap_or_else(|err| panic!("{}: {err}", e.path().display()));
+            }
+        }
+    }
+}
