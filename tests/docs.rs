@@ -4,10 +4,6 @@
 
 use std::path::{Path, PathBuf};
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
 /// The targets of `[text](target)` and `![alt](target)` in Markdown, without `#anchors`;
 /// absolute URLs and pure anchors are left out. Inline code spans are skipped.
 fn relative_links(md: &str) -> Vec<String> {
@@ -38,7 +34,7 @@ fn relative_links(md: &str) -> Vec<String> {
 }
 
 fn documents() -> Vec<PathBuf> {
-    let root = repo();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut docs: Vec<PathBuf> =
         ["README.md", "ARCHITECTURE.md", "reports/README.md"].iter().map(|p| root.join(p)).collect();
     if let Ok(entries) = std::fs::read_dir(root.join("reports/examples")) {
