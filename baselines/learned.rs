@@ -8,11 +8,17 @@
 //! - An epoch is ⌈frames of the current segment / batch⌉ Adam steps on L_loc (see
 //!   [`crate::gpl::train`] for batching and mining).
 //! - `joint` keeps every segment it was given (the declared exception to the lifelong
-//!   rule: `keeps_raw_frames`, its memory reported) and draws each step's batch from one
-//!   of them, chosen with probability proportional to its size, so that it has the same
-//!   number of steps as `finetune` (equal compute) but sees all data seen so far. Tuples
-//!   are mined within one segment, as positions of different trajectories or areas are
-//!   not comparable in general.
+//!   rule: `keeps_raw_frames`, its memory reported). With `schedule = "cumulative"` (the
+//!   default: the upper bound) each epoch is a pass over the union of the kept segments:
+//!   one epoch plan per segment, exactly as `finetune` plans the current one, the steps of
+//!   all plans shuffled together; steps grow with the data (after t segments of equal
+//!   size, t times finetune's, so a stream of T segments costs ≈ (T + 1) / 2 times
+//!   finetune's training). With `schedule = "shared-steps"` it makes finetune's number of
+//!   steps (equal compute) and draws each step's batch from one kept segment chosen with
+//!   probability proportional to its size, so each domain gets a shrinking fraction of the
+//!   training: measured to fall below finetune on the current domain (it is then no upper
+//!   bound). Tuples are mined within one segment, as positions of different trajectories
+//!   or areas are not comparable in general.
 //! - State (weights, Adam moments, and for `joint` the kept frames) is checkpointed as
 //!   safetensors bytes.
 use super::continual::{Continual, Ewc, EwcParams, Si, SiParams};
@@ -28,6 +34,7 @@ use crate::methods::{BuildCtx, Method, MethodParams};
 use crate::nn::checkpoint;
 use crate::nn::optim::{Adam, AdamConfig};
 use crate::nn::{Graph, Tensor};
+use rand::seq::SliceRandom;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -131,6 +138,42 @@ impl MethodParams for GplParams {
     }
 }
 
+/// How `joint` schedules its steps over the kept segments (see the module documentation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum JointSchedule {
+    /// Each epoch passes over every kept segment (the upper bound).
+    Cumulative,
+    /// finetune's number of steps, batches drawn from the kept segments by size.
+    SharedSteps,
+}
+
+/// Parameters of `joint`: the network's and its schedule.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct JointParams {
+    #[serde(flatten)]
+    pub net: GplParams,
+    pub schedule: JointSchedule,
+}
+
+impl Default for JointParams {
+    fn default() -> Self {
+        JointParams { net: GplParams::default(), schedule: JointSchedule::Cumulative }
+    }
+}
+
+impl MethodParams for JointParams {
+    const DOCS: &'static [(&'static str, &'static str)] = gpl_docs!((
+        "schedule",
+        "`cumulative` (each epoch passes over every segment seen so far: the upper bound) or `shared-steps` (finetune's steps, batches drawn from the kept segments by size)"
+    ));
+
+    fn check(&self) -> std::result::Result<(), String> {
+        self.net.check()
+    }
+}
+
 /// Which scheme a [`Sequential`] learner follows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Scheme {
@@ -151,6 +194,19 @@ pub(crate) enum Reg {
 /// Parameters of a [`Sequential`] method: the network's and the regularizer's.
 pub(crate) trait SequentialParams: MethodParams {
     fn split(self) -> (GplParams, Reg);
+    /// `joint`'s schedule (the others have none).
+    fn schedule(&self) -> JointSchedule {
+        JointSchedule::SharedSteps
+    }
+}
+
+impl SequentialParams for JointParams {
+    fn split(self) -> (GplParams, Reg) {
+        (self.net, Reg::None)
+    }
+    fn schedule(&self) -> JointSchedule {
+        self.schedule
+    }
 }
 
 impl SequentialParams for GplParams {
@@ -187,6 +243,8 @@ pub struct Sequential {
     /// beginning).
     reg: Option<Continual>,
     last_domain: Option<String>,
+    /// `joint`'s schedule.
+    schedule: JointSchedule,
 }
 
 impl Sequential {
@@ -218,6 +276,7 @@ impl Sequential {
             kept: Vec::new(),
             reg,
             last_domain: None,
+            schedule: JointSchedule::SharedSteps,
         })
     }
 
@@ -289,35 +348,49 @@ impl Sequential {
         }
         let (pos_r, neg_r) = (segment.positive_radius_m, segment.negative_radius_m);
         let batch = self.train.batch;
-        let steps = segment.frames.len().div_ceil(batch);
         let mut total = 0.0f64;
         let mut done = 0usize;
-        // Sequential schemes: one plan per epoch over the current segment (anchors drawn
-        // without replacement).
-        let mut epoch_plan = match self.scheme {
-            Scheme::Joint => Vec::new(),
-            _ => plan_epoch(self.state.lists(), batch, &mut ctx.rng),
-        }
-        .into_iter();
-        for _ in 0..steps {
-            let (frames, rows): (Vec<&Frame>, Vec<usize>) = match self.scheme {
-                Scheme::Joint => {
-                    // A kept segment, with probability proportional to its size.
-                    let sizes: usize = self.kept.iter().map(|(s, _)| s.frames.len()).sum();
-                    let mut r = ctx.rng.random_range(0..sizes);
-                    let (seg, lists) = self
-                        .kept
-                        .iter()
-                        .find(|(s, _)| {
-                            let hit = r < s.frames.len();
-                            r = r.saturating_sub(s.frames.len());
-                            hit
-                        })
-                        .expect("sizes sum to the range");
-                    let rows = plan_epoch(lists, batch, &mut ctx.rng).into_iter().next().unwrap_or_default();
-                    (seg.frames.iter().collect(), rows)
+        // The epoch's steps: (kept segment or None for the current one, rows).
+        let plan: Vec<(Option<usize>, Vec<usize>)> = match (self.scheme, self.schedule) {
+            (Scheme::Joint, JointSchedule::Cumulative) => {
+                // One plan per kept segment (the current one among them), steps shuffled.
+                let mut all: Vec<(Option<usize>, Vec<usize>)> = Vec::new();
+                for (k, (_, lists)) in self.kept.iter().enumerate() {
+                    all.extend(plan_epoch(lists, batch, &mut ctx.rng).into_iter().map(|rows| (Some(k), rows)));
                 }
-                _ => (segment.frames.iter().collect(), epoch_plan.next().unwrap_or_default()),
+                all.shuffle(&mut ctx.rng);
+                all
+            }
+            // finetune's steps, each drawn in the loop (the draws interleave with the
+            // batches' augmentation as they always did: the same numbers as before).
+            (Scheme::Joint, JointSchedule::SharedSteps) => {
+                (0..segment.frames.len().div_ceil(batch)).map(|_| (None, Vec::new())).collect()
+            }
+            // Sequential schemes: one plan per epoch over the current segment (anchors
+            // drawn without replacement).
+            _ => plan_epoch(self.state.lists(), batch, &mut ctx.rng).into_iter().map(|rows| (None, rows)).collect(),
+        };
+        let steps = plan.len();
+        for (mut k, mut rows) in plan {
+            if (self.scheme, self.schedule) == (Scheme::Joint, JointSchedule::SharedSteps) {
+                // A kept segment, with probability proportional to its size.
+                let sizes: usize = self.kept.iter().map(|(s, _)| s.frames.len()).sum();
+                let mut r = ctx.rng.random_range(0..sizes);
+                let at = self
+                    .kept
+                    .iter()
+                    .position(|(s, _)| {
+                        let hit = r < s.frames.len();
+                        r = r.saturating_sub(s.frames.len());
+                        hit
+                    })
+                    .expect("sizes sum to the range");
+                rows = plan_epoch(&self.kept[at].1, batch, &mut ctx.rng).into_iter().next().unwrap_or_default();
+                k = Some(at);
+            }
+            let frames: Vec<&Frame> = match k {
+                Some(k) => self.kept[k].0.frames.iter().collect(),
+                None => segment.frames.iter().collect(),
             };
             if rows.is_empty() {
                 continue;
@@ -442,8 +515,11 @@ macro_rules! sequential_method {
             const NAME: &'static str = $name;
             const SUMMARY: &'static str = $summary;
             fn build(params: $params, ctx: &BuildCtx) -> Result<Self> {
+                let schedule = params.schedule();
                 let (net, reg) = params.split();
-                Ok($ty(Sequential::build($name, $scheme, net, reg, ctx)?))
+                let mut s = Sequential::build($name, $scheme, net, reg, ctx)?;
+                s.schedule = schedule;
+                Ok($ty(s))
             }
         }
 
@@ -504,7 +580,7 @@ sequential_method!(
     Joint,
     "joint",
     Scheme::Joint,
-    GplParams,
+    JointParams,
     "GPL network trained on all segments seen so far: the upper bound (keeps raw frames)"
 );
 sequential_method!(
@@ -521,3 +597,66 @@ sequential_method!(
     EwcParams,
     "GPL network fine-tuned with online Elastic Weight Consolidation (diagonal Fisher penalty)"
 );
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::{FrameId, FrameMeta};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// `n` frames in pairs of two visits 4 m apart along x (each frame's positive is the
+    /// other visit's frame at its place).
+    fn segment(index: usize, n: usize) -> Segment {
+        let shape = FrameShape { channels: 3, height: 16, width: 16 };
+        let mut rng = ChaCha8Rng::seed_from_u64(index as u64);
+        let frames = (0..n)
+            .map(|i| Frame {
+                meta: FrameMeta {
+                    id: FrameId(i as u32),
+                    domain: "a".into(),
+                    trajectory: format!("t{index}"),
+                    visit: (i % 2) as u32,
+                    index: (i / 2) as u32,
+                    position: [(i / 2) as f64 * 4.0, 100.0 * index as f64, 0.0],
+                    yaw: 0.0,
+                    timestamp: 0.0,
+                },
+                shape,
+                data: (0..shape.len()).map(|_| rng.random::<f32>()).collect(),
+            })
+            .collect();
+        Segment {
+            index,
+            index_in_trajectory: 0,
+            domain: "a".into(),
+            trajectory: format!("t{index}"),
+            frames,
+            positive_radius_m: 3.0,
+            negative_radius_m: 10.0,
+        }
+    }
+
+    /// Rows trained per epoch on the second of two segments (16 and 24 frames, batch 8):
+    /// `cumulative` passes over both (2 + 3 steps of 8 rows), `shared-steps` makes
+    /// finetune's 3 steps; on the first segment both make finetune's 2.
+    #[test]
+    fn cumulative_joint_passes_over_every_kept_segment() {
+        let (s1, s2) = (segment(0, 16), segment(1, 24));
+        for (schedule, second) in [(JointSchedule::Cumulative, 40), (JointSchedule::SharedSteps, 24)] {
+            let p = JointParams { net: GplParams { clusters: 4, batch: 8, ..GplParams::default() }, schedule };
+            let mut l = Joint::build(p, &BuildCtx { seed: 1, shape: s1.frames[0].shape }).unwrap();
+            let a = l.train_epoch(&s1, &mut TrainCtx::new(1, 0, 1, 1, 3.0, 10.0)).unwrap();
+            assert_eq!(a.samples, 16, "{schedule:?}");
+            let b = l.train_epoch(&s2, &mut TrainCtx::new(1, 1, 2, 1, 3.0, 10.0)).unwrap();
+            assert_eq!(b.samples, second, "{schedule:?}");
+        }
+        let mut f = Finetune::build(
+            GplParams { clusters: 4, batch: 8, ..GplParams::default() },
+            &BuildCtx { seed: 1, shape: s1.frames[0].shape },
+        )
+        .unwrap();
+        f.train_epoch(&s1, &mut TrainCtx::new(1, 0, 1, 1, 3.0, 10.0)).unwrap();
+        assert_eq!(f.train_epoch(&s2, &mut TrainCtx::new(1, 1, 2, 1, 3.0, 10.0)).unwrap().samples, 24);
+    }
+}

@@ -536,6 +536,7 @@ impl Learner for External {
             dynamic_traces: u("dynamic_traces") as usize,
             replays: u("replays"),
             shares,
+            quantities: Vec::new(),
         })
     }
 

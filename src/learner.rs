@@ -346,6 +346,18 @@ pub struct MemoryShare {
     pub reward_ratio: Option<f64>,
 }
 
+/// Any other quantity of a learner's memory, written to `memory.csv` as it is (a row with
+/// `quantity`, `group_kind`, `group`, `value`), e.g. BioSLAM's share of replay draws per
+/// domain or the effective sample size of its dynamic memory's weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MemoryQuantity {
+    pub quantity: String,
+    /// Kind of group (`domain`, `trajectory`, `zone`, ...), empty for a whole-memory value.
+    pub group_kind: String,
+    pub group: String,
+    pub value: f64,
+}
+
 /// What a learner keeps, reported after every epoch.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct MemoryActivity {
@@ -361,6 +373,9 @@ pub struct MemoryActivity {
     pub replays: u64,
     /// Shares of the dynamic memory per trajectory and per domain.
     pub shares: Vec<MemoryShare>,
+    /// Further quantities (diagnostics), each finite.
+    #[serde(default)]
+    pub quantities: Vec<MemoryQuantity>,
 }
 
 impl MemoryActivity {
@@ -390,6 +405,9 @@ impl MemoryActivity {
             if !ratios.is_empty() && (ratios.iter().sum::<f64>() - 1.0).abs() > 1e-6 {
                 return Err(format!("reward ratios of kind `{kind}` do not sum to 1"));
             }
+        }
+        if let Some(q) = self.quantities.iter().find(|q| !q.value.is_finite() || q.quantity.is_empty()) {
+            return Err(format!("memory quantity `{}` ({} `{}`) is {}", q.quantity, q.group_kind, q.group, q.value));
         }
         if self.dynamic_traces == 0 && self.shares.iter().any(|s| s.share > 0.0) {
             return Err("non-zero shares reported for an empty dynamic memory".into());

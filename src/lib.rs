@@ -35,6 +35,8 @@ pub mod baselines;
 pub mod prelude {
     pub use crate::data::{DomainInfo, Frame, FrameMeta, FrameShape, Segment};
     pub use crate::error::{Error, Result};
-    pub use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, MemoryShare, Similarity, TrainCtx};
+    pub use crate::learner::{
+        Descriptors, EpochStats, Learner, MemoryActivity, MemoryQuantity, MemoryShare, Similarity, TrainCtx,
+    };
     pub use crate::methods::{BuildCtx, Method, MethodParams, Registry};
 }

@@ -61,7 +61,7 @@
 //! λ default: 0.01 per metre, i.e. 100 m of travel weigh as much as the largest distance
 //! between two unit-norm codes / 2: on a 500 m segment the clusters are places of similar
 //! appearance within ≈ 30–100 m.
-use super::memory::{DynamicMemory, MemoryConfig, StaticMemory, Trace};
+use super::memory::{DecayCount, DynamicMemory, MemoryConfig, StaticMemory, Trace};
 use super::rewards;
 use crate::baselines::learned::{gpl_docs, GplParams};
 use crate::data::{Frame, FrameId, FrameMeta, FrameShape, Segment};
@@ -71,11 +71,11 @@ use crate::gpl::train::{
     SegmentState, TrainConfig,
 };
 use crate::gpl::Gpl;
-use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, MemoryShare, TrainCtx};
+use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, MemoryQuantity, MemoryShare, TrainCtx};
 use crate::methods::{BuildCtx, Method, MethodParams};
 use crate::nn::checkpoint;
 use crate::nn::optim::{add_grads, Adam, AdamConfig};
-use crate::nn::{Graph, Tensor, Var};
+use crate::nn::{Graph, Tensor, Tuple, Var};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -102,6 +102,18 @@ pub enum GanFakes {
     All,
 }
 
+/// Which tuples L_loc is the mean of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LocTuples {
+    /// The paper's two expectations: L_loc(real tuples) + w_replay · L_loc(replayed
+    /// tuples), each mined within its own rows.
+    Separate,
+    /// One mean over tuples mined in the pool of real and replayed rows together (replayed
+    /// rows are negatives of real anchors and the reverse): the earlier reading.
+    Mixed,
+}
+
 /// Parameters of `bioslam`: the GPL network's and training's (shared with the learned
 /// baselines) and the memory's.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -114,14 +126,20 @@ pub struct BioslamParams {
     pub max_clusters: usize,
     pub dynamic: usize,
     pub gamma: f32,
+    pub decay_count: DecayCount,
     pub lambda: f32,
     pub rewards: Rewards,
     pub clustering: bool,
     pub replay_batch: usize,
+    pub loc_tuples: LocTuples,
+    pub w_replay: f32,
     pub w_image: f32,
+    pub image_to_encoder: bool,
     pub w_latent: f32,
     pub w_gan: f32,
     pub gan_fakes: GanFakes,
+    pub lr_generator: f32,
+    pub lr_discriminator: f32,
 }
 
 impl Default for BioslamParams {
@@ -135,13 +153,19 @@ impl Default for BioslamParams {
             max_clusters: 64,
             dynamic: 64,
             gamma: 0.9,
+            decay_count: DecayCount::Revisit,
             lambda: 0.01,
             rewards: Rewards::Both,
             clustering: true,
+            loc_tuples: LocTuples::Separate,
+            w_replay: 1.0,
             w_image: 1.0,
+            image_to_encoder: true,
             w_latent: 1.0,
             w_gan: 1.0,
             gan_fakes: GanFakes::Replay,
+            lr_generator: 0.0,
+            lr_discriminator: 0.0,
         }
     }
 }
@@ -155,6 +179,7 @@ impl BioslamParams {
             max_clusters: self.max_clusters,
             dynamic: self.dynamic,
             gamma: self.gamma,
+            decay_count: self.decay_count,
             lambda: self.lambda,
             no_cluster: !self.clustering,
         }
@@ -167,15 +192,21 @@ impl MethodParams for BioslamParams {
         ("per_cluster", "N_max: traces kept per cluster after downsampling (eq. 13)"),
         ("max_clusters", "K_max: clusters kept in static memory (Algorithm 2 forgets beyond)"),
         ("dynamic", "M_d: traces of the dynamic memory, refreshed from the static one after each segment"),
-        ("gamma", "γ: sampling weight decay per replay, w = γ^n · R (1 = the `no-decay` ablation)"),
+        ("gamma", "γ: sampling weight decay, w = γ^n · R (1 = the `no-decay` ablation)"),
+        ("decay_count", "what n counts: `revisit` (once per segment in which the trace was replayed, the paper's \"revisited time\") or `draw` (every replay draw)"),
         ("lambda", "λ (per metre) of the feature-spatial code c = [z/‖z‖, λ·p]"),
         ("rewards", "R = `both` (R_ex + R_in), `external` (the `no-rin` ablation) or `internal` (`no-rex`)"),
         ("clustering", "consolidate by k-means and downsampling (false: keep every trace, the `no-cluster` ablation)"),
         ("replay_batch", "traces replayed per Adam step, each with an augmented copy as positive (0: batch / 2, as many rows as the real batch)"),
+        ("loc_tuples", "L_loc over `separate` real and replayed tuples (the paper's two expectations) or one `mixed` pool"),
+        ("w_replay", "weight of the replayed expectation of L_loc (with `loc_tuples = separate`)"),
         ("w_image", "weight of the L1 image reconstruction ‖G(E(q)) − q‖₁ of the real rows"),
+        ("image_to_encoder", "the L1 image term trains E too (false: G only, E(q) detached)"),
         ("w_latent", "weight of the latent consistency L_rec = ‖E(G(z')) − z'‖² of the replayed codes"),
         ("w_gan", "weight of the GAN generator loss (and of the discriminator's)"),
         ("gan_fakes", "what D judges as fake: `replay` (the replayed G(z') only, the paper's eq.; the generator loss never reaches E) or `all` (also the reconstructions G(E(q)) of the real rows)"),
+        ("lr_generator", "Adam learning rate of G (0: `lr`)"),
+        ("lr_discriminator", "Adam learning rate of D (0: `lr`)"),
     );
 
     fn check(&self) -> std::result::Result<(), String> {
@@ -188,6 +219,9 @@ impl MethodParams for BioslamParams {
         }
         crate::baselines::continual::nonnegative(&[
             ("lambda", self.lambda),
+            ("w_replay", self.w_replay),
+            ("lr_generator", self.lr_generator),
+            ("lr_discriminator", self.lr_discriminator),
             ("w_image", self.w_image),
             ("w_latent", self.w_latent),
             ("w_gan", self.w_gan),
@@ -224,11 +258,22 @@ struct Replay {
 /// the step had no such term).
 struct StepLosses {
     total: f32,
-    terms: [Option<f32>; 5],
+    terms: [Option<f32>; 9],
 }
 
-/// Names of [`StepLosses::terms`], as written to `losses.csv`.
-const TERMS: [&str; 5] = ["loc", "image", "latent", "gan_generator", "discriminator"];
+/// Names of [`StepLosses::terms`], as written to `losses.csv`: the terms of L_joint
+/// (unweighted), the two expectations of L_loc and the number of tuples of each.
+const TERMS: [&str; 9] = [
+    "loc",
+    "image",
+    "latent",
+    "gan_generator",
+    "discriminator",
+    "loc_real",
+    "loc_replay",
+    "tuples_real",
+    "tuples_replay",
+];
 
 impl Method for Bioslam {
     type Params = BioslamParams;
@@ -241,7 +286,17 @@ impl Method for Bioslam {
         netcfg.generative = true;
         let net = Gpl::new(&netcfg, ctx.shape, ctx.seed)
             .map_err(|e| Error::Method { method: Self::NAME.into(), message: e.to_string() })?;
-        let adam = Adam::new(AdamConfig { lr: train.lr, ..AdamConfig::default() }, &net.store);
+        let rate = |r: f32| if r > 0.0 { r } else { train.lr };
+        let (lr_g, lr_d) = (rate(params.lr_generator), rate(params.lr_discriminator));
+        let adam = Adam::with_rates(AdamConfig { lr: train.lr, ..AdamConfig::default() }, &net.store, |name| {
+            if name.starts_with("dec.") {
+                lr_g
+            } else if name.starts_with("disc.") {
+                lr_d
+            } else {
+                train.lr
+            }
+        });
         let is_disc = disc_mask(&net);
         Ok(Bioslam {
             memcfg: params.memory(),
@@ -276,7 +331,7 @@ impl Bioslam {
             return None;
         }
         let n = if self.params.replay_batch == 0 { (self.train.batch / 2).max(1) } else { self.params.replay_batch };
-        let idx = self.dynamic.replay(n, self.memcfg.gamma, &mut self.statics, rng);
+        let idx = self.dynamic.replay(n, &self.memcfg, &mut self.statics, rng);
         let mut codes = Vec::with_capacity(idx.len() * self.code_shape().iter().product::<usize>());
         let mut metas = Vec::with_capacity(idx.len());
         for &i in &idx {
@@ -297,13 +352,15 @@ impl Bioslam {
     }
 
     /// Steps 2–3: the joint loss on the real batch and the replay, one Adam step.
-    fn step(
+    /// Steps 2–3 without the update: the gradients of one step (None when the loss is
+    /// not finite) and its losses.
+    fn step_grads(
         &mut self,
         real: Batch,
         real_metas: Vec<&FrameMeta>,
         replay: Option<Replay>,
         ctx: &mut TrainCtx,
-    ) -> StepLosses {
+    ) -> (Option<crate::nn::Grads>, StepLosses) {
         let (pos_r, neg_r) = (ctx.positive_radius_m, ctx.negative_radius_m);
         let (w_image, w_latent, w_gan) = (self.params.w_image, self.params.w_latent, self.params.w_gan);
         let n_real = real.inputs.len();
@@ -330,19 +387,26 @@ impl Bioslam {
             }
             q_rep = Some(q);
         }
-        let meta_refs: Vec<&FrameMeta> = metas.iter().collect();
-        let tuples = mined(batch_tuples(&meta_refs, pos_r, neg_r), self.train.mining);
+        let (real_tuples, replay_tuples) = self.loc_tuples(real.tuples, &metas, n_real, pos_r, neg_r);
         let refs: Vec<&[f32]> = inputs.iter().map(|v| v.as_slice()).collect();
         let x = self.net.input(&mut g, &refs);
         let z = self.net.encode(&mut g, x);
         let f = self.net.describe_code(&mut g, z);
-        let per = g.triplet(f, &tuples, self.train.margin, self.train.squared);
-        let l_loc = g.mean(per);
+        let (margin, squared) = (self.train.margin, self.train.squared);
+        let (l_loc, l_real, l_replay) =
+            loc_two_expectations(&mut g, f, &real_tuples, &replay_tuples, self.params.w_replay, margin, squared);
         // Generative terms.
         let real_rows: Vec<usize> = (0..n_real).collect();
         let z_real = g.gather(z, &real_rows);
         let x_real = g.gather(x, &real_rows);
-        let q_real = self.net.decode(&mut g, z_real).expect("bioslam builds G");
+        // The L1 image term trains G; it reaches E only with `image_to_encoder`.
+        let z_img = if self.params.image_to_encoder {
+            z_real
+        } else {
+            let detached = g.value(z_real).clone();
+            g.input(detached)
+        };
+        let q_real = self.net.decode(&mut g, z_img).expect("bioslam builds G");
         let l_img = g.l1(q_real, x_real);
         let fake = match (self.params.gan_fakes, q_rep) {
             (GanFakes::All, Some(q)) => Some(g.concat(&[q_real, q])),
@@ -364,10 +428,19 @@ impl Bioslam {
         }
         let loss = g.value(total).item();
         let value = |g: &Graph, v: Option<Var>| v.map(|v| g.value(v).item());
-        let mut terms =
-            [Some(g.value(l_loc).item()), Some(g.value(l_img).item()), value(&g, l_lat), value(&g, l_gen), None];
+        let mut terms = [
+            Some(g.value(l_loc).item()),
+            Some(g.value(l_img).item()),
+            value(&g, l_lat),
+            value(&g, l_gen),
+            None,
+            Some(g.value(l_real).item()),
+            value(&g, l_replay),
+            Some(real_tuples.len() as f32),
+            Some(replay_tuples.len() as f32),
+        ];
         if !loss.is_finite() {
-            return StepLosses { total: loss, terms };
+            return (None, StepLosses { total: loss, terms });
         }
         let mut grads = g.backward(total, self.net.store.len());
         keep_grads(&mut grads, &self.is_disc, false);
@@ -382,8 +455,57 @@ impl Bioslam {
                 terms[4] = Some(l_disc);
             }
         }
-        self.adam.step(&mut self.net.store, &grads);
-        StepLosses { total: loss, terms }
+        (Some(grads), StepLosses { total: loss, terms })
+    }
+
+    /// Steps 2–3: the joint loss on the real batch and the replay, one Adam step.
+    fn step(
+        &mut self,
+        real: Batch,
+        real_metas: Vec<&FrameMeta>,
+        replay: Option<Replay>,
+        ctx: &mut TrainCtx,
+    ) -> StepLosses {
+        let (grads, losses) = self.step_grads(real, real_metas, replay, ctx);
+        if let Some(grads) = grads {
+            self.adam.step(&mut self.net.store, &grads);
+        }
+        losses
+    }
+
+    /// Tuples of L_loc over the step's rows (`n_real` real rows, then the replayed ones):
+    /// with `separate`, the real batch's own tuples and tuples mined among the replayed
+    /// rows only (positives: replayed rows of the same domain within the positive radius,
+    /// the augmented copy A(q̂) among them; negatives: replayed rows beyond the negative
+    /// radius), indices shifted past the real rows; with `mixed`, one set mined over all
+    /// rows and nothing in the second.
+    fn loc_tuples(
+        &self,
+        real: Vec<Tuple>,
+        metas: &[FrameMeta],
+        n_real: usize,
+        pos_r: f64,
+        neg_r: f64,
+    ) -> (Vec<Tuple>, Vec<Tuple>) {
+        match self.params.loc_tuples {
+            LocTuples::Mixed => {
+                let all: Vec<&FrameMeta> = metas.iter().collect();
+                (mined(batch_tuples(&all, pos_r, neg_r), self.train.mining), Vec::new())
+            }
+            LocTuples::Separate => {
+                let rep: Vec<&FrameMeta> = metas[n_real..].iter().collect();
+                let shift = |i: usize| i + n_real;
+                let replay = mined(batch_tuples(&rep, pos_r, neg_r), self.train.mining)
+                    .into_iter()
+                    .map(|t| Tuple {
+                        anchor: shift(t.anchor),
+                        positives: t.positives.into_iter().map(shift).collect(),
+                        negatives: t.negatives.into_iter().map(shift).collect(),
+                    })
+                    .collect();
+                (real, replay)
+            }
+        }
     }
 
     /// Per group (trajectory or domain): share of M_D's traces and normalized reward ratio
@@ -416,6 +538,60 @@ impl Bioslam {
         out
     }
 
+    /// The memory's diagnostics (`memory.csv`): per trajectory and per domain the share of
+    /// the current segment's replay draws (`draw_share`, next to `share`, M_D's traces);
+    /// the mean and max n of the decay over each zone's traces (`n_mean`, `n_max`, group
+    /// `static` / `dynamic`); the effective sample size (Σw)²/Σw² of M_D's weights
+    /// (`ess`); and the spread (root mean squared distance to the mean) of the two halves
+    /// of the feature-spatial code c = [z/‖z‖, λ·p] over M_S (`code_spread`, group
+    /// `feature` / `position`), which says whether λ lets one half dominate k-means.
+    fn diagnostics(&self) -> Vec<MemoryQuantity> {
+        let q = |quantity: &str, kind: &str, group: &str, value: f64| MemoryQuantity {
+            quantity: quantity.into(),
+            group_kind: kind.into(),
+            group: group.into(),
+            value,
+        };
+        let mut out = Vec::new();
+        let drawn: u64 = self.dynamic.drawn.values().map(|&n| n as u64).sum();
+        if drawn > 0 {
+            let by_id: BTreeMap<u64, &Trace> = self.dynamic.traces.iter().map(|t| (t.id, t)).collect();
+            for kind in ["trajectory", "domain"] {
+                let mut groups: BTreeMap<&str, u64> = BTreeMap::new();
+                for t in &self.dynamic.traces {
+                    groups.entry(if kind == "trajectory" { &t.trajectory } else { &t.domain }).or_default();
+                }
+                for (id, &n) in &self.dynamic.drawn {
+                    if let Some(t) = by_id.get(id) {
+                        *groups.entry(if kind == "trajectory" { &t.trajectory } else { &t.domain }).or_default() +=
+                            n as u64;
+                    }
+                }
+                for (g, n) in groups {
+                    out.push(q("draw_share", kind, g, n as f64 / drawn as f64));
+                }
+            }
+        }
+        let statics: Vec<&Trace> = self.statics.clusters.iter().flat_map(|c| &c.traces).collect();
+        let dynamic: Vec<&Trace> = self.dynamic.traces.iter().collect();
+        for (zone, ts) in [("static", &statics), ("dynamic", &dynamic)] {
+            if ts.is_empty() {
+                continue;
+            }
+            let n: Vec<f64> = ts.iter().map(|t| t.replays as f64).collect();
+            out.push(q("n_mean", "zone", zone, n.iter().sum::<f64>() / n.len() as f64));
+            out.push(q("n_max", "zone", zone, n.iter().copied().fold(0.0, f64::max)));
+        }
+        if !dynamic.is_empty() {
+            out.push(q("ess", "", "", self.dynamic.effective_sample_size(self.memcfg.gamma)));
+        }
+        if let Some((feature, position)) = super::memory::code_spreads(&statics, self.memcfg.lambda) {
+            out.push(q("code_spread", "half", "feature", feature));
+            out.push(q("code_spread", "half", "position", position));
+        }
+        out
+    }
+
     /// Metadata and codes of a set of traces, for checkpoints.
     fn pack(traces: &[&Trace], zdim: usize) -> (Vec<Trace>, Tensor) {
         let headers = traces.iter().map(|t| Trace { z: Vec::new(), ..(*t).clone() }).collect();
@@ -440,6 +616,34 @@ impl Bioslam {
     }
 }
 
+/// L_loc = mean over `real` tuples + w_replay · mean over `replay` tuples of the triplet
+/// loss on the descriptors `f` (the paper's two expectations; an empty replay set adds
+/// nothing). Returns (L_loc, real part, replay part if any).
+fn loc_two_expectations(
+    g: &mut Graph,
+    f: Var,
+    real: &[Tuple],
+    replay: &[Tuple],
+    w_replay: f32,
+    margin: f32,
+    squared: bool,
+) -> (Var, Var, Option<Var>) {
+    let per_real = g.triplet(f, real, margin, squared);
+    let l_real = g.mean(per_real);
+    let l_replay = (!replay.is_empty()).then(|| {
+        let per = g.triplet(f, replay, margin, squared);
+        g.mean(per)
+    });
+    let l_loc = match l_replay {
+        Some(l) if w_replay > 0.0 => {
+            let s = g.scale(l, w_replay);
+            g.add(l_real, s)
+        }
+        _ => l_real,
+    };
+    (l_loc, l_real, l_replay)
+}
+
 impl Learner for Bioslam {
     fn name(&self) -> &str {
         Self::NAME
@@ -458,7 +662,7 @@ impl Learner for Bioslam {
         let frames: Vec<&Frame> = segment.frames.iter().collect();
         let plan = plan_epoch(self.state.lists(), self.train.batch, &mut ctx.rng);
         let (mut total, mut done) = (0.0f64, 0usize);
-        let mut sums = [(0.0f64, 0usize); 5];
+        let mut sums = [(0.0f64, 0usize); TERMS.len()];
         let steps = plan.len();
         for rows in plan {
             let b = make_batch(&frames, &rows, &self.train, ctx.positive_radius_m, ctx.negative_radius_m, &mut ctx.rng);
@@ -527,8 +731,10 @@ impl Learner for Bioslam {
             });
             self.next_id += 1;
         }
-        // Steps 5–7: consolidation (with forgetting), refresh.
+        // n of the traces replayed in this segment (revisit counting), before the refresh.
         let cfg = self.memcfg;
+        self.dynamic.end_segment(&cfg, &mut self.statics);
+        // Steps 5–7: consolidation (with forgetting), refresh.
         ctx.time("consolidation", |c| self.statics.consolidate(traces, &cfg, &mut c.rng));
         self.dynamic.traces = ctx.time("consolidation", |c| self.statics.refresh(&cfg, &mut c.rng));
         Ok(())
@@ -549,6 +755,7 @@ impl Learner for Bioslam {
             dynamic_traces: self.dynamic.traces.len(),
             replays: self.dynamic.replays,
             shares: self.shares(),
+            quantities: self.diagnostics(),
         })
     }
 
@@ -572,6 +779,7 @@ impl Learner for Bioslam {
             ("initialized", self.state.initialized.to_string()),
             ("next_id", self.next_id.to_string()),
             ("replays", self.dynamic.replays.to_string()),
+            ("drawn", json(serde_json::to_string(&self.dynamic.drawn))?),
             ("static_traces", json(serde_json::to_string(&static_headers))?),
             ("cluster_sizes", json(serde_json::to_string(&sizes))?),
             ("dynamic_traces", json(serde_json::to_string(&dyn_headers))?),
@@ -613,6 +821,13 @@ impl Learner for Bioslam {
         }
         let cdim = cents.shape.get(1).copied().unwrap_or(0);
         let (replays, next_id, initialized) = (parse("replays")?, parse("next_id")?, get("initialized")? == "true");
+        // Draws of the current segment (absent from checkpoints written before revisit
+        // counting, which were all taken between segments: none).
+        let drawn = match loaded.meta.get("drawn") {
+            Some(_) => serde_json::from_value(from_json("drawn")?)
+                .map_err(|e| self.err("load_state", format!("`drawn`: {e}")))?,
+            None => Default::default(),
+        };
         let mut it = static_traces.into_iter();
         self.statics.clusters = sizes
             .iter()
@@ -622,7 +837,7 @@ impl Learner for Bioslam {
                 traces: it.by_ref().take(n).collect(),
             })
             .collect();
-        self.dynamic = DynamicMemory { traces: dynamic_traces, replays };
+        self.dynamic = DynamicMemory { traces: dynamic_traces, replays, drawn };
         self.next_id = next_id;
         self.state = SegmentState { initialized, current: None };
         Ok(())
@@ -766,11 +981,125 @@ mod tests {
         let mut l = primed(p, &seg);
         let s = l.train_epoch(&seg, &mut TrainCtx::new(3, 1, 2, 1, 3.0, 10.0)).unwrap();
         let names: Vec<&str> = s.terms.keys().map(|k| k.as_str()).collect();
-        assert_eq!(names, ["discriminator", "gan_generator", "image", "latent", "loc"]);
+        assert_eq!(
+            names,
+            [
+                "discriminator",
+                "gan_generator",
+                "image",
+                "latent",
+                "loc",
+                "loc_real",
+                "loc_replay",
+                "tuples_real",
+                "tuples_replay"
+            ]
+        );
         let t = |k: &str| s.terms[k];
         let sum = t("loc") + 0.5 * t("image") + 2.0 * t("latent") + 0.7 * t("gan_generator");
         let loss = s.loss.unwrap();
         assert!((loss - sum).abs() < 1e-5 * loss.abs().max(1.0), "loss {loss} vs terms {sum}");
         assert!(t("discriminator") > 0.0 && t("image") > 0.0);
+        // L_loc is its two expectations (w_replay = 1), each step having both.
+        assert!((t("loc") - t("loc_real") - t("loc_replay")).abs() < 1e-5, "{:?}", s.terms);
+        assert!(t("tuples_real") > 0.0 && t("tuples_replay") > 0.0);
+    }
+
+    /// The paper's two expectations on hand-built 1-D descriptors (L2 distances, margin
+    /// 0.5): real tuples (0 | +1 −2) → max(0.1 + 0.5 − 1.0, 0) = 0 and (2 | +3 −1) →
+    /// 2.0 + 0.5 − 0.9 = 1.6, mean 0.8; replayed (4 | +5 −6) → 0 and (6 | +4 −5) →
+    /// 2.0 + 0.5 − 1.8 = 0.7, mean 0.35; with w_replay = 2, L_loc = 0.8 + 0.7 = 1.5.
+    #[test]
+    fn two_expectations_are_the_sum_of_two_hand_computed_means() {
+        let mut g = Graph::new(true);
+        let f = g.input(Tensor::new(&[7, 1], vec![0.0, 0.1, 1.0, 3.0, 0.0, 0.2, 2.0]));
+        let t = |a: usize, p: usize, n: usize| Tuple { anchor: a, positives: vec![p], negatives: vec![n] };
+        let (real, replay) = ([t(0, 1, 2), t(2, 3, 1)], [t(4, 5, 6), t(6, 4, 5)]);
+        let (loc, lr, lp) = loc_two_expectations(&mut g, f, &real, &replay, 2.0, 0.5, false);
+        let close =
+            |g: &Graph, v: Var, e: f32| assert!((g.value(v).item() - e).abs() < 1e-3, "{} vs {e}", g.value(v).item());
+        close(&g, lr, 0.8);
+        close(&g, lp.unwrap(), 0.35);
+        close(&g, loc, 1.5);
+        // No replayed tuples: L_loc is the real mean alone.
+        let (loc, _, lp) = loc_two_expectations(&mut g, f, &real, &[], 2.0, 0.5, false);
+        assert!(lp.is_none());
+        close(&g, loc, 0.8);
+    }
+
+    /// With `separate`, no replayed row enters a real tuple nor the reverse, and each
+    /// replayed anchor has its augmented copy as a positive; `mixed` pairs real anchors
+    /// with replayed negatives.
+    #[test]
+    fn separate_tuples_never_mix_real_and_replayed_rows() {
+        let seg = segment(16);
+        let l =
+            Bioslam::build(small(1.0, GanFakes::Replay), &BuildCtx { seed: 3, shape: seg.frames[0].shape }).unwrap();
+        let meta = |x: f64, domain: &str| FrameMeta {
+            position: [x, 0.0, 0.0],
+            domain: domain.into(),
+            ..seg.frames[0].meta.clone()
+        };
+        // Real rows 0–3 (pairs at 0 m and 20 m), replayed rows 4–7 (pairs at 0 m, 40 m; another domain).
+        let metas = vec![
+            meta(0.0, "a"),
+            meta(1.0, "a"),
+            meta(20.0, "a"),
+            meta(21.0, "a"),
+            meta(0.0, "b"),
+            meta(0.0, "b"),
+            meta(40.0, "a"),
+            meta(40.0, "a"),
+        ];
+        let real_refs: Vec<&FrameMeta> = metas[..4].iter().collect();
+        let real = mined(batch_tuples(&real_refs, 3.0, 10.0), l.train.mining);
+        let (rt, pt) = l.loc_tuples(real, &metas, 4, 3.0, 10.0);
+        let rows = |t: &Tuple| {
+            std::iter::once(t.anchor).chain(t.positives.clone()).chain(t.negatives.clone()).collect::<Vec<_>>()
+        };
+        assert!(!rt.is_empty() && !pt.is_empty());
+        assert!(rt.iter().all(|t| rows(t).iter().all(|&i| i < 4)), "a real tuple holds a replayed row");
+        assert!(pt.iter().all(|t| rows(t).iter().all(|&i| i >= 4)), "a replayed tuple holds a real row");
+        let of4: Vec<&Tuple> = pt.iter().filter(|t| t.anchor == 4).collect();
+        assert!(
+            of4.iter().all(|t| t.positives == [5]) && of4.iter().map(|t| t.negatives[0]).collect::<Vec<_>>() == [6, 7]
+        );
+        let mut mixed = l;
+        mixed.params.loc_tuples = LocTuples::Mixed;
+        let real = mined(batch_tuples(&real_refs, 3.0, 10.0), mixed.train.mining);
+        let (mt, none) = mixed.loc_tuples(real, &metas, 4, 3.0, 10.0);
+        assert!(none.is_empty());
+        assert!(mt.iter().any(|t| t.anchor < 4 && t.negatives.iter().any(|&n| n >= 4)));
+    }
+
+    /// On the tape: with w_gan = w_image = w_latent = 0 neither G nor D receives any
+    /// gradient (replay on); each generative weight alone gives G one; D only with w_gan.
+    #[test]
+    fn generative_weights_zero_leave_g_and_d_without_gradient() {
+        let seg = segment(16);
+        let grads_with = |w_image: f32, w_latent: f32, w_gan: f32| {
+            let mut p = small(w_gan, GanFakes::Replay);
+            (p.w_image, p.w_latent) = (w_image, w_latent);
+            let mut l = primed(p, &seg);
+            let frames: Vec<&Frame> = seg.frames.iter().collect();
+            let mut ctx = TrainCtx::new(3, 1, 2, 1, 3.0, 10.0);
+            let rows: Vec<usize> = (0..8).collect();
+            let b = make_batch(&frames, &rows, &l.train, 3.0, 10.0, &mut ctx.rng);
+            let metas: Vec<&FrameMeta> = rows.iter().map(|&i| &frames[i].meta).collect();
+            let replay = l.draw_replay(&mut ctx.rng);
+            assert!(replay.is_some());
+            let (grads, _) = l.step_grads(b, metas, replay, &mut ctx);
+            let grads = grads.unwrap();
+            let moved = |prefix: &str| {
+                l.net.store.iter().zip(&grads).any(|((n, _), g)| {
+                    n.starts_with(prefix) && g.as_ref().is_some_and(|g| g.data.iter().any(|&v| v != 0.0))
+                })
+            };
+            (moved("enc."), moved("dec."), moved("disc."))
+        };
+        assert_eq!(grads_with(0.0, 0.0, 0.0), (true, false, false));
+        assert_eq!(grads_with(1.0, 0.0, 0.0), (true, true, false));
+        assert_eq!(grads_with(0.0, 1.0, 0.0), (true, true, false));
+        assert_eq!(grads_with(0.0, 0.0, 1.0), (true, true, true));
     }
 }

@@ -9,8 +9,15 @@
 //! - forgetting removes, of the closest centroid pair, the cluster with the lower mean
 //!   reward (METHODS.md);
 //! - refreshing draws M_d distinct traces (weighted sampling without replacement,
-//!   Efraimidis–Spirakis keys u^{1/w}); replay draws with replacement and increments n of
-//!   the drawn trace both in M_D and in M_S;
+//!   Efraimidis–Spirakis keys u^{1/w}); replay draws with replacement;
+//! - n(m_k), the paper's "replayed time (or revisited time)", counts **revisits** by
+//!   default ([`DecayCount::Revisit`]): once per segment in which the trace was replayed
+//!   at least once, counted when the segment ends, before the refresh, so that γ decays
+//!   over segments and the weights stay fixed within one. (On the default schedules every
+//!   trace of M_d is drawn within its segment, so "replayed in the segment" and "refreshed
+//!   into M_d" name the same traces.) [`DecayCount::Draw`] counts every draw, the earlier
+//!   reading of this implementation: a default City segment makes ≈ 47 draws per trace of
+//!   M_d, so with γ = 0.9 every trace is retired (γ^47 ≈ 0.007) after one segment;
 //! - the feature-spatial code is c = [z/‖z‖, λ·p]: λ (per metre) weighs metres against a
 //!   unit-norm feature; a weight of 0 everywhere falls back to uniform sampling.
 use crate::nn::kmeans::kmeans;
@@ -29,7 +36,7 @@ pub struct Trace {
     pub p: [f64; 3],
     /// Reward R = R_ex + R_in (or one of them under an ablation).
     pub reward: f32,
-    /// Times the trace was replayed, n.
+    /// n of the decay γ^n: revisits or draws, as [`DecayCount`] says.
     pub replays: u32,
     pub domain: String,
     pub trajectory: String,
@@ -52,6 +59,16 @@ impl Cluster {
     }
 }
 
+/// What n of the decay γ^n counts (see the module documentation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DecayCount {
+    /// Once per segment in which the trace was replayed (the paper's "revisited time").
+    Revisit,
+    /// Once per replay draw.
+    Draw,
+}
+
 /// Parameters of the memory operations.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MemoryConfig {
@@ -63,8 +80,10 @@ pub struct MemoryConfig {
     pub max_clusters: usize,
     /// Traces in dynamic memory, M_d.
     pub dynamic: usize,
-    /// Decay γ of the sampling weight per replay (1: no decay).
+    /// Decay γ of the sampling weight per revisit or draw (1: no decay).
     pub gamma: f32,
+    /// What n counts.
+    pub decay_count: DecayCount,
     /// λ of the feature-spatial code (per metre).
     pub lambda: f32,
     /// Store every trace without clustering or downsampling (`no-cluster`).
@@ -83,6 +102,34 @@ fn push_code(out: &mut Vec<f32>, t: &Trace, lambda: f32) {
     let n = t.z.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12);
     out.extend(t.z.iter().map(|v| v / n));
     out.extend(t.p.iter().map(|v| lambda * *v as f32));
+}
+
+/// Spread (root mean squared distance to the mean) of each half of the feature-spatial
+/// codes c = [z/‖z‖, λ·p] of `traces`: (feature half, position half); None when empty.
+/// The squared spreads add up to the codes' total variance, which k-means partitions.
+pub fn code_spreads(traces: &[&Trace], lambda: f32) -> Option<(f64, f64)> {
+    let first = traces.first()?;
+    let n = traces.len() as f64;
+    let mut mean_z = vec![0.0f64; first.z.len()];
+    let mut mean_p = [0.0f64; 3];
+    let mut sq_z = 0.0f64;
+    let mut sq_p = 0.0f64;
+    for t in traces {
+        let norm = t.z.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12) as f64;
+        for (m, &v) in mean_z.iter_mut().zip(&t.z) {
+            *m += v as f64 / norm;
+        }
+        sq_z += t.z.iter().map(|&v| (v as f64 / norm).powi(2)).sum::<f64>();
+        for (m, &p) in mean_p.iter_mut().zip(&t.p) {
+            let v = lambda as f64 * p;
+            *m += v;
+            sq_p += v * v;
+        }
+    }
+    // Σ‖x − x̄‖² / n = Σ‖x‖² / n − ‖x̄‖².
+    let var_z = sq_z / n - mean_z.iter().map(|m| (m / n).powi(2)).sum::<f64>();
+    let var_p = sq_p / n - mean_p.iter().map(|m| (m / n).powi(2)).sum::<f64>();
+    Some((var_z.max(0.0).sqrt(), var_p.max(0.0).sqrt()))
 }
 
 /// Sampling weight w = γ^n · R (negative rewards count as 0).
@@ -300,13 +347,19 @@ impl StaticMemory {
         n - self.clusters.len()
     }
 
-    /// Increments the replay count of trace `id`.
+    /// Increments n of trace `id`.
     pub fn mark_replayed(&mut self, id: u64) {
-        for c in &mut self.clusters {
-            for t in &mut c.traces {
-                if t.id == id {
-                    t.replays += 1;
-                }
+        self.mark_revisited(&std::collections::BTreeSet::from([id]));
+    }
+
+    /// Increments n, once, of every trace whose id is in `ids` (one pass over the memory).
+    pub fn mark_revisited(&mut self, ids: &std::collections::BTreeSet<u64>) {
+        if ids.is_empty() {
+            return;
+        }
+        for t in self.clusters.iter_mut().flat_map(|c| &mut c.traces) {
+            if ids.contains(&t.id) {
+                t.replays += 1;
             }
         }
     }
@@ -342,22 +395,62 @@ pub struct DynamicMemory {
     pub traces: Vec<Trace>,
     /// Replayed samples drawn so far.
     pub replays: u64,
+    /// Draws per trace id in the current segment (cleared by [`DynamicMemory::end_segment`]).
+    #[serde(default)]
+    pub drawn: std::collections::BTreeMap<u64, u32>,
 }
 
 impl DynamicMemory {
-    /// Draws `batch` traces with replacement by importance sampling (w = γ^n · R),
-    /// incrementing n of every drawn trace here and in `statics`. Returns their indices.
-    pub fn replay(&mut self, batch: usize, gamma: f32, statics: &mut StaticMemory, rng: &mut ChaCha8Rng) -> Vec<usize> {
+    /// Draws `batch` traces with replacement by importance sampling (w = γ^n · R) and
+    /// records the draws; with [`DecayCount::Draw`], increments n of every drawn trace here
+    /// and in `statics` at once. Returns their indices.
+    pub fn replay(
+        &mut self,
+        batch: usize,
+        cfg: &MemoryConfig,
+        statics: &mut StaticMemory,
+        rng: &mut ChaCha8Rng,
+    ) -> Vec<usize> {
         let mut out = Vec::with_capacity(batch);
+        let mut w: Vec<f64> = self.traces.iter().map(|t| weight(t, cfg.gamma)).collect();
         for _ in 0..batch {
-            let w: Vec<f64> = self.traces.iter().map(|t| weight(t, gamma)).collect();
             let Some(i) = draw_weighted(&w, rng) else { break };
-            self.traces[i].replays += 1;
-            statics.mark_replayed(self.traces[i].id);
+            let id = self.traces[i].id;
+            *self.drawn.entry(id).or_default() += 1;
+            if cfg.decay_count == DecayCount::Draw {
+                self.traces[i].replays += 1;
+                statics.mark_replayed(id);
+                w[i] = weight(&self.traces[i], cfg.gamma);
+            }
             self.replays += 1;
             out.push(i);
         }
         out
+    }
+
+    /// End of a segment: with [`DecayCount::Revisit`], n += 1 for every trace drawn at
+    /// least once in the segment (here and in `statics`); the segment's draws are cleared.
+    pub fn end_segment(&mut self, cfg: &MemoryConfig, statics: &mut StaticMemory) {
+        let drawn = std::mem::take(&mut self.drawn);
+        if cfg.decay_count == DecayCount::Revisit {
+            let ids: std::collections::BTreeSet<u64> = drawn.keys().copied().collect();
+            statics.mark_revisited(&ids);
+            for t in self.traces.iter_mut().filter(|t| ids.contains(&t.id)) {
+                t.replays += 1;
+            }
+        }
+    }
+
+    /// Effective sample size (Σw)² / Σw² of the replay weights over M_D (0 when empty or
+    /// all weights are 0).
+    pub fn effective_sample_size(&self, gamma: f32) -> f64 {
+        let w: Vec<f64> = self.traces.iter().map(|t| weight(t, gamma)).collect();
+        let (s, s2) = (w.iter().sum::<f64>(), w.iter().map(|v| v * v).sum::<f64>());
+        if s2 > 0.0 {
+            s * s / s2
+        } else {
+            0.0
+        }
     }
 }
 
@@ -377,6 +470,7 @@ mod tests {
             max_clusters: 6,
             dynamic: 5,
             gamma: 0.5,
+            decay_count: DecayCount::Revisit,
             lambda: 0.1,
             no_cluster: false,
         }
@@ -506,12 +600,12 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let mut d = DynamicMemory {
             traces: (0..4).map(|i| trace(i, vec![0.0], [0.0; 3], (i + 1) as f32)).collect(),
-            replays: 0,
+            ..DynamicMemory::default()
         };
         let mut s = StaticMemory::default();
         let n = 20_000;
         let mut counts = [0usize; 4];
-        for i in d.replay(n, 1.0, &mut s, &mut rng) {
+        for i in d.replay(n, &MemoryConfig { gamma: 1.0, decay_count: DecayCount::Draw, ..cfg() }, &mut s, &mut rng) {
             counts[i] += 1;
         }
         let chi2: f64 = (0..4)
@@ -565,5 +659,85 @@ mod tests {
         only.consolidate(ts, &MemoryConfig { no_cluster: true, ..cfg() }, &mut rng);
         let d = only.refresh(&MemoryConfig { dynamic: 1, ..cfg() }, &mut rng);
         assert_eq!(d[0].id, 1);
+    }
+
+    /// Revisit counting: after a refresh and a segment of draws, a trace drawn once and a
+    /// trace drawn many times both have n + 1, a trace never drawn keeps its n, in M_S and
+    /// in M_D alike; within the segment the weights do not change. Per-draw counting adds
+    /// one per draw.
+    #[test]
+    fn revisits_count_once_per_segment_and_draws_once_per_draw() {
+        let c = MemoryConfig { dynamic: 3, gamma: 0.5, ..cfg() };
+        let mut m = StaticMemory::default();
+        // Rewards 1, 1, 0: trace 2 is never drawn while the others have weight.
+        let ts = vec![
+            trace(0, vec![1.0], [0.0; 3], 1.0),
+            trace(1, vec![1.0], [50.0, 0.0, 0.0], 1.0),
+            trace(2, vec![1.0], [99.0, 0.0, 0.0], 0.0),
+        ];
+        m.consolidate(ts, &MemoryConfig { no_cluster: true, ..c }, &mut ChaCha8Rng::seed_from_u64(1));
+        let n_of =
+            |m: &StaticMemory, id: u64| m.clusters.iter().flat_map(|c| &c.traces).find(|t| t.id == id).unwrap().replays;
+        m.clusters.iter_mut().flat_map(|c| &mut c.traces).for_each(|t| t.replays = 2);
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let mut d = DynamicMemory { traces: m.refresh(&c, &mut rng), ..DynamicMemory::default() };
+        let w0: Vec<f64> = d.traces.iter().map(|t| weight(t, c.gamma)).collect();
+        let idx = d.replay(200, &c, &mut m, &mut rng);
+        assert_eq!(idx.len(), 200);
+        let w1: Vec<f64> = d.traces.iter().map(|t| weight(t, c.gamma)).collect();
+        assert_eq!(w0, w1, "weights are fixed within a segment");
+        assert_eq!(d.drawn.get(&2), None, "weight 0 is never drawn");
+        let (n0, n1) = (d.drawn[&0], d.drawn[&1]);
+        assert!(n0 > 1 && n1 > 1 && n0 + n1 == 200, "{n0} {n1}");
+        // One more segment draws trace 0 exactly once (weights of 1 set to 0 for that).
+        d.end_segment(&c, &mut m);
+        assert!(d.drawn.is_empty());
+        assert_eq!([n_of(&m, 0), n_of(&m, 1), n_of(&m, 2)], [3, 3, 2]);
+        for t in &mut d.traces {
+            assert_eq!(t.replays, if t.id == 2 { 2 } else { 3 }, "M_D follows M_S");
+            if t.id == 1 {
+                t.reward = 0.0;
+            }
+        }
+        d.replay(1, &c, &mut m, &mut rng);
+        assert_eq!(d.drawn.keys().copied().collect::<Vec<_>>(), [0]);
+        d.end_segment(&c, &mut m);
+        assert_eq!([n_of(&m, 0), n_of(&m, 1), n_of(&m, 2)], [4, 3, 2], "drawn once or 100 times: +1");
+        // Per draw: n grows by the number of draws.
+        let dc = MemoryConfig { decay_count: DecayCount::Draw, ..c };
+        let before = n_of(&m, 0);
+        d.replay(5, &dc, &mut m, &mut rng);
+        assert_eq!(n_of(&m, 0), before + 5);
+        d.end_segment(&dc, &mut m);
+        assert_eq!(n_of(&m, 0), before + 5, "no revisit count on top of the draws");
+    }
+
+    #[test]
+    fn effective_sample_size_of_equal_and_of_one_dominant_weight() {
+        let mut d = DynamicMemory::default();
+        assert_eq!(d.effective_sample_size(0.9), 0.0);
+        d.traces = (0..4).map(|i| trace(i, vec![0.0], [0.0; 3], 2.0)).collect();
+        assert!((d.effective_sample_size(0.9) - 4.0).abs() < 1e-12);
+        // Weights 1, 0, 0, 0 (rewards 0 count as weight 0): one effective sample.
+        for t in &mut d.traces[1..] {
+            t.reward = 0.0;
+        }
+        assert!((d.effective_sample_size(0.9) - 1.0).abs() < 1e-12);
+        // Weights 3, 1: (4)² / 10 = 1.6.
+        d.traces = vec![trace(0, vec![0.0], [0.0; 3], 3.0), trace(1, vec![0.0], [0.0; 3], 1.0)];
+        assert!((d.effective_sample_size(1.0) - 1.6).abs() < 1e-12);
+    }
+
+    /// Spreads by hand: codes (1,0) and (0,1) (unit norm already) at x = 0 and 10 m with
+    /// λ = 0.1: the feature half's mean is (½,½), each code is √½ from it; the position
+    /// half is 0 and 1, each ½ from the mean.
+    #[test]
+    fn code_spreads_of_two_traces() {
+        let a = trace(0, vec![2.0, 0.0], [0.0; 3], 1.0);
+        let b = trace(1, vec![0.0, 3.0], [10.0, 0.0, 0.0], 1.0);
+        let (f, p) = code_spreads(&[&a, &b], 0.1).unwrap();
+        assert!((f - 0.5f64.sqrt()).abs() < 1e-6, "{f}");
+        assert!((p - 0.5).abs() < 1e-6, "{p}");
+        assert!(code_spreads(&[], 0.1).is_none());
     }
 }

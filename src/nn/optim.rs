@@ -27,13 +27,24 @@ pub struct Adam {
     pub step: u64,
     pub m: Vec<Tensor>,
     pub v: Vec<Tensor>,
+    /// Learning rate per parameter (empty: `config.lr` for every one). Derived from a
+    /// method's parameters, not state: checkpoints do not hold it.
+    pub lrs: Vec<f32>,
 }
 
 impl Adam {
     /// Fresh state for the parameters of `store`.
     pub fn new(config: AdamConfig, store: &ParamStore) -> Self {
         let zeros = || store.iter().map(|(_, t)| Tensor::zeros(&t.shape)).collect();
-        Adam { config, step: 0, m: zeros(), v: zeros() }
+        Adam { config, step: 0, m: zeros(), v: zeros(), lrs: Vec::new() }
+    }
+
+    /// Fresh state with a learning rate per parameter of `store` (`lr_of(name)`), for
+    /// networks whose parts learn at different rates (encoder, generator, discriminator).
+    pub fn with_rates(config: AdamConfig, store: &ParamStore, lr_of: impl Fn(&str) -> f32) -> Self {
+        let mut a = Adam::new(config, store);
+        a.lrs = store.iter().map(|(name, _)| lr_of(name)).collect();
+        a
     }
 
     /// One update of every parameter that has a gradient.
@@ -44,6 +55,7 @@ impl Adam {
         let bc2 = 1.0 - c.beta2.powi(self.step.min(i32::MAX as u64) as i32);
         for (i, g) in grads.iter().enumerate() {
             let Some(g) = g else { continue };
+            let lr = self.lrs.get(i).copied().unwrap_or(c.lr);
             let p = store.value_mut(super::params::ParamId(i));
             let (m, v) = (&mut self.m[i].data, &mut self.v[i].data);
             for (((p, g), m), v) in p.data.iter_mut().zip(&g.data).zip(m.iter_mut()).zip(v.iter_mut()) {
@@ -51,7 +63,7 @@ impl Adam {
                 *v = c.beta2 * *v + (1.0 - c.beta2) * g * g;
                 let mh = *m / bc1;
                 let vh = *v / bc2;
-                *p -= c.lr * mh / (vh.sqrt() + c.eps);
+                *p -= lr * mh / (vh.sqrt() + c.eps);
             }
         }
     }

@@ -8,6 +8,7 @@
 //! Colours are fixed per method variant (the order of [`KNOWN`], then a stable hash), so a
 //! method looks the same in every figure of every report.
 pub mod chart;
+pub mod claims;
 
 use crate::aggregate::{mean_std, read_csv, Csv};
 use crate::error::{Error, Result};
@@ -381,6 +382,13 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
     } else {
         w.missing.push("final WR table: no r_matrix.csv or continual_metrics.csv".into());
     }
+    if let Some(t) = claims_table(&data, tag) {
+        w.table(
+            &t,
+            "claims",
+            "The paper's claims judged by this run: per claim, the per-seed values of the two cells compared,              their per-seed difference (positive: what the claim says), its mean and 95 % Student t interval              over the shared seeds (paired by seed); holds when the interval lies above 0, does not hold when              below, inconclusive when it contains 0 or fewer than 3 seeds are shared.",
+        )?;
+    }
     if let Some(c) = recall_curves(&data, Lines::Defaults, tag) {
         w.figure(
             &c,
@@ -695,6 +703,21 @@ const METRICS: &[(&str, &str)] = &[
     ("auc_wr", "AUC"),
 ];
 
+/// The claims table ([`claims`]) of the run's reference method (the `bioslam` method's
+/// first label, default variant); None without one.
+fn claims_table(data: &RunData, tag: &str) -> Option<Table> {
+    let reference = data.methods.iter().find(|(k, kind)| kind == "bioslam" && !k.contains('/'))?.0.clone();
+    let m = claims::metrics_of(data.table("continual_metrics.csv")?, "test", key_of);
+    let corr =
+        data.table("memory.csv").map(|t| claims::share_reward_correlations(t, &reference, key_of)).unwrap_or_default();
+    let judged = claims::judge(&data.methods, &m, &reference, &corr);
+    if judged.is_empty() {
+        return None;
+    }
+    let (header, rows) = claims::table_rows(&judged);
+    Some(Table { caption: format!("{}: the paper's claims, judged{tag}", data.name), header, rows })
+}
+
 fn final_table(data: &RunData, tag: &str) -> Option<Table> {
     let fin = final_wr(data);
     let t = data.table("continual_metrics.csv")?;
@@ -799,6 +822,7 @@ fn memory_figure(data: &RunData, key: &str, tag: &str) -> Option<Chart> {
         ("share", "trajectory", "dynamic-memory share per trajectory", "share of traces"),
         ("reward_ratio", "trajectory", "normalized reward ratio per trajectory", "reward ratio"),
         ("share", "domain", "dynamic-memory share per domain", "share of traces"),
+        ("draw_share", "domain", "share of the segment's replay draws per domain", "share of draws"),
         ("reward_ratio", "domain", "normalized reward ratio per domain", "reward ratio"),
     ] {
         let Some(groups) = per.get(&(q.to_string(), gk.to_string())) else { continue };
@@ -1337,5 +1361,26 @@ mod tests {
         assert_eq!(points("t1"), [(1.0, 0.0), (2.0, 0.0), (2.5, 1.0), (3.0, 1.0), (4.0, 1.0), (4.5, 0.25)]);
         assert_eq!(points("t2"), [(4.5, 0.75)]);
         assert_eq!(x_range.1, 4.5);
+    }
+
+    /// The draw shares of BioSLAM's diagnostics get their own panel, next to the shares of
+    /// M_D's traces, with their own values.
+    #[test]
+    fn memory_figure_draws_the_replay_draw_shares_per_domain() {
+        let data = run_with_memory(&[
+            "bioslam,default,0,3,1,epoch,share,domain,lidar,1",
+            "bioslam,default,0,3,1,epoch,draw_share,domain,lidar,1",
+            "bioslam,default,0,4,1,epoch,share,domain,lidar,0.5",
+            "bioslam,default,0,4,1,epoch,share,domain,day,0.5",
+            "bioslam,default,0,4,1,epoch,draw_share,domain,lidar,0.8",
+            "bioslam,default,0,4,1,epoch,draw_share,domain,day,0.2",
+        ]);
+        let chart = memory_figure(&data, "bioslam", "").unwrap();
+        let titles: Vec<&str> = chart.panels.iter().map(|p| p.title.as_str()).collect();
+        let at = titles.iter().position(|t| t.contains("replay draws")).expect("a draw-share panel");
+        assert_eq!(titles[at - 1], "dynamic-memory share per domain");
+        let PanelKind::Lines { series, .. } = &chart.panels[at].kind else { panic!("a line panel") };
+        let day = series.iter().find(|s| s.label == "day").unwrap();
+        assert_eq!(day.points, [(4.0, 0.2)]);
     }
 }

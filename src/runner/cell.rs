@@ -319,6 +319,9 @@ fn memory_rows(learner: &dyn Learner, progress: &mut CellProgress, segment: i64,
             rows.push(row("reward_ratio", &s.kind, &s.group, r));
         }
     }
+    for q in &m.quantities {
+        rows.push(row(&q.quantity, &q.group_kind, &q.group, q.value));
+    }
     progress.results.memory_store_bytes = m.store_bytes;
     Ok(())
 }
