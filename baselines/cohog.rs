@@ -131,6 +131,7 @@ impl Method for Cohog {
     const NAME: &'static str = "cohog";
     const SUMMARY: &'static str =
         "CoHOG (Zaffar et al. 2020): HOG block regions, entropy-selected query regions, best-match cosine; training-free";
+    const SEED_INDEPENDENT: bool = true;
 
     fn build(params: CohogParams, ctx: &BuildCtx) -> Result<Self> {
         let params = params.resolved().map_err(|message| Error::Method { method: Self::NAME.into(), message })?;

@@ -56,6 +56,7 @@ impl Method for Raw {
     type Params = RawParams;
     const NAME: &'static str = "raw";
     const SUMMARY: &'static str = "downsampled image, L2-normalized (training-free calibration)";
+    const SEED_INDEPENDENT: bool = true;
 
     fn build(params: RawParams, ctx: &BuildCtx) -> Result<Self> {
         Ok(Raw { params, shape: ctx.shape })

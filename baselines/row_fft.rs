@@ -59,6 +59,7 @@ impl Method for RowFft {
     type Params = RowFftParams;
     const NAME: &'static str = "row-fft";
     const SUMMARY: &'static str = "DFT magnitude along each row: yaw-invariant, training-free";
+    const SEED_INDEPENDENT: bool = true;
 
     fn build(params: RowFftParams, ctx: &BuildCtx) -> Result<Self> {
         let max = ctx.shape.width / 2 + 1;

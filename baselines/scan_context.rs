@@ -91,6 +91,7 @@ impl Method for ScanContext {
     const NAME: &'static str = "scan-context";
     const SUMMARY: &'static str =
         "Scan Context (Kim & Kim 2018): ring × sector max height, ring-key prefilter, shift-searched column cosine";
+    const SEED_INDEPENDENT: bool = true;
 
     fn build(params: ScanContextParams, ctx: &BuildCtx) -> Result<Self> {
         Ok(ScanContext { params, shape: ctx.shape })

@@ -60,6 +60,7 @@ impl Method for ShSpectrum {
     type Params = ShSpectrumParams;
     const NAME: &'static str = "sh-spectrum";
     const SUMMARY: &'static str = "per-channel energy per degree of the spherical-harmonic transform (yaw-invariant)";
+    const SEED_INDEPENDENT: bool = true;
 
     fn build(params: ShSpectrumParams, ctx: &BuildCtx) -> Result<Self> {
         let b = if params.bandwidth == 0 { (ctx.shape.width / 2).max(1) } else { params.bandwidth };

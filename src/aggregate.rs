@@ -455,7 +455,7 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path) -> Result<AggregateSummary> {
     for r in &runs {
         let mut t = toml::Table::new();
         t.insert("dir".into(), toml::Value::String(r.dir.display().to_string()));
-        for k in ["id", "shard", "git_revision", "command", "protocol_hash"] {
+        for k in ["id", "shard", "git_revision", "command", "protocol_hash", "seed_independent"] {
             if let Some(v) = r.run.get(k) {
                 t.insert(k.into(), v.clone());
             }

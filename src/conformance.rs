@@ -8,6 +8,7 @@
 //! - `describe` is pure: describing twice gives the same rows, and a learner that was
 //!   asked to describe after every epoch ends in the same state as one that was not;
 //! - `save_state`/`load_state` round-trip (when the method supports checkpoints);
+//! - a method that declares itself seed-independent describes alike for another seed;
 //! - memory reports pass [`MemoryActivity::check`](crate::learner::MemoryActivity::check).
 use crate::data::{Dataset, DomainInfo, Frame, Segment, Split};
 use crate::datasets::toy::{ToyConfig, ToyDataset};
@@ -166,6 +167,19 @@ pub fn check_method(spec: &MethodSpec, params: &toml::Table) -> Result<Vec<Strin
     } else if !same(&da, &db) {
         violations
             .push("describe changes the learner: describing during training changed the final descriptors".into());
+    }
+
+    if spec.seed_independent {
+        // Another seed, for the build and the training context alike.
+        let other = BuildCtx { seed: ctx.seed + 1, ..ctx };
+        let mut e = spec.build(params, &other)?;
+        probe.train(e.as_mut(), other.seed, &mut |_| Ok(()))?;
+        if !same(&da, &e.describe(&probe.eval_frames)?) {
+            violations.push(
+                "declares itself seed-independent, but learners built and trained with other seeds describe differently"
+                    .into(),
+            );
+        }
     }
 
     if let Some(state) = a.save_state()? {

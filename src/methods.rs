@@ -37,6 +37,11 @@ pub trait Method: Learner + Sized + 'static {
     const NAME: &'static str;
     /// One-line summary for `bench methods`.
     const SUMMARY: &'static str;
+    /// The method's descriptors do not depend on the seed (training-free and
+    /// deterministic): the runner then runs one cell per variant, for the protocol's first
+    /// seed, and writes its rows for every other seed (`run.toml` lists these cells under
+    /// `seed_independent`). The conformance test checks the claim.
+    const SEED_INDEPENDENT: bool = false;
     /// Builds the learner from checked parameters.
     fn build(params: Self::Params, ctx: &BuildCtx) -> Result<Self>;
 }
@@ -54,6 +59,8 @@ pub struct ParamDoc {
 pub struct MethodSpec {
     pub name: &'static str,
     pub summary: &'static str,
+    /// [`Method::SEED_INDEPENDENT`].
+    pub seed_independent: bool,
     docs: fn() -> Vec<ParamDoc>,
     resolve: fn(&toml::Table) -> std::result::Result<toml::Table, String>,
     build: fn(&toml::Table, &BuildCtx) -> Result<Box<dyn Learner>>,
@@ -102,6 +109,7 @@ impl MethodSpec {
         MethodSpec {
             name: M::NAME,
             summary: M::SUMMARY,
+            seed_independent: M::SEED_INDEPENDENT,
             docs: || {
                 let defaults = to_table(&M::Params::default()).unwrap_or_default();
                 M::Params::DOCS

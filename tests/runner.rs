@@ -126,7 +126,8 @@ fn same_seed_gives_byte_identical_csvs_and_resume_continues_identically() {
     assert!(!c.join("curves.csv").exists(), "a halted run writes no final CSV");
     assert!(std::fs::read_to_string(c.join("run.toml")).unwrap().contains("status = \"running\""));
     // `bench status` of the halted run: 2 methods × seeds 3, 4, each checkpointed after one
-    // segment; a complete run's cells are all done.
+    // segment, but raw's seed 4, a copy of its seed 3 made when that one is done; a
+    // complete run's cells are all done.
     let st = runner::status::status(&c).unwrap();
     assert_eq!(st.status, "running");
     let cells: Vec<(String, u64, CellState)> =
@@ -134,11 +135,16 @@ fn same_seed_gives_byte_identical_csvs_and_resume_continues_identically() {
     let one = CellState::InProgress { segments_done: 1 };
     assert_eq!(
         cells,
-        [("mean-sub", 3), ("mean-sub", 4), ("raw", 3), ("raw", 4)]
-            .map(|(m, s)| (m.to_string(), s, one.clone()))
-            .to_vec()
+        [
+            ("mean-sub", 3, one.clone()),
+            ("mean-sub", 4, one.clone()),
+            ("raw", 3, one),
+            ("raw", 4, CellState::NotStarted)
+        ]
+        .map(|(m, s, st)| (m.to_string(), s, st))
+        .to_vec()
     );
-    assert!(st.to_string().contains("4 cells: 0 done, 4 in progress, 0 not started"), "{st}");
+    assert!(st.to_string().contains("4 cells: 0 done, 3 in progress, 1 not started"), "{st}");
     assert!(st.to_string().contains(&format!("1/{} segments", st.segments)), "{st}");
     run(&p, &c, true, None).unwrap();
     assert_same_csvs(&a, &c);
@@ -158,6 +164,17 @@ fn same_seed_gives_byte_identical_csvs_and_resume_continues_identically() {
     assert_ne!(rows("mean-sub", "3"), rows("raw", "3"));
     assert_ne!(rows("mean-sub", "3"), rows("mean-sub", "4"));
     assert_eq!(rows("raw", "3"), rows("raw", "4"), "a training-free method does not depend on the seed");
+
+    // raw is seed-independent: its seed-4 cell is a copy of seed 3's, said in run.toml,
+    // and has no timings of its own.
+    let toml = std::fs::read_to_string(a.join("run.toml")).unwrap();
+    assert!(toml.contains("seed_independent = [\"raw\"]") && toml.contains("seed_independent_source = 3"), "{toml}");
+    let done = std::fs::read_to_string(a.join(".cells/raw__default__seed4/done.json")).unwrap();
+    assert!(done.contains("\"copied_from_seed\":3"));
+    let timings = std::fs::read_to_string(a.join("timings.csv")).unwrap();
+    assert!(timings.lines().any(|l| l.starts_with("raw,default,3,")));
+    assert!(!timings.lines().any(|l| l.starts_with("raw,default,4,")));
+    assert!(timings.lines().any(|l| l.starts_with("mean-sub,default,4,")));
 }
 
 #[test]

@@ -77,6 +77,9 @@ pub struct RunData {
     pub aggregate_of: usize,
     /// Git revisions of the binaries that computed the results (see `RunRecord::revisions`).
     pub revisions: Vec<String>,
+    /// Seed-independent method variants whose rows for other seeds are copies of one
+    /// cell's (`run.toml`'s `seed_independent`), with that cell's seed.
+    pub seed_independent: (Vec<String>, Option<i64>),
     tables: BTreeMap<&'static str, Csv>,
 }
 
@@ -136,6 +139,14 @@ impl RunData {
             seeds: rec.seeds(),
             aggregate_of: rec.sources,
             revisions: rec.revisions.clone(),
+            seed_independent: (
+                rec.run
+                    .get("seed_independent")
+                    .and_then(|v| v.as_array())
+                    .map(|a| a.iter().filter_map(|v| v.as_str().map(String::from)).collect())
+                    .unwrap_or_default(),
+                rec.run.get("seed_independent_source").and_then(|v| v.as_integer()),
+            ),
             tables,
         })
     }
@@ -339,6 +350,16 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
              of different builds may differ if a method changed between them.\n\n",
             short.join(", ")
         )),
+    }
+    if let (keys, Some(seed)) = &data.seed_independent {
+        if !keys.is_empty() && data.seeds.len() > 1 {
+            let list = keys.iter().map(|k| format!("`{k}`")).collect::<Vec<_>>().join(", ");
+            w.md.push_str(&format!(
+                "Seed-independent methods ({list}) ran once, for seed {seed}: their rows for the other seeds are \
+                 copies of that cell (where a run held it), so their ± is 0 by construction, n = 1 in effect, and \
+                 their run times are that one cell's.\n\n"
+            ));
+        }
     }
     let tag = if data.synthetic() { " (synthetic)" } else { "" };
 
@@ -1335,6 +1356,7 @@ mod tests {
             methods: vec![("bioslam".into(), "bioslam".into())],
             seeds: vec![0],
             revisions: Vec::new(),
+            seed_independent: (Vec::new(), None),
             aggregate_of: 0,
             tables: BTreeMap::from([("memory.csv", csv)]),
         }

@@ -155,6 +155,10 @@ pub struct CellResults {
     /// checkpoints written before it).
     #[serde(default)]
     pub peak_rss_bytes: Option<u64>,
+    /// A seed-independent method's cell not run but copied from this seed's (its
+    /// timings left out: they are the source's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub copied_from_seed: Option<u64>,
 }
 
 /// Where a cell is in the stream, with what it measured so far (checkpointed).

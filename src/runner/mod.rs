@@ -372,22 +372,43 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
     // own parallel kernels run on rayon's global pool. (Cells as rayon tasks in the same
     // pool nest: a worker waiting inside one cell's kernel steals another whole cell and
     // runs it on top of its stack, which serializes the cells.)
-    let jobs = ctx.options.jobs.unwrap_or_else(rayon::current_num_threads).clamp(1, cells.len().max(1));
+    // Cells of seed-independent methods for other seeds than the first are copies of the
+    // first seed's cell, when this run (shard) holds it.
+    let source: Vec<Option<usize>> = cells.iter().map(|id| copy_source(&ctx, &cells, id)).collect();
+    let work: Vec<usize> = (0..cells.len()).filter(|&i| source[i].is_none()).collect();
+    let jobs = ctx.options.jobs.unwrap_or_else(rayon::current_num_threads).clamp(1, work.len().max(1));
     let next = std::sync::atomic::AtomicUsize::new(0);
     let slots: Vec<Mutex<Option<std::result::Result<CellResults, CellStop>>>> =
         cells.iter().map(|_| Mutex::new(None)).collect();
     std::thread::scope(|scope| {
         for _ in 0..jobs {
             scope.spawn(|| loop {
-                let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-                let Some(id) = cells.get(i) else { break };
-                let r = run_one(&ctx, &cache, &dir, id, &bar, jobs == 1);
+                let k = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                let Some(&i) = work.get(k) else { break };
+                let r = run_one(&ctx, &cache, &dir, &cells[i], &bar, jobs == 1);
                 *slots[i].lock().expect("cell result slot") = Some(r);
             });
         }
     });
+    let mut results: Vec<Option<std::result::Result<CellResults, CellStop>>> =
+        slots.into_iter().map(|m| m.into_inner().expect("cell result slot")).collect();
+    for (i, src) in source.iter().enumerate() {
+        let Some(src) = *src else { continue };
+        let copied = match &results[src] {
+            Some(Ok(res)) => {
+                let mut res = res.clone();
+                res.timings.clear();
+                res.copied_from_seed = Some(cells[src].seed);
+                write_json(&dir.join(".cells").join(cells[i].dir_name()).join("done.json"), &res)?;
+                bar.inc(ctx.protocol.epochs_for(ctx.stream.len()));
+                Ok(res)
+            }
+            _ => Err(CellStop::Halted),
+        };
+        results[i] = Some(copied);
+    }
     let results: Vec<std::result::Result<CellResults, CellStop>> =
-        slots.into_iter().map(|m| m.into_inner().expect("cell result slot").expect("every cell ran")).collect();
+        results.into_iter().map(|r| r.expect("every cell ran or was copied")).collect();
     bar.finish_and_clear();
 
     let mut done = Vec::new();
@@ -405,6 +426,38 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
     let files = outputs::write_csvs(&ctx, &dir, &done)?;
     outputs::write_run_toml(&ctx, &dir, "complete")?;
     Ok(RunSummary { dir, cells: done.len(), files })
+}
+
+/// For a cell of a seed-independent method and a seed other than the protocol's first:
+/// the index in `cells` of the first seed's cell of the same variant, if held.
+fn copy_source(ctx: &RunCtx, cells: &[CellId], id: &CellId) -> Option<usize> {
+    let first = *ctx.protocol.seeds.first()?;
+    let kind = &ctx.protocol.methods[id.method_index].kind;
+    let independent = ctx.registry.get(kind).is_some_and(|s| s.seed_independent);
+    if !independent || id.seed == first {
+        return None;
+    }
+    cells.iter().position(|c| c.method_index == id.method_index && c.seed == first)
+}
+
+/// Labels (`label` or `label/variant`) of the protocol's seed-independent method variants:
+/// with more than one seed, their cells of the other seeds are copies of the first's.
+pub fn seed_independent_cells(ctx: &RunCtx) -> Vec<String> {
+    if ctx.protocol.seeds.len() < 2 {
+        return Vec::new();
+    }
+    ctx.protocol
+        .methods
+        .iter()
+        .filter(|m| ctx.registry.get(&m.kind).is_some_and(|s| s.seed_independent))
+        .map(|m| {
+            if m.variant == crate::protocol::DEFAULT_VARIANT {
+                m.label.clone()
+            } else {
+                format!("{}/{}", m.label, m.variant)
+            }
+        })
+        .collect()
 }
 
 fn run_one(

@@ -31,6 +31,12 @@ pub fn write_run_toml(ctx: &RunCtx, dir: &Path, status: &str) -> Result<()> {
     run.insert("dataset_manifest_hash".into(), s(&ctx.dataset.manifest_hash()));
     run.insert("frame_shape".into(), s(&ctx.dataset.frame_shape().to_string()));
     run.insert("segments".into(), toml::Value::Integer(ctx.stream.len() as i64));
+    let independent = super::seed_independent_cells(ctx);
+    if !independent.is_empty() {
+        let first = p.seeds.first().copied().unwrap_or_default();
+        run.insert("seed_independent".into(), toml::Value::Array(independent.iter().map(|k| s(k)).collect()));
+        run.insert("seed_independent_source".into(), toml::Value::Integer(first as i64));
+    }
     run.insert(
         "nondeterministic_files".into(),
         toml::Value::Array(vec![s("timings.csv"), s("resources.csv (process_peak_rss_bytes)")]),
