@@ -100,6 +100,11 @@ pub enum GanFakes {
     Replay,
     /// Also the reconstructions G(E(q)) of the real rows (the generator loss reaches E).
     All,
+    /// The reconstructions G(E(q)) of the real rows only, E(q) detached: D's fakes are of
+    /// the current domain like its reals, so it judges realism, not the domain, and the
+    /// replayed decodings of old domains are never pushed toward the current one (the
+    /// generator loss trains G only).
+    Reconstruction,
 }
 
 /// Which tuples L_loc is the mean of.
@@ -204,7 +209,7 @@ impl MethodParams for BioslamParams {
         ("image_to_encoder", "the L1 image term trains E too (false: G only, E(q) detached)"),
         ("w_latent", "weight of the latent consistency L_rec = ‖E(G(z')) − z'‖² of the replayed codes"),
         ("w_gan", "weight of the GAN generator loss (and of the discriminator's)"),
-        ("gan_fakes", "what D judges as fake: `replay` (the replayed G(z') only, the paper's eq.; the generator loss never reaches E) or `all` (also the reconstructions G(E(q)) of the real rows)"),
+        ("gan_fakes", "what D judges as fake: `replay` (the replayed G(z') only, the paper's eq.; the generator loss never reaches E), `all` (also the reconstructions G(E(q)) of the real rows, reaching E) or `reconstruction` (the real rows' decodings G(E(q)) only, E(q) detached: fakes of the current domain like the reals)"),
         ("lr_generator", "Adam learning rate of G (0: `lr`)"),
         ("lr_discriminator", "Adam learning rate of D (0: `lr`)"),
     );
@@ -412,6 +417,14 @@ impl Bioslam {
             (GanFakes::All, Some(q)) => Some(g.concat(&[q_real, q])),
             (GanFakes::All, None) => Some(q_real),
             (GanFakes::Replay, q) => q,
+            // G's decodings of the real rows' codes, E(q) detached: D compares each real
+            // frame with its own decoding, of the same domain.
+            (GanFakes::Reconstruction, _) if !self.params.image_to_encoder => Some(q_real),
+            (GanFakes::Reconstruction, _) => {
+                let detached = g.value(z_real).clone();
+                let zd = g.input(detached);
+                Some(self.net.decode(&mut g, zd).expect("bioslam builds G"))
+            }
         };
         // No GAN at all when w_gan = 0 (D would neither train nor matter).
         let fake = fake.filter(|_| w_gan > 0.0);
@@ -908,14 +921,18 @@ mod tests {
     #[test]
     fn the_discriminator_learns_only_from_its_own_loss() {
         let seg = segment(16);
-        for (w_gan, fakes) in
-            [(0.0, GanFakes::Replay), (1.0, GanFakes::Replay), (0.0, GanFakes::All), (1.0, GanFakes::All)]
-        {
+        for (w_gan, fakes) in [
+            (0.0, GanFakes::Replay),
+            (1.0, GanFakes::Replay),
+            (0.0, GanFakes::All),
+            (1.0, GanFakes::All),
+            (1.0, GanFakes::Reconstruction),
+        ] {
             let mut l = Bioslam::build(small(w_gan, fakes), &BuildCtx { seed: 3, shape: seg.frames[0].shape }).unwrap();
             let d0 = params_with("disc.", &l);
             l.train_epoch(&seg, &mut TrainCtx::new(3, 0, 1, 1, 3.0, 10.0)).unwrap();
             let moved = params_with("disc.", &l) != d0;
-            assert_eq!(moved, w_gan > 0.0 && fakes == GanFakes::All, "no replay yet: w_gan {w_gan}, {fakes:?}");
+            assert_eq!(moved, w_gan > 0.0 && fakes != GanFakes::Replay, "no replay yet: w_gan {w_gan}, {fakes:?}");
             l.end_segment(&seg, &mut TrainCtx::new(3, 0, 1, 0, 3.0, 10.0)).unwrap();
             let (d0, e0, g0) = (params_with("disc.", &l), params_with("enc.", &l), params_with("dec.", &l));
             l.train_epoch(&seg, &mut TrainCtx::new(3, 1, 2, 1, 3.0, 10.0)).unwrap();
@@ -935,7 +952,7 @@ mod tests {
     #[test]
     fn the_generator_loss_reaches_the_encoder_only_with_all_fakes() {
         let seg = segment(16);
-        for fakes in [GanFakes::Replay, GanFakes::All] {
+        for fakes in [GanFakes::Replay, GanFakes::All, GanFakes::Reconstruction] {
             let after_one_step = |w_gan: f32| {
                 // Primed identically (w_gan does not matter before replay with `replay`
                 // fakes; with `all` both are primed at w_gan = 0), then one step.
@@ -954,7 +971,7 @@ mod tests {
             };
             let (e0, g0, l0) = after_one_step(0.0);
             let (e1, g1, l1) = after_one_step(1.0);
-            assert_eq!(e0 == e1, fakes == GanFakes::Replay, "{fakes:?}: E's step depends on w_gan");
+            assert_eq!(e0 == e1, fakes != GanFakes::All, "{fakes:?}: E's step depends on w_gan");
             assert_ne!(g0, g1, "{fakes:?}: G's step depends on w_gan");
             // Same forward pass: the same terms, the total differs by the generator loss.
             assert_eq!(l0.terms[..3], l1.terms[..3]);
