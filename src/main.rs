@@ -227,6 +227,13 @@ fn print_report(s: &lifelong_bench::report::ReportSummary) {
 
 fn main() -> ExitCode {
     keep_freed_pages();
+    // A closed stdout (`bench status run | head -1`) ends the process quietly, as other
+    // command-line tools do, instead of panicking in println!.
+    #[cfg(unix)]
+    // SAFETY: restoring the default disposition of SIGPIPE before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     match dispatch(cli) {
         Ok(code) => code,

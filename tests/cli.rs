@@ -327,3 +327,21 @@ fn slurm_array_script_runs_every_shard_and_they_aggregate() {
         .unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("SLURM_ARRAY_TASK_ID"));
 }
+
+/// A reader that closes the pipe before reading (`bench methods | true`) ends bench
+/// quietly: no panic message on stderr.
+#[cfg(unix)]
+#[test]
+fn a_closed_stdout_ends_bench_without_a_panic() {
+    let mut child = bench()
+        .arg("methods")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Close the read end at once, before bench (still starting) writes.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
