@@ -45,14 +45,33 @@ fn documents() -> Vec<PathBuf> {
             }
         }
     }
+    // Every Markdown file under docs/ (and its subfolders).
+    let mut dirs = vec![root.join("docs")];
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                dirs.push(p);
+            } else if p.extension().is_some_and(|x| x == "md") {
+                docs.push(p);
+            }
+        }
+    }
+    docs.push(root.join("CHANGELOG.md"));
     docs.retain(|p| p.is_file());
     docs
 }
 
-fn broken_links(doc: &Path) -> Vec<String> {
+/// Relative links of `doc` whose target is missing or lies outside `root` (the repository:
+/// a clone holds nothing beyond it).
+fn broken_links(doc: &Path, root: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(doc).unwrap();
     let dir = doc.parent().unwrap();
-    relative_links(&text).into_iter().filter(|t| !dir.join(t).exists()).collect()
+    let root = root.canonicalize().unwrap();
+    relative_links(&text)
+        .into_iter()
+        .filter(|t| !dir.join(t).canonicalize().is_ok_and(|p| p.starts_with(&root)))
+        .collect()
 }
 
 #[test]
@@ -68,16 +87,25 @@ fn a_missing_target_is_reported() {
     std::fs::write(dir.path().join("there.png"), b"x").unwrap();
     let doc = dir.path().join("doc.md");
     std::fs::write(&doc, "![a](there.png) [b](gone.csv)\n").unwrap();
-    assert_eq!(broken_links(&doc), vec!["gone.csv"]);
+    assert_eq!(broken_links(&doc, dir.path()), vec!["gone.csv"]);
+    // A link that leaves the root is reported even when its target exists.
+    let inner = dir.path().join("repo");
+    std::fs::create_dir(&inner).unwrap();
+    let doc = inner.join("doc.md");
+    std::fs::write(&doc, "[up](../there.png)\n").unwrap();
+    assert_eq!(broken_links(&doc, &inner), vec!["../there.png"]);
 }
 
 #[test]
 fn every_relative_link_of_the_committed_documents_resolves() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let docs = documents();
     assert!(docs.iter().any(|d| d.ends_with("README.md")), "no README.md found");
-    let broken: Vec<String> =
-        docs.iter().flat_map(|d| broken_links(d).into_iter().map(move |t| format!("{}: {t}", d.display()))).collect();
-    assert!(broken.is_empty(), "links to files that do not exist:\n{}", broken.join("\n"));
+    let broken: Vec<String> = docs
+        .iter()
+        .flat_map(|d| broken_links(d, root).into_iter().map(move |t| format!("{}: {t}", d.display())))
+        .collect();
+    assert!(broken.is_empty(), "links to files that do not exist or leave the repository:\n{}", broken.join("\n"));
 }
 
 #[test]
