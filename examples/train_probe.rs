@@ -1,5 +1,6 @@
 //! Diagnostic: train the GPL network on the first segments of a protocol and print the
 //! loss and descriptor spread per epoch. `cargo run --release --example train_probe -- protocols/city.toml`
+//! (arguments: protocol, `sph`|`nosph`, lr, epochs; `SEGMENT=i` trains on segment i).
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
@@ -18,7 +19,9 @@ fn main() -> anyhow::Result<()> {
     let spherical = args.get(2).map(|s| s != "nosph").unwrap_or(true);
     let lr: f32 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(1e-3);
     let epochs: usize = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(20);
-    let seg = &ctx.stream[0];
+    // SEGMENT=i: the protocol stream's segment i (default the first).
+    let at: usize = std::env::var("SEGMENT").ok().and_then(|s| s.parse().ok()).unwrap_or(0);
+    let seg = ctx.stream.get(at).ok_or_else(|| anyhow::anyhow!("the stream has {} segments", ctx.stream.len()))?;
     let frames = ctx.dataset.load_frames(&seg.frames)?;
     let segment = Segment {
         index: 0,
@@ -34,7 +37,16 @@ fn main() -> anyhow::Result<()> {
     let mut net =
         Gpl::new(&GplConfig { spherical, alpha, clusters, ..GplConfig::default() }, segment.frames[0].shape, 0)?;
     let refs: Vec<&[f32]> = segment.frames.iter().map(|f| f.data.as_slice()).collect();
-    net.init_centroids(&refs, 20000, 0);
+    // INIT_SEGMENT=j: the NetVLAD centroids by k-means on segment j's features instead
+    // (as a sequential learner keeps the first segment's).
+    match std::env::var("INIT_SEGMENT").ok().and_then(|s| s.parse::<usize>().ok()) {
+        Some(j) => {
+            let other = ctx.dataset.load_frames(&ctx.stream[j].frames)?;
+            let orefs: Vec<&[f32]> = other.iter().map(|f| f.data.as_slice()).collect();
+            net.init_centroids(&orefs, 20000, 0);
+        }
+        None => net.init_centroids(&refs, 20000, 0),
+    }
     let mut cfg = TrainConfig { lr, ..TrainConfig::default() };
     if std::env::var("NOAUG").is_ok() {
         cfg.augment.yaw = false;
