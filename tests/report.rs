@@ -30,7 +30,7 @@ const FIGURES: &[&str] = &[
     "memory_bioslam_no-rex",
     "runtime",
 ];
-const TABLES: &[&str] = &["final_wr", "memory", "runtime"];
+const TABLES: &[&str] = &["final_wr", "claims", "memory", "runtime"];
 
 /// Width and height attributes of an SVG's root element (the document must parse).
 fn svg_size(path: &Path) -> (u32, u32) {
@@ -94,6 +94,21 @@ fn report_draws_every_figure_and_table_and_is_reproducible() {
         assert!(md.contains(&format!("figures/{f}.png")), "report.md does not show {f}");
     }
     assert_eq!(s.files.len(), 2 * FIGURES.len() + 2 * TABLES.len() + 1);
+
+    // The claims by hand (2 seeds: every verdict inconclusive): forgetting finetune −
+    // bioslam 0.30 − 0.10 and 0.21 − 0.01; ACC bioslam − finetune (the best other) 0.70 −
+    // 0.60 and 0.80 − 0.65; bioslam − bioslam/no-rex 0.05 and 0.05.
+    let claims = std::fs::read_to_string(run.join("tables/claims.md")).unwrap();
+    let row = |prefix: &str| {
+        claims.lines().find(|l| l.starts_with(&format!("| {prefix}"))).unwrap_or_else(|| panic!("{prefix}: {claims}"))
+    };
+    let forgets = row("bioslam forgets less than finetune");
+    assert!(
+        forgets.contains("| 0.200, 0.200 | 0.200 |") && forgets.ends_with("| inconclusive (2 seeds) |"),
+        "{forgets}"
+    );
+    assert!(row("bioslam reaches the best final WR (best other: finetune)").contains("| 0.100, 0.150 | 0.125 |"));
+    assert!(row("the ablation bioslam/no-rex lowers the final WR").contains("| 0.050, 0.050 |"));
 
     // Final WR by hand: bioslam on d1 over seeds 0.60 and 0.70 → mean 0.650, sample std
     // 0.1/√2 = 0.0707; ACC of finetune: seed means (0.40+0.80)/2 = 0.60 and (0.50+0.80)/2
