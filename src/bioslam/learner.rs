@@ -133,6 +133,7 @@ pub struct BioslamParams {
     pub gamma: f32,
     pub decay_count: DecayCount,
     pub lambda: f32,
+    pub balance_lambda: bool,
     pub rewards: Rewards,
     pub clustering: bool,
     pub replay_batch: usize,
@@ -160,6 +161,7 @@ impl Default for BioslamParams {
             gamma: 0.9,
             decay_count: DecayCount::Revisit,
             lambda: 0.01,
+            balance_lambda: false,
             rewards: Rewards::Both,
             clustering: true,
             loc_tuples: LocTuples::Separate,
@@ -200,6 +202,7 @@ impl MethodParams for BioslamParams {
         ("gamma", "γ: sampling weight decay, w = γ^n · R (1 = the `no-decay` ablation)"),
         ("decay_count", "what n counts: `revisit` (once per segment in which the trace was replayed, the paper's \"revisited time\") or `draw` (every replay draw)"),
         ("lambda", "λ (per metre) of the feature-spatial code c = [z/‖z‖, λ·p]"),
+        ("balance_lambda", "set λ at the first consolidation so that both halves of c have the same spread over its traces, then keep it (`lambda` is then unused)"),
         ("rewards", "R = `both` (R_ex + R_in), `external` (the `no-rin` ablation) or `internal` (`no-rex`)"),
         ("clustering", "consolidate by k-means and downsampling (false: keep every trace, the `no-cluster` ablation)"),
         ("replay_batch", "traces replayed per Adam step, each with an augmented copy as positive (0: batch / 2, as many rows as the real batch)"),
@@ -249,6 +252,8 @@ pub struct Bioslam {
     statics: StaticMemory,
     dynamic: DynamicMemory,
     next_id: u64,
+    /// With `balance_lambda`: λ was set (at the first consolidation).
+    lambda_set: bool,
 }
 
 /// Replayed samples of one step.
@@ -316,6 +321,7 @@ impl Method for Bioslam {
             statics: StaticMemory::default(),
             dynamic: DynamicMemory::default(),
             next_id: 0,
+            lambda_set: false,
         })
     }
 }
@@ -744,6 +750,17 @@ impl Learner for Bioslam {
             });
             self.next_id += 1;
         }
+        // λ balanced on the first consolidation's traces: spread of λ·p equal to that of
+        // z/‖z‖ (the spreads at λ = 1 give the ratio), kept for every later one.
+        if self.params.balance_lambda && !self.lambda_set {
+            let refs: Vec<&Trace> = traces.iter().collect();
+            if let Some((feature, position)) = super::memory::code_spreads(&refs, 1.0) {
+                if position > 0.0 && feature > 0.0 {
+                    self.memcfg.lambda = (feature / position) as f32;
+                }
+            }
+            self.lambda_set = true;
+        }
         // n of the traces replayed in this segment (revisit counting), before the refresh.
         let cfg = self.memcfg;
         self.dynamic.end_segment(&cfg, &mut self.statics);
@@ -793,6 +810,8 @@ impl Learner for Bioslam {
             ("next_id", self.next_id.to_string()),
             ("replays", self.dynamic.replays.to_string()),
             ("drawn", json(serde_json::to_string(&self.dynamic.drawn))?),
+            ("lambda", self.memcfg.lambda.to_string()),
+            ("lambda_set", self.lambda_set.to_string()),
             ("static_traces", json(serde_json::to_string(&static_headers))?),
             ("cluster_sizes", json(serde_json::to_string(&sizes))?),
             ("dynamic_traces", json(serde_json::to_string(&dyn_headers))?),
@@ -841,6 +860,12 @@ impl Learner for Bioslam {
                 .map_err(|e| self.err("load_state", format!("`drawn`: {e}")))?,
             None => Default::default(),
         };
+        // λ as the memory used it (checkpoints before `balance_lambda` hold none: the
+        // parameter's).
+        if let Some(l) = loaded.meta.get("lambda") {
+            self.memcfg.lambda = l.parse().map_err(|e| self.err("load_state", format!("`lambda`: {e}")))?;
+        }
+        self.lambda_set = loaded.meta.get("lambda_set").is_some_and(|v| v == "true");
         let mut it = static_traces.into_iter();
         self.statics.clusters = sizes
             .iter()
@@ -1118,5 +1143,30 @@ mod tests {
         assert_eq!(grads_with(1.0, 0.0, 0.0), (true, true, false));
         assert_eq!(grads_with(0.0, 1.0, 0.0), (true, true, false));
         assert_eq!(grads_with(0.0, 0.0, 1.0), (true, true, true));
+    }
+
+    /// `balance_lambda`: after the first consolidation (every trace kept, `clustering =
+    /// false`) the two halves of the code have equal spreads over M_S; λ stays at that
+    /// value through the next segment and a checkpoint round-trip.
+    #[test]
+    fn balanced_lambda_equalizes_the_spreads_of_the_first_segment() {
+        let seg = segment(16);
+        let mut p = small(0.0, GanFakes::Replay);
+        (p.balance_lambda, p.clustering) = (true, false);
+        let l = primed(p.clone(), &seg);
+        let spread = |l: &Bioslam, half: &str| {
+            l.diagnostics().into_iter().find(|q| q.quantity == "code_spread" && q.group == half).unwrap().value
+        };
+        let (f, pos) = (spread(&l, "feature"), spread(&l, "position"));
+        assert!((f - pos).abs() < 1e-4 * f, "feature {f} vs position {pos}");
+        assert_ne!(l.memcfg.lambda, 0.01, "λ was set");
+        let lambda = l.memcfg.lambda;
+        let mut l = l;
+        l.train_epoch(&seg, &mut TrainCtx::new(3, 1, 2, 1, 3.0, 10.0)).unwrap();
+        l.end_segment(&seg, &mut TrainCtx::new(3, 1, 2, 0, 3.0, 10.0)).unwrap();
+        assert_eq!(l.memcfg.lambda, lambda, "set once");
+        let mut back = Bioslam::build(p, &BuildCtx { seed: 3, shape: seg.frames[0].shape }).unwrap();
+        back.load_state(&l.save_state().unwrap().unwrap()).unwrap();
+        assert_eq!((back.memcfg.lambda, back.lambda_set), (lambda, true));
     }
 }
