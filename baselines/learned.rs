@@ -601,40 +601,9 @@ sequential_method!(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::data::{FrameId, FrameMeta};
-    use rand::SeedableRng;
-    use rand_chacha::ChaCha8Rng;
 
-    /// `n` frames in pairs of two visits 4 m apart along x (each frame's positive is the
-    /// other visit's frame at its place).
     fn segment(index: usize, n: usize) -> Segment {
-        let shape = FrameShape { channels: 3, height: 16, width: 16 };
-        let mut rng = ChaCha8Rng::seed_from_u64(index as u64);
-        let frames = (0..n)
-            .map(|i| Frame {
-                meta: FrameMeta {
-                    id: FrameId(i as u32),
-                    domain: "a".into(),
-                    trajectory: format!("t{index}"),
-                    visit: (i % 2) as u32,
-                    index: (i / 2) as u32,
-                    position: [(i / 2) as f64 * 4.0, 100.0 * index as f64, 0.0],
-                    yaw: 0.0,
-                    timestamp: 0.0,
-                },
-                shape,
-                data: (0..shape.len()).map(|_| rng.random::<f32>()).collect(),
-            })
-            .collect();
-        Segment {
-            index,
-            index_in_trajectory: 0,
-            domain: "a".into(),
-            trajectory: format!("t{index}"),
-            frames,
-            positive_radius_m: 3.0,
-            negative_radius_m: 10.0,
-        }
+        crate::data::test_segment(index, n, index as u64)
     }
 
     /// Rows trained per epoch on the second of two segments (16 and 24 frames, batch 8):

@@ -885,35 +885,25 @@ impl Learner for Bioslam {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::{Rng, SeedableRng};
 
     fn segment(n: usize) -> Segment {
-        let shape = FrameShape { channels: 3, height: 16, width: 16 };
-        let mut rng = ChaCha8Rng::seed_from_u64(9);
-        let frames = (0..n)
-            .map(|i| Frame {
-                meta: FrameMeta {
-                    id: FrameId(i as u32),
-                    domain: "a".into(),
-                    trajectory: "t".into(),
-                    visit: (i % 2) as u32,
-                    index: (i / 2) as u32,
-                    position: [(i / 2) as f64 * 4.0, 0.0, 0.0],
-                    yaw: 0.0,
-                    timestamp: 0.0,
-                },
-                shape,
-                data: (0..shape.len()).map(|_| rng.random::<f32>()).collect(),
-            })
-            .collect();
-        Segment {
-            index: 0,
-            index_in_trajectory: 0,
-            domain: "a".into(),
-            trajectory: "t".into(),
-            frames,
-            positive_radius_m: 3.0,
-            negative_radius_m: 10.0,
+        crate::data::test_segment(0, n, 9)
+    }
+
+    /// One step on the first 8 frames of `seg` with a replay drawn from M_D (which must
+    /// hold traces): its gradients and losses, the update applied when `apply`.
+    fn one_step(l: &mut Bioslam, seg: &Segment, apply: bool) -> (Option<crate::nn::Grads>, StepLosses) {
+        let frames: Vec<&Frame> = seg.frames.iter().collect();
+        let mut ctx = TrainCtx::new(3, 1, 2, 1, 3.0, 10.0);
+        let rows: Vec<usize> = (0..8).collect();
+        let b = make_batch(&frames, &rows, &l.train, 3.0, 10.0, &mut ctx.rng);
+        let metas: Vec<&FrameMeta> = rows.iter().map(|&i| &frames[i].meta).collect();
+        let replay = l.draw_replay(&mut ctx.rng);
+        assert!(replay.is_some());
+        if apply {
+            (None, l.step(b, metas, replay, &mut ctx))
+        } else {
+            l.step_grads(b, metas, replay, &mut ctx)
         }
     }
 
@@ -983,14 +973,7 @@ mod tests {
                 // fakes; with `all` both are primed at w_gan = 0), then one step.
                 let mut l = primed(small(0.0, fakes), &seg);
                 l.params.w_gan = w_gan;
-                let frames: Vec<&Frame> = seg.frames.iter().collect();
-                let mut ctx = TrainCtx::new(3, 1, 2, 1, 3.0, 10.0);
-                let rows: Vec<usize> = (0..8).collect();
-                let b = make_batch(&frames, &rows, &l.train, 3.0, 10.0, &mut ctx.rng);
-                let metas: Vec<&FrameMeta> = rows.iter().map(|&i| &frames[i].meta).collect();
-                let replay = l.draw_replay(&mut ctx.rng);
-                assert!(replay.is_some());
-                let losses = l.step(b, metas, replay, &mut ctx);
+                let losses = one_step(&mut l, &seg, true).1;
                 assert!(losses.total.is_finite());
                 (params_with("enc.", &l), params_with("dec.", &l), losses)
             };
@@ -1123,15 +1106,7 @@ mod tests {
             let mut p = small(w_gan, GanFakes::Replay);
             (p.w_image, p.w_latent) = (w_image, w_latent);
             let mut l = primed(p, &seg);
-            let frames: Vec<&Frame> = seg.frames.iter().collect();
-            let mut ctx = TrainCtx::new(3, 1, 2, 1, 3.0, 10.0);
-            let rows: Vec<usize> = (0..8).collect();
-            let b = make_batch(&frames, &rows, &l.train, 3.0, 10.0, &mut ctx.rng);
-            let metas: Vec<&FrameMeta> = rows.iter().map(|&i| &frames[i].meta).collect();
-            let replay = l.draw_replay(&mut ctx.rng);
-            assert!(replay.is_some());
-            let (grads, _) = l.step_grads(b, metas, replay, &mut ctx);
-            let grads = grads.unwrap();
+            let grads = one_step(&mut l, &seg, false).0.unwrap();
             let moved = |prefix: &str| {
                 l.net.store.iter().zip(&grads).any(|((n, _), g)| {
                     n.starts_with(prefix) && g.as_ref().is_some_and(|g| g.data.iter().any(|&v| v != 0.0))

@@ -184,3 +184,38 @@ impl Segment {
         (0..self.frames.len()).filter(|&j| self.frames[j].meta.distance(m) > self.negative_radius_m).collect()
     }
 }
+
+/// A segment of `n` random 3×16×16 frames for unit tests of the learners: pairs of two
+/// visits at each place, places 4 m apart along x (so each frame's positive is the other
+/// visit's frame at its place), trajectory `t<index>`, offset `100 · index` m along y.
+#[cfg(test)]
+pub(crate) fn test_segment(index: usize, n: usize, seed: u64) -> Segment {
+    use rand::{Rng, SeedableRng};
+    let shape = FrameShape { channels: 3, height: 16, width: 16 };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let frames = (0..n)
+        .map(|i| Frame {
+            meta: FrameMeta {
+                id: FrameId(i as u32),
+                domain: "a".into(),
+                trajectory: format!("t{index}"),
+                visit: (i % 2) as u32,
+                index: (i / 2) as u32,
+                position: [(i / 2) as f64 * 4.0, 100.0 * index as f64, 0.0],
+                yaw: 0.0,
+                timestamp: 0.0,
+            },
+            shape,
+            data: (0..shape.len()).map(|_| rng.random::<f32>()).collect(),
+        })
+        .collect();
+    Segment {
+        index,
+        index_in_trajectory: 0,
+        domain: "a".into(),
+        trajectory: format!("t{index}"),
+        frames,
+        positive_radius_m: 3.0,
+        negative_radius_m: 10.0,
+    }
+}
