@@ -125,3 +125,40 @@ fn the_example_reports_are_labelled_synthetic_and_hold_their_tables() {
         }
     }
 }
+
+/// No file of the repository points at the team's design brief outside it (the folder
+/// `shared` next to the clone): a clone does not hold it. Source, docs, protocols and
+/// scripts are read.
+#[test]
+fn no_file_points_outside_the_repository_at_the_design_brief() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let needle = ["..", "shared"].join("/");
+    let mut found = Vec::new();
+    let mut dirs: Vec<PathBuf> =
+        ["src", "baselines", "docs", "protocols", "scripts", "tests", "benches", "examples", "clients"]
+            .iter()
+            .map(|d| root.join(d))
+            .collect();
+    let mut files: Vec<PathBuf> = ["README.md", "ARCHITECTURE.md", "CHANGELOG.md", "datasets.toml", "Cargo.toml"]
+        .iter()
+        .map(|f| root.join(f))
+        .collect();
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                dirs.push(p);
+            } else {
+                files.push(p);
+            }
+        }
+    }
+    for f in files {
+        if let Ok(text) = std::fs::read_to_string(&f) {
+            if text.contains(&needle) {
+                found.push(f.display().to_string());
+            }
+        }
+    }
+    assert!(found.is_empty(), "files that point at {needle}: {found:?}");
+}
