@@ -272,7 +272,9 @@ struct StepLosses {
 }
 
 /// Names of [`StepLosses::terms`], as written to `losses.csv`: the terms of L_joint
-/// (unweighted), the two expectations of L_loc and the number of tuples of each.
+/// (unweighted), the two expectations of L_loc and the number of tuples of each (with
+/// `loc_tuples = "mixed"`, `loc_real` and `tuples_real` are the one pool's and the replay
+/// parts are absent).
 const TERMS: [&str; 9] = [
     "loc",
     "image",
@@ -456,7 +458,7 @@ impl Bioslam {
             Some(g.value(l_real).item()),
             value(&g, l_replay),
             Some(real_tuples.len() as f32),
-            Some(replay_tuples.len() as f32),
+            (self.params.loc_tuples == LocTuples::Separate).then_some(replay_tuples.len() as f32),
         ];
         if !loss.is_finite() {
             return (None, StepLosses { total: loss, terms });
