@@ -167,7 +167,7 @@ impl Default for BioslamParams {
             loc_tuples: LocTuples::Separate,
             w_replay: 1.0,
             w_image: 1.0,
-            image_to_encoder: true,
+            image_to_encoder: false,
             w_latent: 1.0,
             w_gan: 1.0,
             gan_fakes: GanFakes::Replay,
@@ -421,9 +421,21 @@ impl Bioslam {
         };
         let q_real = self.net.decode(&mut g, z_img).expect("bioslam builds G");
         let l_img = g.l1(q_real, x_real);
+        // `all`: decodings of E(q) itself, whose generator gradient reaches E (q_real's
+        // code is detached unless `image_to_encoder`).
+        let q_attached = |g: &mut Graph| {
+            if self.params.image_to_encoder {
+                q_real
+            } else {
+                self.net.decode(g, z_real).expect("bioslam builds G")
+            }
+        };
         let fake = match (self.params.gan_fakes, q_rep) {
-            (GanFakes::All, Some(q)) => Some(g.concat(&[q_real, q])),
-            (GanFakes::All, None) => Some(q_real),
+            (GanFakes::All, Some(q)) => {
+                let qa = q_attached(&mut g);
+                Some(g.concat(&[qa, q]))
+            }
+            (GanFakes::All, None) => Some(q_attached(&mut g)),
             (GanFakes::Replay, q) => q,
             // G's decodings of the real rows' codes, E(q) detached: D compares each real
             // frame with its own decoding, of the same domain.
