@@ -347,9 +347,11 @@ impl StaticMemory {
         n - self.clusters.len()
     }
 
-    /// Increments n of trace `id`.
+    /// Increments n of trace `id` (per draw: no set built on this hot path).
     pub fn mark_replayed(&mut self, id: u64) {
-        self.mark_revisited(&std::collections::BTreeSet::from([id]));
+        for t in self.clusters.iter_mut().flat_map(|c| &mut c.traces).filter(|t| t.id == id) {
+            t.replays += 1;
+        }
     }
 
     /// Increments n, once, of every trace whose id is in `ids` (one pass over the memory).
