@@ -17,7 +17,7 @@
 //!   s = λ/2 (the penalty is λ/2 · Σ F (θ − θ̃)²).
 //!
 //! Defaults (not tuned on the protocols yet: say so next to any result): SI c = 0.1,
-//! ξ = 0.1 (METHODS.md; Zenke et al. use c ∈ [0.1, 1]); EWC λ = 500 (chosen so that the
+//! ξ = 0.1 (docs/methods.md; Zenke et al. use c ∈ [0.1, 1]); EWC λ = 500 (chosen so that the
 //! penalty of a typical drift of 0.01 per parameter at a mean-squared gradient of 1e-4 over
 //! 58 k parameters is of the order of L_loc), γ_ewc = 1 (plain accumulation).
 use crate::gpl::train::{make_batch, plan_epoch, positive_lists, TrainConfig};

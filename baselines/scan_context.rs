@@ -4,7 +4,7 @@
 //! Steps, as in the paper and the authors' code:
 //! 1. **Back-projection.** Every occupied pixel (v, u) of the range image (the mean over
 //!    channels; frames are `d / max_range` under the projection's `fixed` normalization,
-//!    FORMATS.md) becomes a point at depth d = value·`max_range_m` along the pixel centre's
+//!    docs/formats.md) becomes a point at depth d = value·`max_range_m` along the pixel centre's
 //!    direction: pitch = π/2 − (v + ½)·π/H, yaw = (2(u + ½)/W − 1)·π (the inverse of
 //!    `projection::Projection::pixel`).
 //! 2. **Scan context.** `rings` × `sectors` bins in polar coordinates of the x–y plane

@@ -1,4 +1,4 @@
-//! Training-free calibration of a dataset (SYNTHETIC.md): is the task neither trivial nor
+//! Training-free calibration of a dataset (docs/synthetic.md): is the task neither trivial nor
 //! impossible? Weighted recall of `raw` and `row-fft` (default parameters) on the test
 //! split of every domain, with the fraction of queries that have a positive.
 use crate::data::{Dataset, DEFAULT_POSITIVE_RADIUS_M};

@@ -92,6 +92,16 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// The results summary (e.g. docs/results.md) assembled from run directories' report
+    /// tables (final WR, claims) and run.toml: protocol, seeds, builds. Never retyped.
+    Results {
+        /// Run directories or aggregates whose report has been drawn (`bench report`).
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+        /// The Markdown file to write (its links are relative to its folder).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Merge run directories (seeds, shards, machines) into one: per-seed CSVs in protocol
     /// order plus summary/<csv> with mean, std and n over seeds.
     Aggregate {
@@ -339,6 +349,12 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             for f in &s.files {
                 println!("  {}", f.display());
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Results { runs, out } => {
+            let md = lifelong_bench::report::results::results_doc(&runs, &out)?;
+            lifelong_bench::output::write_atomic(&out, md.as_bytes())?;
+            println!("{}", out.display());
             Ok(ExitCode::SUCCESS)
         }
         Command::Aggregate { runs, out } => {

@@ -1,5 +1,5 @@
 //! The spherical projection: one function for every point cloud (synthetic LiDAR and real
-//! loaders), as specified in FORMATS.md.
+//! loaders), as specified in docs/formats.md.
 //!
 //! For a point p in the sensor frame (x forward, y left, z up): depth d = ‖p‖,
 //! yaw = −atan2(y, x), pitch = asin(z / d); column u = ⌊½(yaw/π + 1)·W⌋, row

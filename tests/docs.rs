@@ -135,7 +135,7 @@ fn no_file_points_outside_the_repository_at_the_design_brief() {
     let needle = ["..", "shared"].join("/");
     let mut found = Vec::new();
     let mut dirs: Vec<PathBuf> =
-        ["src", "baselines", "docs", "protocols", "scripts", "tests", "benches", "examples", "clients"]
+        ["src", "baselines", "docs", "protocols", "scripts", "tests", "benches", "examples", "clients", "reports"]
             .iter()
             .map(|d| root.join(d))
             .collect();
@@ -153,12 +153,48 @@ fn no_file_points_outside_the_repository_at_the_design_brief() {
             }
         }
     }
+    // The brief's file names too: the repository's own docs/ say it in its own words.
+    let brief: Vec<String> =
+        ["SPEC", "METHODS", "FORMATS", "SYNTHETIC", "STYLE"].iter().map(|n| [*n, "md"].join(".")).collect();
     for f in files {
         if let Ok(text) = std::fs::read_to_string(&f) {
             if text.contains(&needle) {
-                found.push(f.display().to_string());
+                found.push(format!("{}: {needle}", f.display()));
+            }
+            for b in &brief {
+                if text.contains(b.as_str()) {
+                    found.push(format!("{}: {b}", f.display()));
+                }
             }
         }
     }
-    assert!(found.is_empty(), "files that point at {needle}: {found:?}");
+    assert!(found.is_empty(), "files that point at the design brief outside the repository: {found:?}");
+}
+
+/// `docs/results.md` is what `bench results` gives for the committed example reports: the
+/// summary quotes the reports' tables and cannot drift from them.
+#[test]
+fn the_results_summary_is_regenerated_from_the_example_reports() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let runs: Vec<PathBuf> =
+        ["reports/examples/city", "reports/examples/campus"].iter().map(|r| root.join(r)).collect();
+    let doc = root.join("docs/results.md");
+    let expected = lifelong_bench::report::results::results_doc(&runs, &doc).unwrap();
+    let committed = std::fs::read_to_string(&doc).unwrap();
+    assert!(
+        committed == expected,
+        "docs/results.md differs from the example reports' tables: run \
+         `bench results reports/examples/city reports/examples/campus --out docs/results.md`"
+    );
+}
+
+/// The README stays a five-minute read: at most 15 KB, the two commands first.
+#[test]
+fn the_readme_is_short_and_starts_with_the_two_commands() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("README.md")).unwrap();
+    assert!(text.len() <= 15 * 1024, "README.md is {} bytes (> 15 KiB): move detail into docs/", text.len());
+    let head: String = text.lines().take(25).collect::<Vec<_>>().join("\n");
+    assert!(head.contains("bench -- run protocols/city.toml"), "the run command is not near the top");
+    assert!(head.contains("cargo test"), "the test command is not near the top");
 }

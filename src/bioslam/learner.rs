@@ -3,39 +3,46 @@
 //!
 //! Per segment, for each of its epochs, each Adam step:
 //! 1. **Replay** (eq. 18–19): `replay_batch` traces drawn from the dynamic memory M_D by
-//!    importance sampling, w = γ^n · R (n incremented on draw, in M_D and M_S), decoded
-//!    q̂ = G(z').
+//!    importance sampling, w = γ^n · R, decoded q̂ = G(z'). n is the paper's "replayed
+//!    (or revisited) time": with `decay_count = "revisit"` (default) +1 once per segment in
+//!    which the trace was drawn, counted at the segment's end before the refresh, so the
+//!    weights are fixed within a segment; `"draw"` adds one per draw (the earlier reading,
+//!    which retires a trace within one segment on the default schedules).
 //! 2. **Joint loss** (eq. 8–9, 12): L_joint = L_loc + L_rec + L_gan on the real batch and the
 //!    replayed samples:
-//!    - L_loc: the triplet loss of the shared building blocks over one batch holding the
-//!      real rows (anchors, augmented positives) and the replayed rows (each q̂ and an
-//!      augmented copy A(q̂) as its positive). Positives are rows of the same domain within
-//!      the positive radius (so other replayed traces near the same place count too);
-//!      negatives are rows beyond the negative radius, real or replayed (hard negatives
-//!      from the segment and from the replay). One tuple set over real and replayed rows
-//!      is the paper's reading ("given the combination of both new streaming data and
-//!      retrieved synthetic samples {P_data, P_z}, we can obtain … tuple sets"), which
-//!      decides over METHODS.md's replay-only tuples (replayed anchors with replayed
-//!      positives and negatives only). The replayed images enter L_loc detached
-//!      from G: L_loc trains F; G is trained by the generative terms (a choice: otherwise
-//!      G could learn to produce easy tuples).
+//!    - L_loc (`loc_tuples = "separate"`, default): the paper's two expectations, the mean
+//!      over tuples of the real rows (anchors, augmented positives, negatives among the
+//!      real rows) plus `w_replay` × the mean over tuples of the replayed rows (each q̂ with
+//!      an augmented copy A(q̂) and replayed traces within the positive radius as
+//!      positives, replayed traces beyond the negative radius as negatives), each mined
+//!      within its own rows: no replayed row is in a real tuple, nor the reverse.
+//!      `"mixed"` mines one tuple set over real and replayed rows together (the earlier
+//!      reading of "given the combination of both new streaming data and retrieved
+//!      synthetic samples {P_data, P_z}, we can obtain … tuple sets"). The replayed
+//!      images enter L_loc detached from G: L_loc trains F; G is trained by the generative
+//!      terms (a choice: otherwise G could learn to produce easy tuples).
 //!    - generative terms: the L1 image reconstruction ‖G(E(q)) − q‖₁ of the real rows (what
-//!      teaches G to decode memory codes at all), the latent consistency
-//!      L_rec = ‖E(G(z')) − z'‖² (mean squared) of the replayed codes, and the
-//!      non-saturating GAN generator loss −log D(G(z')) of the generated images. Weights
-//!      `w_image`, `w_latent`, `w_gan` (default 1: the paper's unweighted sum).
+//!      teaches G to decode memory codes at all; it trains G only, E(q) detached, by
+//!      default: the paper's L_joint has no image term on E; `image_to_encoder = true` lets
+//!      it train E too), the latent consistency L_rec = ‖E(G(z')) − z'‖² (mean squared) of
+//!      the replayed codes, and the non-saturating GAN generator loss −log D(G(z')) of the
+//!      generated images. Weights `w_image`, `w_latent`, `w_gan` (default 1: the paper's
+//!      unweighted sum). Learning rates per network: `lr` (E, spherical convolution,
+//!      NetVLAD), `lr_generator`, `lr_discriminator` (0: the same as `lr`).
 //!    - The fakes of the GAN (`gan_fakes`): by default the replayed images q̂ = G(z') only,
 //!      as in the paper's eq. (the expectation over z' ∼ P_z, the retrieved memory): the
 //!      codes are constants, so the generator loss trains G and never reaches the encoder E
 //!      that the place descriptor shares; while M_D is empty (the first segment) there is no
 //!      GAN term. `gan_fakes = "all"` adds the reconstructions G(E(q)) of the real rows,
 //!      whose generator gradient reaches E through E(q): the earlier default of this
-//!      implementation, measured to cost most of BioSLAM's learning on Campus (README).
+//!      implementation, measured to cost most of BioSLAM's learning on Campus
+//!      (docs/experiments). `"reconstruction"` judges only G(E(q)), E(q) detached.
 //!    - D is trained in the same step on −log D(q) − log(1 − D(fake)) with the generated
 //!      images detached; each loss's gradient reaches only its own side (the generator
 //!      loss never updates D, the discriminator loss only updates D).
 //!    - Each term's epoch mean is reported (`losses.csv`): `loc`, `image`, `latent`,
-//!      `gan_generator`, `discriminator` (unweighted values; `latent`, `gan_generator` and
+//!      `gan_generator`, `discriminator`, and L_loc's parts `loc_real`, `loc_replay` with
+//!      their tuple counts `tuples_real`, `tuples_replay` (unweighted values; `latent`, `gan_generator` and
 //!      `discriminator` over the steps that had them; no GAN term at all with w_gan = 0).
 //! 3. One Adam step on all parameters.
 //!

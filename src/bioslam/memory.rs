@@ -1,13 +1,13 @@
 //! BioSLAM's bio-inspired lifelong memory (paper §V): memory traces m = (z, p, R, n), the
 //! static memory M_S of clusters with consolidation (Algorithm 1) and forgetting
 //! (Algorithm 2), and the dynamic memory M_D refreshed from it and replayed from by
-//! importance sampling with weights w = γ^n · R (eq. 15, "Algorithm 3" in METHODS.md).
+//! importance sampling with weights w = γ^n · R (eq. 15, "Algorithm 3" in docs/methods.md).
 //!
 //! Choices the paper leaves open (documented defaults):
 //! - downsampling inside a cluster (eq. 13) keeps N_max traces drawn uniformly without
 //!   replacement (seeded): the cluster's spread is kept, and rewards act later, in sampling;
 //! - forgetting removes, of the closest centroid pair, the cluster with the lower mean
-//!   reward (METHODS.md);
+//!   reward (docs/methods.md);
 //! - refreshing draws M_d distinct traces (weighted sampling without replacement,
 //!   Efraimidis–Spirakis keys u^{1/w}); replay draws with replacement;
 //! - n(m_k), the paper's "replayed time (or revisited time)", counts **revisits** by

@@ -1,4 +1,4 @@
-//! The published layouts of the real datasets (FORMATS.md), read into a [`Layout`]:
+//! The published layouts of the real datasets (docs/real-data.md), read into a [`Layout`]:
 //! `image-pairs`, `kitti`, `gpr`, `alita-urban`, `alita-campus`. Each function takes the
 //! entry's common options and its own keys (unknown keys are errors) and returns the
 //! frames with their domain, trajectory, split, visit, role, position and source.
@@ -465,7 +465,7 @@ struct UrbanConfig {
     /// Trajectories held out for testing; default: the last ⌈test_fraction·n⌉ of each domain.
     test_trajectories: Vec<String>,
     test_fraction: f64,
-    /// Local clouds: map points within this radius of the key pose (FORMATS.md: 50 m).
+    /// Local clouds: map points within this radius of the key pose (docs/real-data.md: 50 m).
     crop_radius_m: f64,
     revisit_radius_m: f64,
     min_gap_s: f64,

@@ -1,4 +1,4 @@
-//! Miniature copies of the real datasets' layouts (FORMATS.md), written from a small
+//! Miniature copies of the real datasets' layouts (docs/real-data.md), written from a small
 //! pillar world: `bench mini <dir>` writes all five with a `datasets.toml` naming them, so
 //! every real-data protocol runs end to end on a machine without the data
 //! (`bench run protocols/kitti.toml --datasets <dir>/datasets.toml`). The tests read them

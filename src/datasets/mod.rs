@@ -16,8 +16,8 @@ use std::path::{Path, PathBuf};
 /// Kinds of dataset this build can open, with a one-line description.
 pub const KINDS: &[(&str, &str)] = &[
     ("toy", "tiny analytic pillar world, built in code (tests, smoke runs; not a benchmark)"),
-    ("synthetic-city", "procedural city, 3 areas of different 3-D structure, LiDAR (SYNTHETIC.md)"),
-    ("synthetic-campus", "procedural campus, LiDAR + day + night panoramas on the same poses (SYNTHETIC.md)"),
+    ("synthetic-city", "procedural city, 3 areas of different 3-D structure, LiDAR (docs/synthetic.md)"),
+    ("synthetic-campus", "procedural campus, LiDAR + day + night panoramas on the same poses (docs/synthetic.md)"),
     ("alita-urban", "ALITA City: Traj_NN/{CloudGlobal.pcd, poses.csv}, local clouds cropped from the global maps"),
     ("alita-campus", "ALITA Campus: 10 routes × 8 visits, LiDAR crops + day/night panoramas"),
     ("gpr", "GPR competition: training folders of PCD submaps + poses_6d.npy, val_k DATABASE/QUERY"),
@@ -25,7 +25,7 @@ pub const KINDS: &[(&str, &str)] = &[
     ("image-pairs", "any image place-recognition set: ref/, query/, gt.csv (positives from gt.csv)"),
 ];
 
-/// Kinds of real datasets (read from disk; FORMATS.md).
+/// Kinds of real datasets (read from disk; docs/real-data.md).
 pub const REAL_KINDS: &[&str] = &["alita-urban", "alita-campus", "gpr", "kitti", "image-pairs"];
 
 /// What opening a dataset may do.

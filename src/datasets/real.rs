@@ -39,7 +39,7 @@ pub struct Common {
     /// Frame size (channels are always 3: range replicated, or RGB).
     pub height: usize,
     pub width: usize,
-    /// Spherical projection: points farther than this are dropped (FORMATS.md: 30 m).
+    /// Spherical projection: points farther than this are dropped (docs/formats.md: 30 m).
     pub max_range_m: f64,
     pub normalization: DepthNormalization,
     /// Where projected frames are cached; `""` turns the cache off.
@@ -124,7 +124,10 @@ impl Common {
         if p.exists() {
             Ok(p)
         } else {
-            Err(format!("{} does not exist (expected by the layout in FORMATS.md; is `root` right?)", p.display()))
+            Err(format!(
+                "{} does not exist (expected by the layout in docs/real-data.md; is `root` right?)",
+                p.display()
+            ))
         }
     }
 }

@@ -2,7 +2,7 @@
 //!
 //! It exists so the harness runs end to end with no download and no generator (tests, the
 //! smoke protocol). It is not a benchmark: its numbers are labelled `toy` and mean nothing
-//! about real data. The pixel convention is the spherical projection's (FORMATS.md):
+//! about real data. The pixel convention is the spherical projection's (docs/formats.md):
 //! column u looks along sensor yaw −atan2(y, x) = ((u + ½)/W·2 − 1)·π, row v at pitch
 //! π/2 − (v + ½)·π/H, depth / max range, 0 for no return; column 0 faces backwards and
 //! the heading is the middle column, as the projection formula puts yaw 0 there.

@@ -1,4 +1,4 @@
-//! Readers of the real datasets' file formats (FORMATS.md), hardened against bad files.
+//! Readers of the real datasets' file formats (docs/real-data.md), hardened against bad files.
 //!
 //! Every reader takes the file's bytes and its path and returns a value or a
 //! [`FormatError`] naming the file and the line or byte offset. None of them panics on any

@@ -2,7 +2,7 @@
 //! descriptor F = V ∘ (f ⋆ E), and the generative pair G (decoder) and D (discriminator).
 //! Shared by every learned method (`netvlad`, `finetune`, `joint`, BioSLAM, SI, GR, EWC).
 //!
-//! Choices the paper leaves open (METHODS.md gives the rest):
+//! Choices the paper leaves open (docs/methods.md gives the rest):
 //! - E: 3×3 convolutions 3→16 (stride 1) → 32 (stride 2) → 64 (stride 2), ReLU after
 //!   each; circular padding along the width, zero padding along the height by default.
 //! - Spherical convolution 64→64 channels on the 16×16 map (bandwidth 8), W_l initialized

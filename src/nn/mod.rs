@@ -10,7 +10,7 @@
 //! matrix products (im2col lowering, one sequential product per image, images in parallel
 //! with rayon) they are faster than a general framework's small-op graph, build in seconds
 //! from crates.io, and their backward passes are checked against finite differences
-//! (`tests/nn_gradcheck.rs`). The measured figures against PyTorch are in the README
+//! (`tests/nn_gradcheck.rs`). The measured figures against PyTorch are in docs/performance.md
 //! (`benches/reference/`, `bench bench-train`).
 //!
 //! The methods never touch the tape directly beyond building forward passes from layers;

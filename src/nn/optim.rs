@@ -14,7 +14,7 @@ pub struct AdamConfig {
 }
 
 impl Default for AdamConfig {
-    /// lr 1e-3, β = (0.9, 0.999), ε = 1e-8 (METHODS.md: lr 1e-3 for these small nets).
+    /// lr 1e-3, β = (0.9, 0.999), ε = 1e-8 (docs/methods.md: lr 1e-3 for these small nets; the authors used 1e-4).
     fn default() -> Self {
         AdamConfig { lr: 1e-3, beta1: 0.9, beta2: 0.999, eps: 1e-8 }
     }

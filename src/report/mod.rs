@@ -9,6 +9,7 @@
 //! method looks the same in every figure of every report.
 pub mod chart;
 pub mod claims;
+pub mod results;
 
 use crate::aggregate::{mean_std, read_csv, Csv};
 use crate::error::{Error, Result};
@@ -332,7 +333,7 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
     let seeds = data.seeds.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(", ");
     w.md.push_str(&format!(
         "# Report: `{}`\n\n{label}\n\nStream: {} ({} segments × {} epochs); seeds: {seeds}{}. Weighted recall (WR) is the \
-         recall@k curve's weighted mean (SPEC.md); lines are means over seeds, bands ± one sample standard \
+         recall@k curve's weighted mean (docs/methods.md, Metrics); lines are means over seeds, bands ± one sample standard \
          deviation when the run holds two or more seeds. Drawn by `bench report` from the CSVs of this directory.\n\n",
         data.name,
         data.domains.join(" → "),

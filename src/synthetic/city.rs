@@ -1,5 +1,5 @@
 //! The areas of synthetic-city and the campus of synthetic-campus: procedural layouts whose
-//! 3-D structure differs as in the paper (SYNTHETIC.md).
+//! 3-D structure differs as in the paper (docs/synthetic.md).
 //!
 //! - `commercial` (City area1): 80 m blocks, tall buildings (15–60 m) close to the street,
 //!   few trees, parked cars.

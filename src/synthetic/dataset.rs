@@ -67,7 +67,7 @@ pub struct SyntheticConfig {
 }
 
 impl SyntheticConfig {
-    /// Defaults of each world (SYNTHETIC.md sizes).
+    /// Defaults of each world (docs/synthetic.md sizes).
     pub fn defaults(kind: WorldKind) -> Self {
         let city = kind == WorldKind::City;
         SyntheticConfig {

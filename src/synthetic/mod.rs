@@ -1,4 +1,4 @@
-//! The built-in synthetic worlds (SYNTHETIC.md): scenes of primitives, a LiDAR simulated
+//! The built-in synthetic worlds (docs/synthetic.md): scenes of primitives, a LiDAR simulated
 //! through the shared spherical projection, camera panoramas under day and night lighting.
 pub mod cache;
 pub mod city;
