@@ -1,4 +1,5 @@
-//! The naive learned baselines on the GPL network (`src/gpl`): `netvlad` (E + NetVLAD),
+//! The naive learned baselines on the GPL network (`src/gpl`): `netvlad` (E, widened by
+//! [`VLAD_CONTEXT_CONVS`] convolutions, + NetVLAD),
 //! `finetune` (the full GPL network) — both fine-tuned sequentially with L_loc, nothing
 //! kept — and `joint`, the same network trained on everything seen so far.
 //!
@@ -57,6 +58,8 @@ pub struct GplParams {
     pub augment_yaw: bool,
     pub jitter_rows: usize,
     pub noise: f32,
+    pub context_convs: usize,
+    pub output_relu: bool,
 }
 
 impl Default for GplParams {
@@ -76,6 +79,8 @@ impl Default for GplParams {
             augment_yaw: t.augment.yaw,
             jitter_rows: t.augment.jitter_rows,
             noise: t.augment.noise,
+            context_convs: n.context_convs,
+            output_relu: n.output_relu,
         }
     }
 }
@@ -90,6 +95,8 @@ impl GplParams {
             alpha: self.alpha,
             height_pad: self.height_pad,
             generative: false,
+            context_convs: self.context_convs,
+            output_relu: self.output_relu,
         };
         let train = TrainConfig {
             batch: self.batch,
@@ -122,6 +129,8 @@ macro_rules! gpl_docs {
         ("augment_yaw", "A(q): random circular column shift (yaw) of each training positive"),
         ("jitter_rows", "A(q): vertical jitter of up to this many rows"),
         ("noise", "A(q): standard deviation of additive Gaussian noise"),
+        ("context_convs", "extra 3×3 stride-1 convolutions at the end of E (each widens a local feature's receptive field by 8 px; 0 = the paper's E)"),
+        ("output_relu", "ReLU after E's last convolution (false: NetVLAD pools the signed pre-ReLU features, as NetVLAD crops VGG before conv5's ReLU)"),
             $($extra),*
         ]
     };
@@ -171,6 +180,42 @@ impl MethodParams for JointParams {
 
     fn check(&self) -> std::result::Result<(), String> {
         self.net.check()
+    }
+}
+
+/// Receptive-field widening of `netvlad` and `regionvlad` by default: E's local features
+/// see 9 × 9 pixels of a 64 × 64 frame, too little for NetVLAD to pool places from (it
+/// fell below the untrained `raw` on every Campus domain of the development protocol);
+/// three more 3 × 3 convolutions give 33 × 33, as the NetVLAD paper pools VGG-16's conv5
+/// features, whose receptive field spans most of its input. The GPL methods keep the
+/// paper's E: their spherical convolution mixes the whole map.
+pub const VLAD_CONTEXT_CONVS: usize = 3;
+
+/// Parameters of `netvlad`: the network's, with [`VLAD_CONTEXT_CONVS`] by default.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct NetVladParams {
+    #[serde(flatten)]
+    pub net: GplParams,
+}
+
+impl Default for NetVladParams {
+    fn default() -> Self {
+        NetVladParams { net: GplParams { context_convs: VLAD_CONTEXT_CONVS, ..GplParams::default() } }
+    }
+}
+
+impl MethodParams for NetVladParams {
+    const DOCS: &'static [(&'static str, &'static str)] = gpl_docs!();
+
+    fn check(&self) -> std::result::Result<(), String> {
+        self.net.check()
+    }
+}
+
+impl SequentialParams for NetVladParams {
+    fn split(self) -> (GplParams, Reg) {
+        (self.net, Reg::None)
     }
 }
 
@@ -566,7 +611,7 @@ sequential_method!(
     NetVladMethod,
     "netvlad",
     Scheme::NetVlad,
-    GplParams,
+    NetVladParams,
     "E + NetVLAD, triplet loss, naive sequential fine-tuning"
 );
 sequential_method!(

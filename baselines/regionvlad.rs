@@ -1,9 +1,10 @@
 //! `regionvlad` (Khaliq et al., "A Holistic Visual Place Recognition Approach Using
 //! Lightweight CNNs for Significant ViewPoint and Appearance Changes", T-RO 2019).
 //!
-//! The CNN is the encoder E of the GPL network, trained exactly like `netvlad` (E +
-//! NetVLAD, triplet loss, naive sequential fine-tuning); at description time its NetVLAD
-//! head is not used. Instead, as the paper:
+//! The CNN is the encoder E of the GPL network with `netvlad`'s three extra convolutions
+//! (`context_convs = 3`, [`super::learned::VLAD_CONTEXT_CONVS`]), trained exactly like
+//! `netvlad` (E + NetVLAD, triplet loss, naive sequential fine-tuning); at description time
+//! its NetVLAD head is not used. Instead, as the paper:
 //! 1. **Regions** of the feature map z = E(q) ([64, H/4, W/4], after ReLU): per channel, the
 //!    8-connected components of the pixels with activation > 0; each region's energy is its
 //!    mean activation in that channel.
@@ -43,7 +44,11 @@ pub struct RegionVladParams {
 
 impl Default for RegionVladParams {
     fn default() -> Self {
-        RegionVladParams { net: GplParams::default(), regions: 32, words: 32 }
+        RegionVladParams {
+            net: GplParams { context_convs: super::learned::VLAD_CONTEXT_CONVS, ..GplParams::default() },
+            regions: 32,
+            words: 32,
+        }
     }
 }
 

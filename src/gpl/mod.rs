@@ -56,6 +56,19 @@ pub struct GplConfig {
     pub height_pad: HeightPad,
     /// Build the decoder G and discriminator D (replay methods).
     pub generative: bool,
+    /// Extra 3×3 stride-1 convolutions channels[2] → channels[2] (ReLU) appended to E:
+    /// each widens the receptive field of a local feature by 8 pixels of the frame (E's
+    /// own is 9 × 9). 0 = the paper's E.
+    #[serde(default)]
+    pub context_convs: usize,
+    /// ReLU after E's last convolution (false: NetVLAD aggregates the signed, pre-ReLU
+    /// features, as the NetVLAD paper crops VGG at conv5 before its ReLU).
+    #[serde(default = "yes")]
+    pub output_relu: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for GplConfig {
@@ -67,6 +80,8 @@ impl Default for GplConfig {
             alpha: 10.0,
             height_pad: HeightPad::Zero,
             generative: false,
+            context_convs: 0,
+            output_relu: true,
         }
     }
 }
@@ -103,7 +118,8 @@ pub struct Gpl {
     pub config: GplConfig,
     pub shape: FrameShape,
     pub store: ParamStore,
-    pub encoder: [Conv; 3],
+    /// E's convolutions: the three of the paper, then `context_convs` more.
+    pub encoder: Vec<Conv>,
     pub spherical: Option<SphericalConv>,
     pub vlad: NetVlad,
     pub decoder: Option<Decoder>,
@@ -126,11 +142,14 @@ impl Gpl {
         let mut store = ParamStore::new();
         let hp: PadMode = config.height_pad.into();
         let [c1, c2, c3] = config.channels;
-        let encoder = [
+        let mut encoder = vec![
             Conv::new(&mut store, "enc.conv1", shape.channels, c1, 3, 1, hp, &mut rng),
             Conv::new(&mut store, "enc.conv2", c1, c2, 3, 2, hp, &mut rng),
             Conv::new(&mut store, "enc.conv3", c2, c3, 3, 2, hp, &mut rng),
         ];
+        for i in 0..config.context_convs {
+            encoder.push(Conv::new(&mut store, &format!("enc.context{}", i + 1), c3, c3, 3, 1, hp, &mut rng));
+        }
         let spherical =
             config.spherical.then(|| SphericalConv::new(&mut store, "sph", shape.width / 8, c3, c3, &mut rng));
         let vlad = NetVlad::new(&mut store, "vlad", config.clusters, c3, config.alpha, &mut rng);
@@ -165,8 +184,9 @@ impl Gpl {
     /// Memory code z = E(x): [N, 64, H/4, W/4].
     pub fn encode(&self, g: &mut Graph, x: Var) -> Var {
         let mut h = x;
-        for c in &self.encoder {
-            h = c.forward_act(g, &self.store, h, true);
+        let last = self.encoder.len() - 1;
+        for (i, c) in self.encoder.iter().enumerate() {
+            h = c.forward_act(g, &self.store, h, i < last || self.config.output_relu);
         }
         h
     }

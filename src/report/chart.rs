@@ -12,15 +12,77 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 
+/// How a line is stroked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Dash {
+    Solid,
+    Dashed,
+    Dotted,
+}
+
+/// The marker drawn along a line (and in its legend entry).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Marker {
+    None,
+    Circle,
+    Square,
+    Triangle,
+    Diamond,
+    Cross,
+}
+
+/// Colour, stroke and marker of a line: what tells two lines of a panel apart without
+/// relying on colour alone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Look {
+    pub color: RGBColor,
+    pub dash: Dash,
+    pub marker: Marker,
+}
+
+impl Look {
+    /// A solid line without markers.
+    pub fn plain(color: RGBColor) -> Look {
+        Look { color, dash: Dash::Solid, marker: Marker::None }
+    }
+
+    /// The look of the i-th line of a fixed order: the colour-blind-safe Okabe–Ito colours
+    /// in turn, then the same colours dashed, then dotted, each with its own marker; the
+    /// first 24 looks are pairwise distinct in colour or stroke, and the marker differs
+    /// between neighbours of the same colour.
+    pub fn nth(i: usize) -> Look {
+        const DASHES: [Dash; 3] = [Dash::Solid, Dash::Dashed, Dash::Dotted];
+        const MARKERS: [Marker; 5] = [Marker::Circle, Marker::Square, Marker::Triangle, Marker::Diamond, Marker::Cross];
+        Look {
+            color: OKABE_ITO[i % OKABE_ITO.len()],
+            dash: DASHES[(i / OKABE_ITO.len()) % DASHES.len()],
+            marker: MARKERS[(i + i / OKABE_ITO.len()) % MARKERS.len()],
+        }
+    }
+}
+
+/// The Okabe–Ito palette (Okabe & Ito 2008, "Color Universal Design"), distinguishable
+/// under the common colour-vision deficiencies; its yellow is darkened to a mustard that
+/// reads on white.
+pub const OKABE_ITO: [RGBColor; 8] = [
+    RGBColor(0, 114, 178),   // blue
+    RGBColor(230, 159, 0),   // orange
+    RGBColor(0, 158, 115),   // bluish green
+    RGBColor(213, 94, 0),    // vermillion
+    RGBColor(86, 180, 233),  // sky blue
+    RGBColor(204, 121, 167), // reddish purple
+    RGBColor(0, 0, 0),       // black
+    RGBColor(181, 160, 0),   // mustard (Okabe–Ito yellow, darkened)
+];
+
 /// A line (mean over seeds) with an optional band (mean ± std) and markers.
 #[derive(Debug, Clone)]
 pub struct Series {
     pub label: String,
-    pub color: RGBColor,
+    pub look: Look,
     pub points: Vec<(f64, f64)>,
     /// (x, low, high) of the band; empty for none.
     pub band: Vec<(f64, f64, f64)>,
-    pub dashed: bool,
 }
 
 /// One bar series of a grouped bar panel: per group, (mean, std).
@@ -43,7 +105,8 @@ pub struct Cloud {
 pub enum PanelKind {
     Lines {
         series: Vec<Series>,
-        vlines: Vec<f64>,
+        /// Vertical dashed lines at x, each labelled (e.g. the domain that starts there).
+        vlines: Vec<(f64, String)>,
         x_range: (f64, f64),
         y_range: (f64, f64),
     },
@@ -89,7 +152,7 @@ pub struct Chart {
     pub columns: usize,
     pub panel_size: (u32, u32),
     /// Shared legend drawn on the right (empty: none).
-    pub legend: Vec<(String, RGBColor, bool)>,
+    pub legend: Vec<(String, Look)>,
 }
 
 const FONT: &str = "sans-serif";
@@ -127,7 +190,12 @@ pub const PALETTE: [RGBColor; 20] = [
     RGBColor(158, 218, 229),
 ];
 
-const LEGEND_WIDTH: u32 = 240;
+const LEGEND_WIDTH: u32 = 260;
+/// Font sizes (pixels): legible when a figure is scaled to a paper's column width.
+const TITLE_PX: u32 = 22;
+const CAPTION_PX: u32 = 18;
+const LABEL_PX: u32 = 15;
+const LEGEND_PX: u32 = 15;
 
 impl Chart {
     /// Pixel size of the whole figure.
@@ -135,7 +203,7 @@ impl Chart {
         let cols = self.columns.clamp(1, self.panels.len().max(1));
         let rows = self.panels.len().div_ceil(cols).max(1);
         let legend = if self.legend.is_empty() { 0 } else { LEGEND_WIDTH };
-        let legend_h = 40 + 20 * self.legend.len() as u32;
+        let legend_h = 40 + 22 * self.legend.len() as u32;
         (cols as u32 * self.panel_size.0 + legend, (rows as u32 * self.panel_size.1 + 40).max(legend_h))
     }
 }
@@ -171,7 +239,7 @@ fn render_with<DB: DrawingBackend>(
 ) -> std::result::Result<(), String> {
     register_font();
     root.fill(&WHITE).map_err(perr)?;
-    let root = root.titled(&chart.title, (FONT, 20).into_font().style(FontStyle::Bold)).map_err(perr)?;
+    let root = root.titled(&chart.title, (FONT, TITLE_PX).into_font().style(FontStyle::Bold)).map_err(perr)?;
     let (w, _) = root.dim_in_pixel();
     let (grid, legend) = if chart.legend.is_empty() {
         (root.clone(), None)
@@ -186,17 +254,24 @@ fn render_with<DB: DrawingBackend>(
         draw_panel(panel, &area, rasters.as_deref_mut())?;
     }
     if let Some(l) = legend {
-        for (i, (label, color, dashed)) in chart.legend.iter().enumerate() {
-            let y = 20 + 20 * i as i32;
-            let style = color.stroke_width(3);
-            if *dashed {
-                for k in 0..3 {
-                    l.draw(&PathElement::new(vec![(8 + 10 * k, y), (14 + 10 * k, y)], style)).map_err(perr)?;
+        for (i, (label, look)) in chart.legend.iter().enumerate() {
+            let y = 20 + 22 * i as i32;
+            let style = look.color.stroke_width(3);
+            match look.dash {
+                Dash::Solid => l.draw(&PathElement::new(vec![(6, y), (40, y)], style)).map_err(perr)?,
+                Dash::Dashed => {
+                    for k in 0..3 {
+                        l.draw(&PathElement::new(vec![(6 + 13 * k, y), (14 + 13 * k, y)], style)).map_err(perr)?;
+                    }
                 }
-            } else {
-                l.draw(&PathElement::new(vec![(8, y), (34, y)], style)).map_err(perr)?;
+                Dash::Dotted => {
+                    for k in 0..6 {
+                        l.draw(&PathElement::new(vec![(6 + 6 * k, y), (8 + 6 * k, y)], style)).map_err(perr)?;
+                    }
+                }
             }
-            l.draw(&Text::new(label.clone(), (42, y - 7), (FONT, 13))).map_err(perr)?;
+            draw_marker(&l, (23, y), look)?;
+            l.draw(&Text::new(label.clone(), (48, y - 8), (FONT, LEGEND_PX))).map_err(perr)?;
         }
     }
     root.present().map_err(perr)?;
@@ -211,13 +286,43 @@ fn whole(v: &f64) -> String {
     format!("{v:.0}")
 }
 
+/// A marker of `look` centred at pixel `at` of `area`.
+fn draw_marker<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    at: (i32, i32),
+    look: &Look,
+) -> std::result::Result<(), String> {
+    let (x, y) = at;
+    let fill = look.color.filled();
+    let r = 4;
+    match look.marker {
+        Marker::None => Ok(()),
+        Marker::Circle => area.draw(&Circle::new(at, r, fill)).map_err(perr),
+        Marker::Square => area.draw(&Rectangle::new([(x - r, y - r), (x + r, y + r)], fill)).map_err(perr),
+        Marker::Triangle => {
+            area.draw(&Polygon::new(vec![(x, y - r - 1), (x + r + 1, y + r), (x - r - 1, y + r)], fill)).map_err(perr)
+        }
+        Marker::Diamond => area
+            .draw(&Polygon::new(vec![(x, y - r - 1), (x + r + 1, y), (x, y + r + 1), (x - r - 1, y)], fill))
+            .map_err(perr),
+        Marker::Cross => {
+            let st = look.color.stroke_width(2);
+            area.draw(&PathElement::new(vec![(x - r, y - r), (x + r, y + r)], st)).map_err(perr)?;
+            area.draw(&PathElement::new(vec![(x - r, y + r), (x + r, y - r)], st)).map_err(perr)
+        }
+    }
+}
+
+/// Markers drawn along a line: at most this many, evenly spread over its points.
+const MARKERS_PER_LINE: usize = 12;
+
 fn draw_panel<DB: DrawingBackend>(
     p: &Panel,
     area: &DrawingArea<DB, Shift>,
     rasters: Option<&mut Vec<Raster>>,
 ) -> std::result::Result<(), String> {
-    let caption = (FONT, 15);
-    let label_style = (FONT, 12);
+    let caption = (FONT, CAPTION_PX);
+    let label_style = (FONT, LABEL_PX);
     match &p.kind {
         PanelKind::Lines { series, vlines, x_range, y_range } => {
             let mut ch = ChartBuilder::on(area)
@@ -241,29 +346,51 @@ fn draw_panel<DB: DrawingBackend>(
                 mesh.y_label_formatter(&whole);
             }
             mesh.draw().map_err(perr)?;
-            for &v in vlines {
+            for (v, label) in vlines {
                 ch.draw_series(DashedLineSeries::new(
-                    vec![(v, y_range.0), (v, y_range.1)],
+                    vec![(*v, y_range.0), (*v, y_range.1)],
                     5,
                     4,
                     RGBColor(90, 90, 90).stroke_width(1),
                 ))
                 .map_err(perr)?;
+                if !label.is_empty() {
+                    let font = (FONT, LABEL_PX).into_font().color(&RGBColor(70, 70, 70));
+                    ch.draw_series(std::iter::once(
+                        EmptyElement::at((*v, y_range.1)) + Text::new(label.clone(), (4, 2), font),
+                    ))
+                    .map_err(perr)?;
+                }
             }
             for s in series.iter().filter(|s| !s.band.is_empty()) {
                 let mut poly: Vec<(f64, f64)> = s.band.iter().map(|&(x, _, hi)| (x, hi)).collect();
                 poly.extend(s.band.iter().rev().map(|&(x, lo, _)| (x, lo)));
-                ch.draw_series(std::iter::once(Polygon::new(poly, s.color.mix(0.18).filled()))).map_err(perr)?;
+                ch.draw_series(std::iter::once(Polygon::new(poly, s.look.color.mix(0.18).filled()))).map_err(perr)?;
             }
-            for s in series {
-                let style = s.color.stroke_width(2);
-                if s.dashed {
-                    ch.draw_series(DashedLineSeries::new(s.points.clone(), 7, 4, style)).map_err(perr)?;
-                } else {
-                    ch.draw_series(LineSeries::new(s.points.clone(), style)).map_err(perr)?;
-                }
-                if s.points.len() <= 40 {
-                    ch.draw_series(s.points.iter().map(|&pt| Circle::new(pt, 2, s.color.filled()))).map_err(perr)?;
+            for (li, s) in series.iter().enumerate() {
+                let style = s.look.color.stroke_width(2);
+                match s.look.dash {
+                    Dash::Solid => ch.draw_series(LineSeries::new(s.points.clone(), style)).map_err(perr)?,
+                    Dash::Dashed => {
+                        ch.draw_series(DashedLineSeries::new(s.points.clone(), 8, 5, style)).map_err(perr)?
+                    }
+                    Dash::Dotted => {
+                        ch.draw_series(DashedLineSeries::new(s.points.clone(), 2, 4, style)).map_err(perr)?
+                    }
+                };
+                // Markers on a subsample, offset per line so that lines on top of each
+                // other still show each one's markers.
+                let n = s.points.len();
+                if s.look.marker != Marker::None && n > 0 {
+                    let step = n.div_ceil(MARKERS_PER_LINE).max(1);
+                    let pa = ch.plotting_area();
+                    let flat = pa.strip_coord_spec();
+                    let (bx, by) = pa.get_base_pixel();
+                    let offset = (li * step / series.len()) % step;
+                    for pt in s.points.iter().skip(offset).step_by(step) {
+                        let (px, py) = pa.map_coordinate(pt);
+                        draw_marker(&flat, (px - bx, py - by), &s.look)?;
+                    }
                 }
             }
         }

@@ -14,7 +14,7 @@ pub mod results;
 use crate::aggregate::{mean_std, read_csv, Csv};
 use crate::error::{Error, Result};
 use crate::output::write_atomic;
-use chart::{BarSeries, Chart, Panel, PanelKind, Series, PALETTE};
+use chart::{BarSeries, Chart, Look, Panel, PanelKind, Series, OKABE_ITO, PALETTE};
 use plotters::style::RGBColor;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -41,16 +41,23 @@ const KNOWN: &[&str] = &[
     "bioslam/no-decay",
 ];
 
-/// Colour of a method variant key (`label` or `label/variant`).
-pub fn color_of(key: &str) -> RGBColor {
+/// Look (colour, stroke, marker) of a method variant key (`label` or `label/variant`):
+/// the position in [`KNOWN`], else a stable hash, picks one of [`Look::nth`]'s looks, so a
+/// method looks the same in every figure and the known ones pairwise differ.
+pub fn look_of(key: &str) -> Look {
     match KNOWN.iter().position(|k| *k == key) {
-        Some(i) if i < PALETTE.len() => PALETTE[i],
-        _ => {
+        Some(i) => Look::nth(i),
+        None => {
             // FNV-1a: stable across runs and platforms.
             let h = key.bytes().fold(0xcbf29ce484222325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100000001b3));
-            PALETTE[(h % PALETTE.len() as u64) as usize]
+            Look::nth(KNOWN.len() + (h % 24) as usize)
         }
     }
+}
+
+/// Colour of a method variant key (its look's).
+pub fn color_of(key: &str) -> RGBColor {
+    look_of(key).color
 }
 
 fn key_of(label: &str, variant: &str) -> String {
@@ -544,7 +551,7 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
 
 /// Epochs after which the training domain changes (last epoch of every domain but the
 /// last), from train.csv (one row per epoch) or else the curves.
-fn domain_switches(data: &RunData) -> Vec<f64> {
+fn domain_switches(data: &RunData) -> Vec<(f64, String)> {
     let src = data.table("train.csv").or(data.table("curves.csv"));
     let Some(t) = src else { return Vec::new() };
     let (Some(e), Some(d)) = (t.col("epoch"), t.col("train_domain")) else { return Vec::new() };
@@ -557,7 +564,7 @@ fn domain_switches(data: &RunData) -> Vec<f64> {
         }
     }
     let v: Vec<(u64, String)> = by_epoch.into_iter().collect();
-    v.windows(2).filter(|w| w[0].1 != w[1].1).map(|w| w[0].0 as f64).collect()
+    v.windows(2).filter(|w| w[0].1 != w[1].1).map(|w| (w[0].0 as f64, w[1].1.clone())).collect()
 }
 
 /// Samples per method key and evaluation domain from `table` (rows of `split`), x and y
@@ -579,57 +586,90 @@ fn by_key_domain(
     (!per.is_empty()).then_some(per)
 }
 
+/// At most this many lines in one panel: more are split into facets (rows of panels).
+const MAX_LINES_PER_PANEL: usize = 8;
+
+/// Kinds of the training-free and place-recognition baselines (the first facet of a
+/// figure with more lines than a panel holds).
+const TRAINING_FREE: &[&str] = &["raw", "row-fft", "sh-spectrum", "bow", "cohog", "scan-context"];
+
+/// The facets of `keys` (protocol order): one when they fit a panel; else the
+/// training-free and place-recognition baselines, then the learned and continual
+/// methods, each cut into pieces of at most [`MAX_LINES_PER_PANEL`].
+fn facets(data: &RunData, keys: &[String]) -> Vec<(String, Vec<String>)> {
+    if keys.len() <= MAX_LINES_PER_PANEL {
+        return vec![(String::new(), keys.to_vec())];
+    }
+    let (free, learned): (Vec<String>, Vec<String>) =
+        keys.iter().cloned().partition(|k| TRAINING_FREE.contains(&data.kind_of(k).as_str()));
+    let mut out = Vec::new();
+    for (name, group) in [("baselines", free), ("learned", learned)] {
+        let pieces = group.len().div_ceil(MAX_LINES_PER_PANEL);
+        for (i, chunk) in group.chunks(MAX_LINES_PER_PANEL).enumerate() {
+            let label = if pieces > 1 { format!("{name} {}", i + 1) } else { name.to_string() };
+            out.push((label, chunk.to_vec()));
+        }
+    }
+    out
+}
+
 /// One panel per domain plus the mean over domains (per seed and x, over the domains that
-/// all have the point), one line per method key.
+/// all have the point), one line per method key; a row of such panels per facet when the
+/// keys are more than a panel holds.
 fn domain_chart(
     data: &RunData,
     per: &BTreeMap<String, BTreeMap<String, Samples>>,
     keys: &[String],
     axes: (&str, &str),
     x_range: (f64, f64),
-    vlines: &[f64],
+    vlines: &[(f64, String)],
     title: String,
 ) -> Chart {
     let mut panels = Vec::new();
     let mut titles: Vec<String> = data.domains.clone();
     titles.push("mean over domains".into());
-    for (i, t) in titles.iter().enumerate() {
-        let mut series = Vec::new();
-        for k in keys {
-            let samples: Samples = if i < data.domains.len() {
-                per[k].get(t).cloned().unwrap_or_default()
-            } else {
-                let mut acc: BTreeMap<(String, i64), (f64, usize)> = BTreeMap::new();
-                for d in &data.domains {
-                    for (s, x, v) in per[k].get(d).into_iter().flatten() {
-                        let a = acc.entry((s.clone(), (x * 1e6).round() as i64)).or_insert((0.0, 0));
-                        a.0 += v;
-                        a.1 += 1;
+    let facets = facets(data, keys);
+    for (facet, fkeys) in &facets {
+        for (i, t) in titles.iter().enumerate() {
+            let mut series = Vec::new();
+            for k in fkeys {
+                let samples: Samples = if i < data.domains.len() {
+                    per[k].get(t).cloned().unwrap_or_default()
+                } else {
+                    let mut acc: BTreeMap<(String, i64), (f64, usize)> = BTreeMap::new();
+                    for d in &data.domains {
+                        for (s, x, v) in per[k].get(d).into_iter().flatten() {
+                            let a = acc.entry((s.clone(), (x * 1e6).round() as i64)).or_insert((0.0, 0));
+                            a.0 += v;
+                            a.1 += 1;
+                        }
                     }
+                    acc.into_iter()
+                        .filter(|(_, (_, n))| *n == data.domains.len())
+                        .map(|((s, x), (sum, n))| (s, x as f64 / 1e6, sum / n as f64))
+                        .collect()
+                };
+                if samples.is_empty() {
+                    continue;
                 }
-                acc.into_iter()
-                    .filter(|(_, (_, n))| *n == data.domains.len())
-                    .map(|((s, x), (sum, n))| (s, x as f64 / 1e6, sum / n as f64))
-                    .collect()
-            };
-            if samples.is_empty() {
-                continue;
+                let (points, band) = series_stats(&samples);
+                series.push(Series { label: k.clone(), look: look_of(k), points, band });
             }
-            let (points, band) = series_stats(&samples);
-            series.push(Series { label: k.clone(), color: color_of(k), points, band, dashed: k.contains('/') });
+            let base = if i < data.domains.len() { format!("eval domain: {t}") } else { t.clone() };
+            panels.push(Panel {
+                title: if facet.is_empty() { base } else { format!("{base} · {facet}") },
+                x_label: axes.0.into(),
+                y_label: axes.1.into(),
+                kind: PanelKind::Lines { series, vlines: vlines.to_vec(), x_range, y_range: (0.0, 1.0) },
+            });
         }
-        panels.push(Panel {
-            title: if i < data.domains.len() { format!("eval domain: {t}") } else { t.clone() },
-            x_label: axes.0.into(),
-            y_label: axes.1.into(),
-            kind: PanelKind::Lines { series, vlines: vlines.to_vec(), x_range, y_range: (0.0, 1.0) },
-        });
     }
+    let one_row = facets.len() > 1;
     Chart {
         title,
-        columns: 2,
-        panel_size: (520, 340),
-        legend: keys.iter().map(|k| (k.clone(), color_of(k), k.contains('/'))).collect(),
+        columns: if one_row { titles.len() } else { 2 },
+        panel_size: if one_row { (470, 330) } else { (560, 360) },
+        legend: keys.iter().map(|k| (k.clone(), look_of(k))).collect(),
         panels,
     }
 }
@@ -788,7 +828,8 @@ fn ablation(data: &RunData, tag: &str) -> Option<Chart> {
     groups.push("mean".into());
     let bars = keys
         .iter()
-        .map(|k| {
+        .enumerate()
+        .map(|(j, k)| {
             let per = &fin[k];
             let mut values: Vec<Option<(f64, Option<f64>)>> =
                 data.domains.iter().map(|d| per.get(d).filter(|v| !v.is_empty()).map(|v| mean_std(v))).collect();
@@ -801,14 +842,15 @@ fn ablation(data: &RunData, tag: &str) -> Option<Chart> {
                 })
                 .collect();
             values.push(if means.is_empty() { None } else { Some(mean_std(&means)) });
-            BarSeries { label: k.clone(), color: color_of(k), values }
+            // Bars tell apart by colour alone: the figure's own sequence of distinct colours.
+            BarSeries { label: k.clone(), color: OKABE_ITO[j % OKABE_ITO.len()], values }
         })
-        .collect();
+        .collect::<Vec<_>>();
     Some(Chart {
-        title: format!("{}: BioSLAM ablations, final WR (test split){tag}", data.name),
+        title: format!("{}: BioSLAM ablations, final WR, test split{tag}", data.name),
         columns: 1,
         panel_size: (760, 380),
-        legend: keys.iter().map(|k| (k.clone(), color_of(k), false)).collect(),
+        legend: bars.iter().map(|b| (b.label.clone(), Look::plain(b.color))).collect(),
         panels: vec![Panel {
             title: "final weighted recall after the last domain".into(),
             x_label: "evaluation domain".into(),
@@ -840,46 +882,34 @@ fn memory_figure(data: &RunData, key: &str, tag: &str) -> Option<Chart> {
     let vlines = domain_switches(data);
     let mut panels = Vec::new();
     let mut legend = Vec::new();
-    for (q, gk, title, y) in [
-        ("share", "trajectory", "dynamic-memory share per trajectory", "share of traces"),
-        ("reward_ratio", "trajectory", "normalized reward ratio per trajectory", "reward ratio"),
-        ("share", "domain", "dynamic-memory share per domain", "share of traces"),
-        ("draw_share", "domain", "share of the segment's replay draws per domain", "share of draws"),
-        ("reward_ratio", "domain", "normalized reward ratio per domain", "reward ratio"),
-    ] {
-        let Some(groups) = per.get(&(q.to_string(), gk.to_string())) else { continue };
-        // Groups in stream order (first epoch they appear); domains in protocol order.
-        let mut names: Vec<&String> = groups.keys().collect();
+    // Groups in stream order (first epoch they appear); domains in protocol order.
+    let ordered = |groups: &BTreeMap<String, Samples>| -> Vec<String> {
+        let mut names: Vec<String> = groups.keys().cloned().collect();
         let first = |g: &String| groups[g].iter().map(|s| s.1).fold(f64::INFINITY, f64::min);
         names.sort_by(|a, b| {
-            let (pa, pb) = (data.domains.iter().position(|d| d == *a), data.domains.iter().position(|d| d == *b));
+            let (pa, pb) = (data.domains.iter().position(|d| d == a), data.domains.iter().position(|d| d == b));
             pa.cmp(&pb).then(first(a).total_cmp(&first(b))).then(a.cmp(b))
         });
-        let n = names.len();
-        let color = |i: usize| -> RGBColor {
-            if gk == "domain" {
-                PALETTE[i % PALETTE.len()]
-            } else {
-                // Trajectories: hue from blue (first streamed) to red (last).
-                hue_color(if n > 1 { i as f64 / (n - 1) as f64 } else { 0.0 })
-            }
-        };
+        names
+    };
+    // Per domain: lines, one look per domain (the legend's).
+    for (q, title, y) in [
+        ("share", "dynamic-memory share per domain", "share of traces"),
+        ("draw_share", "share of the segment's replay draws per domain", "share of draws"),
+        ("reward_ratio", "normalized reward ratio per domain", "reward ratio"),
+    ] {
+        let Some(groups) = per.get(&(q.to_string(), "domain".to_string())) else { continue };
+        let names = ordered(groups);
         let series: Vec<Series> = names
             .iter()
             .enumerate()
             .map(|(i, g)| {
-                let (points, band) = series_stats(&groups[*g]);
-                Series { label: (*g).clone(), color: color(i), points, band, dashed: false }
+                let (points, band) = series_stats(&groups[g]);
+                Series { label: g.clone(), look: Look::nth(i), points, band }
             })
             .collect();
-        if gk == "domain" && q == "share" {
-            legend.extend(names.iter().enumerate().map(|(i, g)| (format!("domain {g}"), color(i), false)));
-        }
-        if gk == "trajectory" && q == "share" && n > 0 {
-            legend.push((format!("first trajectory ({})", names[0]), color(0), false));
-            if n > 1 {
-                legend.push((format!("last trajectory ({})", names[n - 1]), color(n - 1), false));
-            }
+        if legend.is_empty() {
+            legend.extend(names.iter().enumerate().map(|(i, g)| (format!("domain {g}"), Look::nth(i))));
         }
         panels.push(Panel {
             title: title.into(),
@@ -888,24 +918,68 @@ fn memory_figure(data: &RunData, key: &str, tag: &str) -> Option<Chart> {
             kind: PanelKind::Lines { series, vlines: vlines.clone(), x_range: (0.0, max_epoch), y_range: (0.0, 1.0) },
         });
     }
-    let size: Vec<Series> = ["clusters", "static_traces", "dynamic_traces"]
-        .iter()
-        .enumerate()
-        .filter_map(|(i, q)| {
-            let g = per.get(&(q.to_string(), String::new()))?;
-            let (points, band) = series_stats(g.get(*q)?);
-            let color = [RGBColor(0, 0, 0), RGBColor(110, 110, 110), RGBColor(140, 86, 75)][i];
-            Some(Series { label: q.to_string(), color, points, band, dashed: i == 2 })
-        })
-        .collect();
-    if !size.is_empty() {
-        let ymax = size.iter().flat_map(|s| s.points.iter().map(|p| p.1)).fold(1.0, f64::max) * 1.1;
-        legend.extend(size.iter().map(|s| (s.label.replace('_', " "), s.color, s.dashed)));
+    // Per trajectory: a heat map, trajectories (stream order) × evaluation points, the
+    // mean over seeds; white is 0, the darkest blue the panel's largest value.
+    for (q, title) in
+        [("share", "dynamic-memory share per trajectory"), ("reward_ratio", "reward ratio per trajectory")]
+    {
+        let Some(groups) = per.get(&(q.to_string(), "trajectory".to_string())) else { continue };
+        let names = ordered(groups);
+        let mut xs: Vec<f64> = groups.values().flatten().map(|s| s.1).collect();
+        xs.sort_by(f64::total_cmp);
+        xs.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
+        if names.is_empty() || xs.is_empty() {
+            continue;
+        }
+        let mut values = vec![0.0; names.len() * xs.len()];
+        for (r, g) in names.iter().enumerate() {
+            let (points, _) = series_stats(&groups[g]);
+            for (x, v) in points {
+                if let Some(c) = xs.iter().position(|e| (e - x).abs() < 1e-9) {
+                    values[r * xs.len() + c] = v;
+                }
+            }
+        }
+        let hi = values.iter().copied().fold(0.0, f64::max).max(1e-9);
         panels.push(Panel {
-            title: "static memory: clusters and traces".into(),
+            title: format!("{title} (max {hi:.2})"),
+            x_label: format!("evaluation ({} points over {max_epoch:.0} epochs)", xs.len()),
+            y_label: "trajectory, stream order".into(),
+            kind: PanelKind::Heatmap { rows: names.len(), cols: xs.len(), values, range: (0.0, hi) },
+        });
+    }
+    // Sizes: clusters alone (they sit at K_max, where the dynamic memory's 64 traces would
+    // hide under them), then the traces of both memories.
+    let size = |qs: &[&str]| -> Vec<Series> {
+        qs.iter()
+            .filter_map(|q| {
+                let g = per.get(&(q.to_string(), String::new()))?;
+                let (points, band) = series_stats(g.get(*q)?);
+                // Looks apart from the domains' (Look::nth(0..)) and from each other.
+                let look = match *q {
+                    "clusters" => Look::nth(6),
+                    "static_traces" => Look::nth(13),
+                    _ => Look::nth(15),
+                };
+                Some(Series { label: q.replace('_', " "), look, points, band })
+            })
+            .collect()
+    };
+    for (qs, title) in [
+        (&["clusters"][..], "static memory: clusters"),
+        (&["static_traces", "dynamic_traces"][..], "traces of the static and the dynamic memory"),
+    ] {
+        let series = size(qs);
+        if series.is_empty() {
+            continue;
+        }
+        let ymax = series.iter().flat_map(|s| s.points.iter().map(|p| p.1)).fold(1.0, f64::max) * 1.1;
+        legend.extend(series.iter().map(|s| (s.label.clone(), s.look)));
+        panels.push(Panel {
+            title: title.into(),
             x_label: "epoch".into(),
             y_label: "count".into(),
-            kind: PanelKind::Lines { series: size, vlines, x_range: (0.0, max_epoch), y_range: (0.0, ymax) },
+            kind: PanelKind::Lines { series, vlines: vlines.clone(), x_range: (0.0, max_epoch), y_range: (0.0, ymax) },
         });
     }
     if panels.is_empty() {
@@ -1001,7 +1075,7 @@ fn pca_figure(data: &RunData, key: &str, seed: i64, tag: &str) -> Option<Chart> 
             .enumerate()
             .map(|(j, d)| chart::Cloud {
                 label: d.clone(),
-                color: PALETTE[j % PALETTE.len()],
+                color: OKABE_ITO[j % OKABE_ITO.len()],
                 points: t
                     .rows
                     .iter()
@@ -1031,7 +1105,7 @@ fn pca_figure(data: &RunData, key: &str, seed: i64, tag: &str) -> Option<Chart> 
             .domains
             .iter()
             .enumerate()
-            .map(|(j, d)| (format!("domain {d}"), PALETTE[j % PALETTE.len()], false))
+            .map(|(j, d)| (format!("domain {d}"), Look::plain(OKABE_ITO[j % OKABE_ITO.len()])))
             .collect(),
         panels,
     })
@@ -1086,18 +1160,11 @@ fn confidence_figure(data: &RunData, key: &str, seed: i64, tag: &str) -> Option<
         legend: (0..=4)
             .map(|i| {
                 let t = i as f64 / 4.0;
-                (format!("cosine {:.3}", lo + t * (hi - lo)), chart::heat(t), false)
+                (format!("cosine {:.3}", lo + t * (hi - lo)), Look::plain(chart::heat(t)))
             })
             .collect(),
         panels,
     })
-}
-
-/// A colour on a blue → red hue ramp, t in [0, 1].
-fn hue_color(t: f64) -> RGBColor {
-    use plotters::style::{Color, HSLColor};
-    let (r, g, b) = HSLColor((0.62 - 0.62 * t.clamp(0.0, 1.0)).rem_euclid(1.0), 0.75, 0.45).rgb();
-    RGBColor(r, g, b)
 }
 
 fn resources_table(data: &RunData) -> Option<Table> {
@@ -1199,7 +1266,7 @@ fn runtime(data: &RunData, tag: &str) -> Option<(Chart, Table)> {
         title: format!("{}: wall time per training segment by phase{tag}", data.name),
         columns: 1,
         panel_size: (820, (80 + 34 * keys.len()) as u32),
-        legend: parts.iter().map(|(n, c, _)| (n.clone(), *c, false)).collect(),
+        legend: parts.iter().map(|(n, c, _)| (n.clone(), Look::plain(*c))).collect(),
         panels: vec![Panel {
             title: format!("mean over seeds, {} segments", data.segments),
             x_label: "seconds per segment".into(),
@@ -1365,7 +1432,8 @@ mod tests {
 
     /// The state after a segment's consolidation is drawn half an epoch after its last
     /// epoch: the last trajectory, which enters the memory only at the last
-    /// consolidation, is drawn and named in the legend.
+    /// consolidation, has its row of the per-trajectory heat map (trajectories in stream
+    /// order × evaluation points), with the values at the right columns.
     #[test]
     fn memory_figure_draws_the_state_after_each_consolidation() {
         let data = run_with_memory(&[
@@ -1378,12 +1446,13 @@ mod tests {
             "bioslam,default,0,4,1,consolidated,share,trajectory,t2,0.75",
         ]);
         let chart = memory_figure(&data, "bioslam", "").unwrap();
-        assert!(chart.legend.iter().any(|(l, _, _)| l == "last trajectory (t2)"), "{:?}", chart.legend);
-        let PanelKind::Lines { series, x_range, .. } = &chart.panels[0].kind else { panic!("a line panel") };
-        let points = |g: &str| series.iter().find(|s| s.label == g).unwrap().points.clone();
-        assert_eq!(points("t1"), [(1.0, 0.0), (2.0, 0.0), (2.5, 1.0), (3.0, 1.0), (4.0, 1.0), (4.5, 0.25)]);
-        assert_eq!(points("t2"), [(4.5, 0.75)]);
-        assert_eq!(x_range.1, 4.5);
+        let heat = chart.panels.iter().find(|p| p.title.starts_with("dynamic-memory share per trajectory")).unwrap();
+        let PanelKind::Heatmap { rows, cols, values, range } = &heat.kind else { panic!("a heat map") };
+        assert_eq!((*rows, *cols), (2, 6), "t1, t2 × epochs 1, 2, 2.5, 3, 4, 4.5");
+        assert_eq!(&values[..6], &[0.0, 0.0, 1.0, 1.0, 1.0, 0.25]);
+        assert_eq!(&values[6..], &[0.0, 0.0, 0.0, 0.0, 0.0, 0.75]);
+        assert_eq!(*range, (0.0, 1.0));
+        assert!(heat.x_label.contains("over 4 epochs") || heat.x_label.contains("over 5 epochs"), "{}", heat.x_label);
     }
 
     /// The draw shares of BioSLAM's diagnostics get their own panel, next to the shares of

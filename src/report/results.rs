@@ -158,7 +158,7 @@ mod tests {
         .unwrap();
         std::fs::create_dir_all(tmp.path().join("docs")).unwrap();
         let doc = tmp.path().join("docs/results.md");
-        let e = results_doc(&[run.clone()], &doc).unwrap_err().to_string();
+        let e = results_doc(std::slice::from_ref(&run), &doc).unwrap_err().to_string();
         assert!(e.contains("final_wr.md") && e.contains("bench report"), "{e}");
         std::fs::create_dir_all(run.join("tables")).unwrap();
         std::fs::write(run.join("tables/final_wr.md"), "| a |\n|---|\n| 1 |\n").unwrap();
