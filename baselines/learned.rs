@@ -60,6 +60,7 @@ pub struct GplParams {
     pub noise: f32,
     pub context_convs: usize,
     pub output_relu: bool,
+    pub recluster: bool,
 }
 
 impl Default for GplParams {
@@ -81,6 +82,7 @@ impl Default for GplParams {
             noise: t.augment.noise,
             context_convs: n.context_convs,
             output_relu: n.output_relu,
+            recluster: false,
         }
     }
 }
@@ -130,6 +132,7 @@ macro_rules! gpl_docs {
         ("jitter_rows", "A(q): vertical jitter of up to this many rows"),
         ("noise", "A(q): standard deviation of additive Gaussian noise"),
         ("context_convs", "extra 3×3 stride-1 convolutions at the end of E (each widens a local feature's receptive field by 8 px; 0 = the paper's E)"),
+        ("recluster", "at each new domain's first segment, re-initialize the NetVLAD centroids (and assignment) by k-means on its features (false: once, on the first segment)"),
         ("output_relu", "ReLU after E's last convolution (false: NetVLAD pools the signed pre-ReLU features, as NetVLAD crops VGG before conv5's ReLU)"),
             $($extra),*
         ]
@@ -290,6 +293,8 @@ pub struct Sequential {
     last_domain: Option<String>,
     /// `joint`'s schedule.
     schedule: JointSchedule,
+    /// Fit the NetVLAD centroids again at each new domain's first segment.
+    recluster: bool,
 }
 
 impl Sequential {
@@ -300,6 +305,7 @@ impl Sequential {
         reg: Reg,
         ctx: &BuildCtx,
     ) -> Result<Self> {
+        let recluster = params.recluster;
         let (netcfg, train) = params.configs(scheme != Scheme::NetVlad);
         let net = Gpl::new(&netcfg, ctx.shape, ctx.seed)
             .map_err(|e| Error::Method { method: name.into(), message: e.to_string() })?;
@@ -322,15 +328,21 @@ impl Sequential {
             reg,
             last_domain: None,
             schedule: JointSchedule::SharedSteps,
+            recluster,
         })
     }
 
-    /// A new domain begins: the previous one ended (SI and EWC consolidate their importances).
+    /// A new domain begins: the previous one ended (SI and EWC consolidate their importances;
+    /// with `recluster` the centroids are fitted again on the new domain's first segment).
     pub(crate) fn begin_domain(&mut self, domain: &DomainInfo) {
+        let switched = self.last_domain.as_ref().is_some_and(|d| *d != domain.name);
         if let Some(reg) = &mut self.reg {
-            if self.last_domain.as_ref().is_some_and(|d| *d != domain.name) {
+            if switched {
                 reg.consolidate(&self.net.store);
             }
+        }
+        if switched && self.recluster {
+            self.state.initialized = false;
         }
         self.last_domain = Some(domain.name.clone());
     }
@@ -672,5 +684,39 @@ mod tests {
         .unwrap();
         f.train_epoch(&s1, &mut TrainCtx::new(1, 0, 1, 1, 3.0, 10.0)).unwrap();
         assert_eq!(f.train_epoch(&s2, &mut TrainCtx::new(1, 1, 2, 1, 3.0, 10.0)).unwrap().samples, 24);
+    }
+
+    /// With `recluster`, the first epoch of a new domain fits the NetVLAD centroids again
+    /// on that domain's segment (the values a fresh k-means of the network's features
+    /// gives, moved only by the epoch's tiny-lr steps); a segment of the same domain, or
+    /// `recluster = false`, keeps them.
+    #[test]
+    fn recluster_fits_the_centroids_again_at_a_new_domain_only() {
+        let (s1, s2) = (segment(0, 16), segment(1, 16));
+        let domain = |name: &str, i: usize| DomainInfo { name: name.into(), modality: "lidar".into(), stream_index: i };
+        let ctx = BuildCtx { seed: 1, shape: s1.frames[0].shape };
+        for recluster in [true, false] {
+            let p = NetVladParams {
+                net: GplParams { clusters: 4, batch: 8, lr: 1e-7, recluster, ..NetVladParams::default().net },
+            };
+            let mut l = NetVladMethod::build(p, &ctx).unwrap();
+            l.begin_domain(&domain("a", 0)).unwrap();
+            l.train_epoch(&s1, &mut TrainCtx::new(1, 0, 1, 1, 3.0, 10.0)).unwrap();
+            l.begin_domain(&domain("a", 0)).unwrap();
+            assert!(l.0.state.initialized, "same domain: no new k-means");
+            l.begin_domain(&domain("b", 1)).unwrap();
+            assert_eq!(l.0.state.initialized, !recluster);
+            let before = l.0.net.store.value(l.0.net.vlad.c).data.clone();
+            let mut fresh = l.0.net.clone();
+            let refs: Vec<&[f32]> = s2.frames.iter().map(|f| f.data.as_slice()).collect();
+            fresh.init_centroids(&refs, l.0.train.kmeans_features, l.0.seed);
+            let refit = fresh.store.value(fresh.vlad.c).data.clone();
+            l.train_epoch(&s2, &mut TrainCtx::new(1, 1, 2, 1, 3.0, 10.0)).unwrap();
+            let after = l.0.net.store.value(l.0.net.vlad.c).data.clone();
+            let dist = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+            let expected = if recluster { &refit } else { &before };
+            assert!(dist(&after, expected) < 1e-4, "recluster {recluster}: {}", dist(&after, expected));
+            assert!(dist(&refit, &before) > 1e-3, "the test needs centroids that differ");
+        }
     }
 }
