@@ -624,7 +624,7 @@ sequential_method!(
     "netvlad",
     Scheme::NetVlad,
     NetVladParams,
-    "E + NetVLAD, triplet loss, naive sequential fine-tuning"
+    "E (with three context convolutions) + NetVLAD, triplet loss, naive sequential fine-tuning"
 );
 sequential_method!(
     Finetune,

@@ -191,7 +191,8 @@ enum Command {
         steps: usize,
         #[arg(long, default_value_t = 2)]
         threads: usize,
-        /// Time E + NetVLAD without the spherical convolution (the `netvlad` baseline).
+        /// Time E + NetVLAD without the spherical convolution (`netvlad`'s network without its
+        /// three context convolutions: the shape of the PyTorch reference).
         #[arg(long)]
         no_spherical: bool,
     },
