@@ -59,16 +59,10 @@ pub struct GplConfig {
     /// Extra 3×3 stride-1 convolutions channels[2] → channels[2] (ReLU) appended to E:
     /// each widens the receptive field of a local feature by 8 pixels of the frame (E's
     /// own is 9 × 9). 0 = the paper's E.
-    #[serde(default)]
     pub context_convs: usize,
     /// ReLU after E's last convolution (false: NetVLAD aggregates the signed, pre-ReLU
     /// features, as the NetVLAD paper crops VGG at conv5 before its ReLU).
-    #[serde(default = "yes")]
     pub output_relu: bool,
-}
-
-fn yes() -> bool {
-    true
 }
 
 impl Default for GplConfig {

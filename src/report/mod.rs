@@ -5,8 +5,8 @@
 //!
 //! Statistics over seeds are computed here from the per-seed rows: a line is the mean over
 //! the seeds holding the point, the band mean ± sample std when there are two or more.
-//! Colours are fixed per method variant (the order of [`KNOWN`], then a stable hash), so a
-//! method looks the same in every figure of every report.
+//! Looks (colour, stroke, marker) are fixed per method variant (the order of [`KNOWN`],
+//! then a stable hash), so a method looks the same in every figure of every report.
 pub mod chart;
 pub mod claims;
 pub mod results;
@@ -41,6 +41,13 @@ const KNOWN: &[&str] = &[
     "bioslam/no-decay",
 ];
 
+/// Whether a run's numbers are synthetic: a built-in world (by the dataset entry's kind, or
+/// its name when the kind is unknown) or a miniature copy of a real layout.
+pub(crate) fn synthetic_dataset(name: &str, kind: &str, miniature: bool) -> bool {
+    let k = if kind.is_empty() { name } else { kind };
+    k.starts_with("synthetic") || k.starts_with("toy") || miniature
+}
+
 /// Look (colour, stroke, marker) of a method variant key (`label` or `label/variant`):
 /// the position in [`KNOWN`], else a stable hash, picks one of [`Look::nth`]'s looks, so a
 /// method looks the same in every figure and the known ones pairwise differ.
@@ -53,11 +60,6 @@ pub fn look_of(key: &str) -> Look {
             Look::nth(KNOWN.len() + (h % 24) as usize)
         }
     }
-}
-
-/// Colour of a method variant key (its look's).
-pub fn color_of(key: &str) -> RGBColor {
-    look_of(key).color
 }
 
 fn key_of(label: &str, variant: &str) -> String {
@@ -161,8 +163,7 @@ impl RunData {
 
     /// Whether the data comes from a built-in world (every result is then synthetic).
     pub fn synthetic(&self) -> bool {
-        let k = if self.dataset_kind.is_empty() { &self.dataset } else { &self.dataset_kind };
-        k.starts_with("synthetic") || k.starts_with("toy") || self.dataset_miniature
+        synthetic_dataset(&self.dataset, &self.dataset_kind, self.dataset_miniature)
     }
 
     fn table(&self, name: &str) -> Option<&Csv> {
@@ -664,11 +665,12 @@ fn domain_chart(
             });
         }
     }
-    let one_row = facets.len() > 1;
+    // Faceted: one row of panels per facet; else the panels in two columns.
+    let faceted = facets.len() > 1;
     Chart {
         title,
-        columns: if one_row { titles.len() } else { 2 },
-        panel_size: if one_row { (470, 330) } else { (560, 360) },
+        columns: if faceted { titles.len() } else { 2 },
+        panel_size: if faceted { (470, 330) } else { (560, 360) },
         legend: keys.iter().map(|k| (k.clone(), look_of(k))).collect(),
         panels,
     }

@@ -4,57 +4,40 @@
 //! the cells), never retyped. `tests/docs.rs` regenerates `docs/results.md` from the
 //! committed example reports and fails when the file differs, so the summary cannot drift
 //! from the reports it quotes.
+use crate::aggregate::{short_revision, RunRecord};
 use crate::error::{Error, Result};
-use std::collections::BTreeSet;
 use std::path::{Component, Path, PathBuf};
 
-/// What the summary says about one run directory.
+/// What the summary says about one run directory (from its `run.toml`).
 struct RunInfo {
     protocol: String,
     description: String,
     dataset: String,
     seeds: Vec<i64>,
     epochs: i64,
-    revisions: BTreeSet<String>,
+    revisions: Vec<String>,
     synthetic: bool,
 }
 
 fn read_info(dir: &Path) -> Result<RunInfo> {
-    let path = dir.join("run.toml");
-    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-    let v: toml::Value =
-        toml::from_str(&text).map_err(|e| Error::Invalid(format!("{}: not a run.toml: {e}", path.display())))?;
-    let proto = v
-        .get("protocol")
-        .and_then(|p| p.as_table())
-        .ok_or_else(|| Error::Invalid(format!("{}: no [protocol] table", path.display())))?;
-    let s = |k: &str| proto.get(k).and_then(|x| x.as_str()).unwrap_or("").to_string();
-    let seeds = proto
+    let rec = RunRecord::load(dir)?;
+    let s = |k: &str| rec.protocol.get(k).and_then(|x| x.as_str()).unwrap_or("").to_string();
+    let seeds = rec
+        .protocol
         .get("seeds")
         .and_then(|x| x.as_array())
         .map(|a| a.iter().filter_map(|x| x.as_integer()).collect())
         .unwrap_or_default();
-    let mut revisions = BTreeSet::new();
-    let mut push = |t: &toml::Value| {
-        if let Some(r) = t.get("git_revision").and_then(|x| x.as_str()) {
-            revisions.insert(r.chars().take(7).collect::<String>());
-        }
-    };
-    if let Some(run) = v.get("run") {
-        push(run);
-    }
-    for src in v.get("sources").and_then(|x| x.as_array()).into_iter().flatten() {
-        push(src);
-    }
-    let dataset = s("dataset");
+    let kind = rec.dataset.get("kind").and_then(|v| v.as_str()).unwrap_or("");
+    let miniature = rec.dataset.get("miniature").and_then(|v| v.as_bool()).unwrap_or(false);
     Ok(RunInfo {
         protocol: s("name"),
         description: s("description"),
-        synthetic: dataset.starts_with("synthetic") || dataset.starts_with("toy"),
-        dataset,
+        synthetic: super::synthetic_dataset(&s("dataset"), kind, miniature),
+        dataset: s("dataset"),
         seeds,
-        epochs: proto.get("epochs_per_segment").and_then(|x| x.as_integer()).unwrap_or(0),
-        revisions,
+        epochs: rec.protocol.get("epochs_per_segment").and_then(|x| x.as_integer()).unwrap_or(0),
+        revisions: rec.revisions.iter().map(|r| short_revision(r)).collect(),
     })
 }
 
@@ -153,7 +136,7 @@ mod tests {
         std::fs::create_dir_all(&run).unwrap();
         std::fs::write(
             run.join("run.toml"),
-            "[run]\ngit_revision = \"abcdef0123\"\n[protocol]\nname = \"p\"\ndataset = \"synthetic-x\"\nseeds = [0]\n",
+            "[run]\nstatus = \"complete\"\ngit_revision = \"abcdef0123\"\n[protocol]\nname = \"p\"\ndataset = \"synthetic-x\"\nseeds = [0]\n",
         )
         .unwrap();
         std::fs::create_dir_all(tmp.path().join("docs")).unwrap();
