@@ -123,14 +123,29 @@ fn report_draws_every_figure_and_table_and_is_reproducible() {
     assert!(row("finetune").contains("| 0.625 ± 0.035 |"), "{table}");
     let tex = std::fs::read_to_string(run.join("tables/final_wr.tex")).unwrap();
     assert!(tex.contains("0.650 $\\pm$ 0.071") && tex.contains("\\toprule") && tex.contains("bioslam/no-rex"), "{tex}");
-    // Run time per training segment (2 segments): bioslam's optimization is logged for
-    // segments 0 and 1 → 2 × 1.5 / 2 = 1.50; replay 0.10; other training 2.0 − 1.5 − 0.1 =
-    // 0.40; inference also before training (segment −1) → 3 × 0.5 / 2 = 0.75.
+    // Run time per training segment (2 segments), from bioslam's seed 0 alone (seed 1 ran
+    // beside another cell, its times doubled): optimization is logged for segments 0 and
+    // 1 → 2 × 1.5 / 2 = 1.50; replay 0.10; other training 2.0 − 1.5 − 0.1 = 0.40;
+    // inference also before training (segment −1) → 3 × 0.5 / 2 = 0.75. With seed 1
+    // averaged in, optimization would read 2.25.
     let rt = std::fs::read_to_string(run.join("tables/runtime.md")).unwrap();
-    let bio_rt = rt.lines().find(|l| l.starts_with("| bioslam |")).unwrap();
-    let cells: Vec<&str> = bio_rt.trim_matches('|').split('|').map(str::trim).collect();
+    let row_of = |m: &str| -> Vec<String> {
+        let l = rt.lines().find(|l| l.starts_with(&format!("| {m} |"))).unwrap_or_else(|| panic!("{m}: {rt}"));
+        l.trim_matches('|').split('|').map(|c| c.trim().to_string()).collect()
+    };
+    let cells = row_of("bioslam");
     assert_eq!(&cells[1..4], ["1.50", "0.10", "0.40"], "{rt}");
     assert_eq!(cells[7], "0.75", "{rt}");
+    assert_eq!(cells[11], "1 alone (1 with other cells left out)", "{rt}");
+    // finetune's seeds all ran with other cells: both kept, the row marked.
+    let ft = row_of("finetune *");
+    assert_eq!((ft[1].as_str(), ft[11].as_str()), ("1.50", "2 (with other cells)"), "{rt}");
+    assert_eq!(row_of("bioslam/no-rex")[11], "2 alone", "{rt}");
+    let svg = svg_texts(&run.join("figures/runtime.svg"));
+    assert!(
+        svg.iter().any(|t| t == "finetune *") && svg.iter().any(|t| t.contains("* ran with other cells")),
+        "{svg:?}"
+    );
 
     // Deleting figures and reporting again recreates them byte-identical.
     let before: Vec<Vec<u8>> = ["wr_test.png", "wr_test.svg", "ablation.png"]

@@ -53,6 +53,17 @@ impl Learner for Hog {
     }
 }
 
+/// A column of resources.csv for one cell.
+fn column(run: &Path, name: &str, method: &str, seed: u64) -> String {
+    let text = std::fs::read_to_string(run.join("resources.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == name).unwrap();
+    let row: Vec<&str> =
+        lines.map(|l| l.split(',').collect::<Vec<_>>()).find(|r| r[0] == method && r[2] == seed.to_string()).unwrap();
+    row[col].to_string()
+}
+
 /// resources.csv's process peak RSS of one cell.
 fn peak(run: &Path, method: &str, seed: u64) -> u64 {
     let text = std::fs::read_to_string(run.join("resources.csv")).unwrap();
@@ -105,4 +116,13 @@ fn per_cell_peaks_start_at_each_cell_and_survive_a_resume() {
         assert!(peak(&shared, m, s) > 0, "{m} seed {s}");
     }
     assert!(peak(&shared, "hog", 4) >= HOG_BYTES as u64);
+    // How many cells ran at once: one at a time in the solo run; in the shared run the two
+    // lanes start together, so some cell saw two. raw's seed-4 cell is a copy (no figure).
+    for (m, s) in [("raw", 3), ("hog", 3), ("hog", 4)] {
+        assert_eq!(column(&solo, "concurrent_cells", m, s), "1", "{m} seed {s}");
+    }
+    assert_eq!(column(&solo, "concurrent_cells", "raw", 4), "");
+    let counts: Vec<String> =
+        [("raw", 3), ("hog", 3), ("hog", 4)].iter().map(|&(m, s)| column(&shared, "concurrent_cells", m, s)).collect();
+    assert!(counts.iter().all(|c| c == "1" || c == "2") && counts.iter().any(|c| c == "2"), "{counts:?}");
 }

@@ -1222,6 +1222,41 @@ const PHASES: &[(&str, &[&str], &[&str])] = &[
     ("loading", &["loading", "init"], &[]),
 ];
 
+/// Per (method key, seed): the most cells that ran at once in the cell's process
+/// (`resources.csv`'s `concurrent_cells`; absent in runs recorded before it).
+fn concurrency(data: &RunData) -> BTreeMap<(String, String), usize> {
+    let mut out = BTreeMap::new();
+    if let Some(t) = data.table("resources.csv") {
+        if let Some(c) = t.col("concurrent_cells") {
+            for r in &t.rows {
+                if let Ok(n) = r[c].parse::<usize>() {
+                    out.insert((key_of(&r[0], &r[1]), r[2].clone()), n);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Which seeds of a method the run-time breakdown averages: those whose cell ran alone in
+/// its process when there is one, else all of them; `true` when the ones used include a
+/// cell that ran with others (their times hold the other cells' contention).
+fn timed_seeds<'a>(
+    key: &str,
+    seeds: impl Iterator<Item = &'a String>,
+    conc: &BTreeMap<(String, String), usize>,
+) -> (Vec<String>, bool) {
+    let all: Vec<String> = seeds.cloned().collect();
+    let of = |s: &String| conc.get(&(key.to_string(), s.clone())).copied();
+    let alone: Vec<String> = all.iter().filter(|s| of(s) == Some(1)).cloned().collect();
+    if alone.is_empty() {
+        let shared = all.iter().any(|s| of(s).is_some_and(|n| n > 1));
+        (all, shared)
+    } else {
+        (alone, false)
+    }
+}
+
 fn runtime(data: &RunData, tag: &str) -> Option<(Chart, Table)> {
     let t = data.table("timings.csv")?;
     let (cp, cs) = (t.col("phase")?, t.col("seconds")?);
@@ -1238,17 +1273,20 @@ fn runtime(data: &RunData, tag: &str) -> Option<(Chart, Table)> {
         }
     }
     let keys = data.keys_in("timings.csv");
+    let conc = concurrency(data);
+    let timed: Vec<(Vec<String>, bool)> = keys.iter().map(|k| timed_seeds(k, per[k].keys(), &conc)).collect();
     let segs = data.segments.max(1) as f64;
     let values: Vec<Vec<f64>> = keys
         .iter()
-        .map(|k| {
+        .zip(&timed)
+        .map(|(k, (seeds, _))| {
             PHASES
                 .iter()
                 .map(|(_, plus, minus)| {
-                    let seeds = &per[k];
                     let v: Vec<f64> = seeds
-                        .values()
-                        .map(|ph| {
+                        .iter()
+                        .map(|s| {
+                            let ph = &per[k][s];
                             let g = |n: &&str| ph.get(*n).copied().unwrap_or(0.0);
                             (plus.iter().map(g).sum::<f64>() - minus.iter().map(g).sum::<f64>()).max(0.0) / segs
                         })
@@ -1258,38 +1296,65 @@ fn runtime(data: &RunData, tag: &str) -> Option<(Chart, Table)> {
                 .collect()
         })
         .collect();
+    let any_shared = timed.iter().any(|t| t.1);
+    let label = |k: &String, shared: bool| if shared { format!("{k} *") } else { k.clone() };
+    let rows_labels: Vec<String> = keys.iter().zip(&timed).map(|(k, t)| label(k, t.1)).collect();
     let colors = [0, 1, 2, 3, 4, 5, 9, 7, 8].map(|i| PALETTE[i]);
     let parts: Vec<(String, RGBColor, Vec<f64>)> = PHASES
         .iter()
         .enumerate()
         .map(|(i, (name, _, _))| (name.to_string(), colors[i], values.iter().map(|v| v[i]).collect()))
         .collect();
+    let basis = if conc.is_empty() {
+        "mean over seeds".to_string()
+    } else if any_shared {
+        "mean over the seeds that ran alone; * ran with other cells at once".to_string()
+    } else {
+        "mean over the seeds that ran alone".to_string()
+    };
     let chart = Chart {
         title: format!("{}: wall time per training segment by phase{tag}", data.name),
         columns: 1,
         panel_size: (820, (80 + 34 * keys.len()) as u32),
         legend: parts.iter().map(|(n, c, _)| (n.clone(), Look::plain(*c))).collect(),
         panels: vec![Panel {
-            title: format!("mean over seeds, {} segments", data.segments),
+            title: format!("{basis}, {} segments", data.segments),
             x_label: "seconds per segment".into(),
             y_label: String::new(),
-            kind: PanelKind::StackedRows { rows: keys.clone(), parts },
+            kind: PanelKind::StackedRows { rows: rows_labels.clone(), parts },
         }],
     };
     let mut header = vec!["method".to_string()];
     header.extend(PHASES.iter().map(|(n, _, _)| n.to_string()));
     header.push("total".into());
-    let rows = keys
+    header.push("seeds timed".into());
+    let rows = rows_labels
         .iter()
         .zip(&values)
-        .map(|(k, v)| {
-            let mut r = vec![k.clone()];
+        .zip(keys.iter().zip(&timed))
+        .map(|((l, v), (k, (seeds, shared)))| {
+            let mut r = vec![l.clone()];
             r.extend(v.iter().map(|x| format!("{x:.2}")));
             r.push(format!("{:.2}", v.iter().sum::<f64>()));
+            let left_out = per[k].len() - seeds.len();
+            r.push(match (conc.is_empty(), shared, left_out) {
+                (true, _, _) => format!("{}", seeds.len()),
+                (false, true, _) => format!("{} (with other cells)", seeds.len()),
+                (false, false, 0) => format!("{} alone", seeds.len()),
+                (false, false, n) => format!("{} alone ({n} with other cells left out)", seeds.len()),
+            });
             r
         })
         .collect();
-    Some((chart, Table { caption: format!("{}: seconds per training segment by phase", data.name), header, rows }))
+    let caption = if conc.is_empty() {
+        format!("{}: seconds per training segment by phase (mean over seeds; how many cells ran at once is not recorded in this run)", data.name)
+    } else {
+        format!(
+            "{}: seconds per training segment by phase, mean over the seeds whose cell ran alone in its process; a method marked * has no such seed, and its times include the contention of the cells that ran with it",
+            data.name
+        )
+    };
+    Some((chart, Table { caption, header, rows }))
 }
 
 /// Per method key: per seed, the mean over domains of the final test WR and of recall@1.

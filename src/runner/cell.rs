@@ -155,6 +155,11 @@ pub struct CellResults {
     /// checkpoints written before it).
     #[serde(default)]
     pub peak_rss_bytes: Option<u64>,
+    /// The most cells this process (or, resumed, any process that ran a segment of it) ran
+    /// at once while the cell ran, itself included: 1 is alone, so its timings are its
+    /// own. Absent from checkpoints written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub concurrent_cells: Option<usize>,
     /// A seed-independent method's cell not run but copied from this seed's (its
     /// timings left out: they are the source's).
     #[serde(default, skip_serializing_if = "Option::is_none")]

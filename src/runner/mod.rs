@@ -378,6 +378,7 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
     let work: Vec<usize> = (0..cells.len()).filter(|&i| source[i].is_none()).collect();
     let jobs = ctx.options.jobs.unwrap_or_else(rayon::current_num_threads).clamp(1, work.len().max(1));
     let next = std::sync::atomic::AtomicUsize::new(0);
+    let concurrency = Concurrency::default();
     let slots: Vec<Mutex<Option<std::result::Result<CellResults, CellStop>>>> =
         cells.iter().map(|_| Mutex::new(None)).collect();
     std::thread::scope(|scope| {
@@ -385,7 +386,7 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
             scope.spawn(|| loop {
                 let k = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
                 let Some(&i) = work.get(k) else { break };
-                let r = run_one(&ctx, &cache, &dir, &cells[i], &bar, jobs == 1);
+                let r = run_one(&ctx, &cache, &dir, (i, &cells[i]), &bar, &concurrency, jobs == 1);
                 *slots[i].lock().expect("cell result slot") = Some(r);
             });
         }
@@ -398,6 +399,7 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
             Some(Ok(res)) => {
                 let mut res = res.clone();
                 res.timings.clear();
+                res.concurrent_cells = None;
                 res.copied_from_seed = Some(cells[src].seed);
                 write_json(&dir.join(".cells").join(cells[i].dir_name()).join("done.json"), &res)?;
                 bar.inc(ctx.protocol.epochs_for(ctx.stream.len()));
@@ -426,6 +428,49 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
     let files = outputs::write_csvs(&ctx, &dir, &done)?;
     outputs::write_run_toml(&ctx, &dir, "complete")?;
     Ok(RunSummary { dir, cells: done.len(), files })
+}
+
+/// The cells running in this process, each with the most cells it has seen running at once
+/// (itself included), for `resources.csv`'s `concurrent_cells`.
+#[derive(Debug, Default)]
+pub struct Concurrency {
+    running: Mutex<Vec<(usize, usize)>>,
+}
+
+impl Concurrency {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Vec<(usize, usize)>> {
+        self.running.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Cell `cell` starts: every running cell (it included) has now seen as many at once
+    /// as are running.
+    pub fn enter(&self, cell: usize) {
+        let mut r = self.lock();
+        r.push((cell, 0));
+        let n = r.len();
+        for e in r.iter_mut() {
+            e.1 = e.1.max(n);
+        }
+    }
+
+    /// The most cells seen at once by running cell `cell` so far (0 when it is not running).
+    pub fn peak(&self, cell: usize) -> usize {
+        self.lock().iter().find(|e| e.0 == cell).map_or(0, |e| e.1)
+    }
+
+    /// Cell `cell` ends; returns its peak.
+    pub fn leave(&self, cell: usize) -> usize {
+        let mut r = self.lock();
+        match r.iter().position(|e| e.0 == cell) {
+            Some(i) => r.remove(i).1,
+            None => 0,
+        }
+    }
+}
+
+/// Raises `seen` to `now` (a resumed cell keeps the most of every process that ran it).
+fn raise(seen: &mut Option<usize>, now: usize) {
+    *seen = Some(seen.map_or(now, |s| s.max(now)));
 }
 
 /// For a cell of a seed-independent method and a seed other than the protocol's first:
@@ -464,8 +509,24 @@ fn run_one(
     ctx: &RunCtx,
     cache: &EvalCache,
     dir: &Path,
-    id: &CellId,
+    (index, id): (usize, &CellId),
     bar: &ProgressBar,
+    concurrency: &Concurrency,
+    solo: bool,
+) -> std::result::Result<CellResults, CellStop> {
+    concurrency.enter(index);
+    let r = run_one_inner(ctx, cache, dir, (index, id), bar, concurrency, solo);
+    concurrency.leave(index);
+    r
+}
+
+fn run_one_inner(
+    ctx: &RunCtx,
+    cache: &EvalCache,
+    dir: &Path,
+    (index, id): (usize, &CellId),
+    bar: &ProgressBar,
+    concurrency: &Concurrency,
     solo: bool,
 ) -> std::result::Result<CellResults, CellStop> {
     let cdir = dir.join(".cells").join(id.dir_name());
@@ -504,6 +565,7 @@ fn run_one(
         };
         let mut state = CellState { progress: prog.clone(), learner_file };
         crate::resources::update_peak(&mut state.progress.results.peak_rss_bytes);
+        raise(&mut state.progress.results.concurrent_cells, concurrency.peak(index));
         write_json(&state_path, &state)?;
         if prog.segments_done > 0 {
             let _ = std::fs::remove_file(cdir.join(format!("learner-{}.bin", prog.segments_done - 1)));
@@ -513,6 +575,7 @@ fn run_one(
     let on_epoch = || bar.inc(1);
     let mut results = run_cell(ctx, cache, id, learner.as_mut(), progress, &on_epoch, &mut checkpoint)?;
     crate::resources::update_peak(&mut results.peak_rss_bytes);
+    raise(&mut results.concurrent_cells, concurrency.peak(index));
     write_json(&done_path, &results)?;
     if let Ok(entries) = std::fs::read_dir(&cdir) {
         for e in entries.flatten() {
@@ -539,6 +602,31 @@ mod tests {
             assert!(e.contains(&format!("`{bad}`")) && e.contains("1 ≤ i ≤ n"), "{bad}: {e}");
         }
         assert_eq!(Shard { index: 3, count: 4 }.to_string(), "3/4");
+    }
+
+    #[test]
+    fn concurrency_counts_every_cell_that_overlapped() {
+        let c = Concurrency::default();
+        c.enter(0);
+        assert_eq!(c.peak(0), 1);
+        c.enter(1);
+        assert_eq!((c.peak(0), c.peak(1)), (2, 2));
+        assert_eq!(c.leave(1), 2);
+        // Cell 0 keeps its peak after the other left; cell 2 starts beside it.
+        c.enter(2);
+        assert_eq!((c.peak(0), c.peak(2)), (2, 2));
+        assert_eq!(c.leave(0), 2);
+        assert_eq!(c.leave(2), 2);
+        // A cell alone.
+        c.enter(3);
+        assert_eq!(c.leave(3), 1);
+        assert_eq!((c.peak(3), c.leave(3)), (0, 0), "not running");
+        let mut seen = Some(2);
+        raise(&mut seen, 1);
+        assert_eq!(seen, Some(2), "a resumed cell keeps the earlier process's count");
+        let mut none = None;
+        raise(&mut none, 1);
+        assert_eq!(none, Some(1));
     }
 
     proptest! {

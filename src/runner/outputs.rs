@@ -39,7 +39,7 @@ pub fn write_run_toml(ctx: &RunCtx, dir: &Path, status: &str) -> Result<()> {
     }
     run.insert(
         "nondeterministic_files".into(),
-        toml::Value::Array(vec![s("timings.csv"), s("resources.csv (process_peak_rss_bytes)")]),
+        toml::Value::Array(vec![s("timings.csv"), s("resources.csv (process_peak_rss_bytes, concurrent_cells)")]),
     );
     let mut doc = toml::Table::new();
     doc.insert("run".into(), toml::Value::Table(run));
@@ -161,6 +161,7 @@ pub fn write_csvs(ctx: &RunCtx, dir: &Path, cells: &[(CellId, CellResults)]) -> 
         "memory_store_bytes",
         "keeps_raw_frames",
         "process_peak_rss_bytes",
+        "concurrent_cells",
     ]);
     // Cells of checkpoints written before the per-cell peaks: this process's.
     let peak = crate::resources::peak_rss_bytes();
@@ -323,6 +324,7 @@ pub fn write_csvs(ctx: &RunCtx, dir: &Path, cells: &[(CellId, CellResults)]) -> 
             res.memory_store_bytes.to_string(),
             res.keeps_raw_frames.to_string(),
             res.peak_rss_bytes.or(peak).map(|b| b.to_string()).unwrap_or_default(),
+            res.concurrent_cells.map(|n| n.to_string()).unwrap_or_default(),
         ]);
         resources.push(row);
     }
