@@ -320,6 +320,10 @@ impl Method for Bow {
     const SUMMARY: &'static str =
         "DBoW2-style bag of binary words: FAST + BRIEF, Hamming vocabulary tree from the first segment, tf-idf, L1 score";
 
+    /// features and a vocabulary lookup per frame, the tree built once (its measured ratio to `finetune`'s cost, rounded).
+    fn cost_prior(_params: &Self::Params) -> crate::methods::CostPrior {
+        crate::methods::CostPrior::training_free(0.4)
+    }
     fn build(params: BowParams, ctx: &BuildCtx) -> Result<Self> {
         Ok(Bow { params, shape: ctx.shape, seed: ctx.seed, pairs: test_pairs(), vocabulary: None })
     }

@@ -133,6 +133,10 @@ impl Method for Cohog {
         "CoHOG (Zaffar et al. 2020): HOG block regions, entropy-selected query regions, best-match cosine; training-free";
     const SEED_INDEPENDENT: bool = true;
 
+    /// region matching in every evaluation (its measured ratio to `finetune`'s cost, rounded).
+    fn cost_prior(_params: &Self::Params) -> crate::methods::CostPrior {
+        crate::methods::CostPrior::training_free(1.5)
+    }
     fn build(params: CohogParams, ctx: &BuildCtx) -> Result<Self> {
         let params = params.resolved().map_err(|message| Error::Method { method: Self::NAME.into(), message })?;
         Ok(Cohog { params, shape: ctx.shape })

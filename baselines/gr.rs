@@ -105,6 +105,10 @@ impl Method for GenerativeReplay {
     const SUMMARY: &'static str =
         "deep generative replay on the GPL network: GAN generator with a noise prior, uniform replay, distillation";
 
+    /// the solver, a GAN and the replayed batches (its measured ratio to `finetune`'s cost, rounded).
+    fn cost_prior(_params: &Self::Params) -> crate::methods::CostPrior {
+        crate::methods::CostPrior::times(3.5)
+    }
     fn build(params: GrParams, ctx: &BuildCtx) -> Result<Self> {
         let err = |m: String| Error::Method { method: Self::NAME.into(), message: m };
         if !ctx.shape.height.is_multiple_of(16) {

@@ -563,7 +563,7 @@ impl Sequential {
 }
 
 macro_rules! sequential_method {
-    ($ty:ident, $name:literal, $scheme:expr, $params:ty, $summary:literal) => {
+    ($ty:ident, $name:literal, $scheme:expr, $params:ty, $cost:literal, $summary:literal) => {
         #[doc = $summary]
         pub struct $ty(Sequential);
 
@@ -577,6 +577,13 @@ macro_rules! sequential_method {
                 let mut s = Sequential::build($name, $scheme, net, reg, ctx)?;
                 s.schedule = schedule;
                 Ok($ty(s))
+            }
+            fn cost_prior(params: &$params) -> crate::methods::CostPrior {
+                crate::methods::CostPrior {
+                    per_epoch: $cost,
+                    per_frame_described: 1.0,
+                    cumulative: $scheme == Scheme::Joint && params.schedule() == JointSchedule::Cumulative,
+                }
             }
         }
 
@@ -624,6 +631,7 @@ sequential_method!(
     "netvlad",
     Scheme::NetVlad,
     NetVladParams,
+    1.1,
     "E (with three context convolutions) + NetVLAD, triplet loss, naive sequential fine-tuning"
 );
 sequential_method!(
@@ -631,6 +639,7 @@ sequential_method!(
     "finetune",
     Scheme::Finetune,
     GplParams,
+    1.0,
     "GPL network (E + spherical conv + NetVLAD) fine-tuned naively: the lower bound"
 );
 sequential_method!(
@@ -638,6 +647,7 @@ sequential_method!(
     "joint",
     Scheme::Joint,
     JointParams,
+    1.0,
     "GPL network trained on all segments seen so far: the upper bound (keeps raw frames)"
 );
 sequential_method!(
@@ -645,6 +655,7 @@ sequential_method!(
     "si",
     Scheme::Regularized,
     SiParams,
+    1.0,
     "GPL network fine-tuned with Synaptic Intelligence (path-integral importances, quadratic penalty)"
 );
 sequential_method!(
@@ -652,6 +663,7 @@ sequential_method!(
     "ewc",
     Scheme::Regularized,
     EwcParams,
+    1.2,
     "GPL network fine-tuned with online Elastic Weight Consolidation (diagonal Fisher penalty)"
 );
 

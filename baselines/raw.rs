@@ -58,6 +58,10 @@ impl Method for Raw {
     const SUMMARY: &'static str = "downsampled image, L2-normalized (training-free calibration)";
     const SEED_INDEPENDENT: bool = true;
 
+    /// a downsampled image per frame (its measured ratio to `finetune`'s cost, rounded).
+    fn cost_prior(_params: &Self::Params) -> crate::methods::CostPrior {
+        crate::methods::CostPrior::training_free(0.01)
+    }
     fn build(params: RawParams, ctx: &BuildCtx) -> Result<Self> {
         Ok(Raw { params, shape: ctx.shape })
     }

@@ -172,6 +172,10 @@ impl Method for RegionVlad {
     const SUMMARY: &'static str =
         "RegionVLAD (Khaliq et al. 2019): CNN trained like netvlad, top-N feature-map regions, hard-assignment VLAD";
 
+    /// netvlad's training and the region pooling (the example runs' measured ratio to `finetune`).
+    fn cost_prior(_params: &Self::Params) -> crate::methods::CostPrior {
+        crate::methods::CostPrior::times(1.2)
+    }
     fn build(params: RegionVladParams, ctx: &BuildCtx) -> Result<Self> {
         let inner = Sequential::build(Self::NAME, Scheme::NetVlad, params.net.clone(), Reg::None, ctx)?;
         Ok(RegionVlad { inner, params, shape: ctx.shape, seed: ctx.seed, words: None })

@@ -61,6 +61,10 @@ impl Method for RowFft {
     const SUMMARY: &'static str = "DFT magnitude along each row: yaw-invariant, training-free";
     const SEED_INDEPENDENT: bool = true;
 
+    /// one FFT per row (its measured ratio to `finetune`'s cost, rounded).
+    fn cost_prior(_params: &Self::Params) -> crate::methods::CostPrior {
+        crate::methods::CostPrior::training_free(0.01)
+    }
     fn build(params: RowFftParams, ctx: &BuildCtx) -> Result<Self> {
         let max = ctx.shape.width / 2 + 1;
         if params.harmonics > max {

@@ -93,6 +93,10 @@ impl Method for ScanContext {
         "Scan Context (Kim & Kim 2018): ring × sector max height, ring-key prefilter, shift-searched column cosine";
     const SEED_INDEPENDENT: bool = true;
 
+    /// the shift search dominates the evaluations (its measured ratio to `finetune`'s cost, rounded).
+    fn cost_prior(_params: &Self::Params) -> crate::methods::CostPrior {
+        crate::methods::CostPrior::training_free(0.15)
+    }
     fn build(params: ScanContextParams, ctx: &BuildCtx) -> Result<Self> {
         Ok(ScanContext { params, shape: ctx.shape })
     }

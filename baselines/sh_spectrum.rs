@@ -62,6 +62,10 @@ impl Method for ShSpectrum {
     const SUMMARY: &'static str = "per-channel energy per degree of the spherical-harmonic transform (yaw-invariant)";
     const SEED_INDEPENDENT: bool = true;
 
+    /// a spherical-harmonic transform per frame (its measured ratio to `finetune`'s cost, rounded).
+    fn cost_prior(_params: &Self::Params) -> crate::methods::CostPrior {
+        crate::methods::CostPrior::training_free(0.15)
+    }
     fn build(params: ShSpectrumParams, ctx: &BuildCtx) -> Result<Self> {
         let b = if params.bandwidth == 0 { (ctx.shape.width / 2).max(1) } else { params.bandwidth };
         Ok(ShSpectrum { params, shape: ctx.shape, sht: Sht::new(b) })

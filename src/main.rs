@@ -66,7 +66,7 @@ enum Command {
         /// on another machine's or a miniature copy of the data).
         #[arg(long)]
         datasets: Option<PathBuf>,
-        /// No progress bar.
+        /// No progress display (neither the expected total nor the bar or its log lines).
         #[arg(long)]
         quiet: bool,
         /// Print the time spent per phase when the run ends.

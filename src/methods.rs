@@ -6,6 +6,7 @@
 use crate::data::FrameShape;
 use crate::error::{Error, Result};
 use crate::learner::Learner;
+pub use crate::runner::progress::CostPrior;
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
@@ -44,6 +45,11 @@ pub trait Method: Learner + Sized + 'static {
     const SEED_INDEPENDENT: bool = false;
     /// Builds the learner from checked parameters.
     fn build(params: Self::Params, ctx: &BuildCtx) -> Result<Self>;
+    /// What one epoch is expected to cost before any has been measured (the progress
+    /// display's prior, `runner::progress`): `finetune`'s by default.
+    fn cost_prior(_params: &Self::Params) -> CostPrior {
+        CostPrior::default()
+    }
 }
 
 /// A documented parameter with its default value (TOML syntax).
@@ -64,6 +70,7 @@ pub struct MethodSpec {
     docs: fn() -> Vec<ParamDoc>,
     resolve: fn(&toml::Table) -> std::result::Result<toml::Table, String>,
     build: fn(&toml::Table, &BuildCtx) -> Result<Box<dyn Learner>>,
+    cost: fn(&toml::Table) -> CostPrior,
 }
 
 /// Rewrites every float that is an f32 widened to f64 (0.8999999761581421) as the shortest
@@ -130,7 +137,13 @@ impl MethodSpec {
                     parse_params(t).map_err(|message| Error::Method { method: M::NAME.into(), message })?;
                 Ok(Box::new(M::build(p, ctx)?))
             },
+            cost: |t| parse_params::<M::Params>(t).map(|p| M::cost_prior(&p)).unwrap_or_default(),
         }
+    }
+
+    /// [`Method::cost_prior`] for these parameters (the default prior when they do not parse).
+    pub fn cost_prior(&self, params: &toml::Table) -> CostPrior {
+        (self.cost)(params)
     }
 
     /// Documented parameters with defaults.

@@ -51,8 +51,14 @@ fn good_protocol_validates_and_runs() {
     assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
     assert!(String::from_utf8_lossy(&v.stdout).contains("area1 → area2"));
     let out = dir.path().join("out");
-    let r = bench().args(["run", "--quiet", "--out"]).arg(&out).arg(&p).output().unwrap();
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    // Not --quiet, stderr a pipe: the expected total first, then one line per finished
+    // cell (raw is seed-independent: one cell runs).
+    let r = bench().args(["run", "--out"]).arg(&out).arg(&p).output().unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{err}");
+    let lines: Vec<&str> = err.lines().collect();
+    assert!(lines[0].starts_with("1 cells to run, expected ≈ ") && lines[0].contains("at --jobs 1"), "{err}");
+    assert!(lines.iter().any(|l| l.contains("] 1/1 cells done, 100 % of the expected work")), "{err}");
     for f in [
         "run.toml",
         "curves.csv",

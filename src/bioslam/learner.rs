@@ -300,6 +300,10 @@ impl Method for Bioslam {
     const SUMMARY: &'static str =
         "BioSLAM: GPL network + generative replay from the BiLM dual memory (rewards, consolidation, forgetting)";
 
+    /// the GPL network with G, D and the replayed expectations (its measured ratio to `finetune`'s cost, rounded).
+    fn cost_prior(_params: &Self::Params) -> crate::methods::CostPrior {
+        crate::methods::CostPrior::times(3.5)
+    }
     fn build(params: BioslamParams, ctx: &BuildCtx) -> Result<Self> {
         let (mut netcfg, train) = params.net.configs(true);
         netcfg.generative = true;

@@ -6,6 +6,7 @@
 //! the untrained model is evaluated first (epoch 0), and descriptors are checked.
 pub mod cell;
 pub mod outputs;
+pub mod progress;
 pub mod status;
 pub mod stream;
 pub mod views;
@@ -19,7 +20,6 @@ use crate::methods::Registry;
 use crate::output::write_atomic;
 use crate::protocol::Protocol;
 use cell::{build_learner, run_cell, CellId, CellProgress, CellResults, CellStop};
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -33,7 +33,7 @@ pub struct RunOptions {
     pub out_dir: Option<PathBuf>,
     /// Continue an interrupted run in `out_dir` (or the newest unfinished run of this protocol).
     pub resume: bool,
-    /// No progress bar.
+    /// No progress display (`progress`: the expected total, then a bar or log lines).
     pub quiet: bool,
     /// Cells run at the same time (default: rayon's thread count).
     pub jobs: Option<usize>,
@@ -358,15 +358,6 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
     })?;
     outputs::write_run_toml(&ctx, &dir, "running")?;
 
-    let epochs_per_cell = p.epochs_for(ctx.stream.len());
-    let bar =
-        if ctx.options.quiet { ProgressBar::hidden() } else { ProgressBar::new(epochs_per_cell * cells.len() as u64) };
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} epochs, ETA {eta} {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    bar.set_message(format!("{} cells of `{}`", cells.len(), p.name));
     let cache = EvalCache::new(&ctx);
     // Cells run on `jobs` plain threads taking cells from a shared counter; the learners'
     // own parallel kernels run on rayon's global pool. (Cells as rayon tasks in the same
@@ -377,6 +368,47 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
     let source: Vec<Option<usize>> = cells.iter().map(|id| copy_source(&ctx, &cells, id)).collect();
     let work: Vec<usize> = (0..cells.len()).filter(|&i| source[i].is_none()).collect();
     let jobs = ctx.options.jobs.unwrap_or_else(rayon::current_num_threads).clamp(1, work.len().max(1));
+    // The progress display's plan of the cells that run (copies cost nothing).
+    let lane_of: Vec<Option<usize>> = {
+        let mut k = 0;
+        (0..cells.len())
+            .map(|i| {
+                if source[i].is_none() {
+                    k += 1;
+                    Some(k - 1)
+                } else {
+                    None
+                }
+            })
+            .collect()
+    };
+    // One evaluation describes every domain's test set and a seen set of about as many
+    // frames (the seen sets grow with the stream; twice the test sets is the estimate).
+    let test_frames: usize = cache.tests().iter().map(|t| t.references.len() + t.queries.len()).sum();
+    let schedule = progress::Schedule {
+        frames: ctx.stream.iter().map(|s| s.frames.len()).collect(),
+        epochs_per_segment: p.epochs_per_segment as usize,
+        eval_every: p.eval_every as usize,
+        eval_frames: 2 * test_frames,
+        frame_values: ctx.dataset.frame_shape().len(),
+    };
+    let plans: Vec<progress::CellPlan> = work
+        .iter()
+        .map(|&i| {
+            let id = &cells[i];
+            let m = &p.methods[id.method_index];
+            let prior = ctx.registry.get(&m.kind).map(|s| s.cost_prior(&m.params)).unwrap_or_default();
+            let key = if m.variant == crate::protocol::DEFAULT_VARIANT {
+                m.label.clone()
+            } else {
+                format!("{}/{}", m.label, m.variant)
+            };
+            let name = format!("{key} seed {}", id.seed);
+            progress::CellPlan::new(&key, &name, prior, &schedule)
+        })
+        .collect();
+    let bar = progress::Progress::new(progress::Estimator::new(plans, jobs), ctx.options.quiet);
+    bar.announce(work.len(), jobs);
     let next = std::sync::atomic::AtomicUsize::new(0);
     let concurrency = Concurrency::default();
     let slots: Vec<Mutex<Option<std::result::Result<CellResults, CellStop>>>> =
@@ -386,7 +418,8 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
             scope.spawn(|| loop {
                 let k = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
                 let Some(&i) = work.get(k) else { break };
-                let r = run_one(&ctx, &cache, &dir, (i, &cells[i]), &bar, &concurrency, jobs == 1);
+                let lane = lane_of[i].expect("a cell that runs has a plan");
+                let r = run_one(&ctx, &cache, &dir, (i, &cells[i]), (lane, &bar), &concurrency, jobs == 1);
                 *slots[i].lock().expect("cell result slot") = Some(r);
             });
         }
@@ -402,7 +435,6 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
                 res.concurrent_cells = None;
                 res.copied_from_seed = Some(cells[src].seed);
                 write_json(&dir.join(".cells").join(cells[i].dir_name()).join("done.json"), &res)?;
-                bar.inc(ctx.protocol.epochs_for(ctx.stream.len()));
                 Ok(res)
             }
             _ => Err(CellStop::Halted),
@@ -411,7 +443,7 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
     }
     let results: Vec<std::result::Result<CellResults, CellStop>> =
         results.into_iter().map(|r| r.expect("every cell ran or was copied")).collect();
-    bar.finish_and_clear();
+    bar.clear();
 
     let mut done = Vec::new();
     let mut halted = false;
@@ -510,13 +542,14 @@ fn run_one(
     cache: &EvalCache,
     dir: &Path,
     (index, id): (usize, &CellId),
-    bar: &ProgressBar,
+    bar: (usize, &progress::Progress),
     concurrency: &Concurrency,
     solo: bool,
 ) -> std::result::Result<CellResults, CellStop> {
     concurrency.enter(index);
     let r = run_one_inner(ctx, cache, dir, (index, id), bar, concurrency, solo);
     concurrency.leave(index);
+    bar.1.finish(bar.0);
     r
 }
 
@@ -525,16 +558,14 @@ fn run_one_inner(
     cache: &EvalCache,
     dir: &Path,
     (index, id): (usize, &CellId),
-    bar: &ProgressBar,
+    (lane, bar): (usize, &progress::Progress),
     concurrency: &Concurrency,
     solo: bool,
 ) -> std::result::Result<CellResults, CellStop> {
     let cdir = dir.join(".cells").join(id.dir_name());
     let done_path = cdir.join("done.json");
     let state_path = cdir.join("state.json");
-    let total = ctx.protocol.epochs_for(ctx.stream.len());
     if ctx.options.resume && done_path.exists() {
-        bar.inc(total);
         return Ok(read_json(&done_path)?);
     }
     // From before the learner is built: its parameters are part of the cell's peak. With
@@ -553,7 +584,7 @@ fn run_one_inner(
             progress = state.progress;
         }
     }
-    bar.inc(ctx.protocol.epochs_for(progress.segments_done));
+    bar.start(lane, ctx.protocol.epochs_for(progress.segments_done) as usize);
     let mut checkpoint = |prog: &CellProgress, l: &dyn Learner| -> Result<()> {
         let learner_file = match l.save_state()? {
             Some(bytes) => {
@@ -572,7 +603,7 @@ fn run_one_inner(
         }
         Ok(())
     };
-    let on_epoch = || bar.inc(1);
+    let on_epoch = || bar.epoch(lane);
     let mut results = run_cell(ctx, cache, id, learner.as_mut(), progress, &on_epoch, &mut checkpoint)?;
     crate::resources::update_peak(&mut results.peak_rss_bytes);
     raise(&mut results.concurrent_cells, concurrency.peak(index));
