@@ -102,7 +102,7 @@ impl CellPlan {
             let passed = if prior.cumulative { so_far } else { n };
             for e in 1..=s.epochs_per_segment {
                 global += 1;
-                let evals = usize::from(e < s.epochs_per_segment && global % every == 0)
+                let evals = usize::from(e < s.epochs_per_segment && global.is_multiple_of(every))
                     + usize::from(e == s.epochs_per_segment)
                     + usize::from(global == 1);
                 epochs.push((seg, train * passed as f64 + eval * evals as f64));
