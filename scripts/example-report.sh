@@ -1,11 +1,16 @@
 #!/usr/bin/env bash
-# Copies a finished run (or an aggregate) into a committed example report: report.md,
-# run.toml, tables/, every PNG, the CSVs up to MAX_CSV_KB (default 512) and the SVGs up to
-# MAX_SVG_KB (default 128). Bigger files (per-query rows, PCA coordinates, the memory
-# activity of many cells, SVGs of dense maps) and the similarity matrices (`similarity/`,
-# one CSV per cell, domain and stage) stay in the run directory: report.md's links to them
-# are removed and a closing section lists them with their sizes, so the copy has no broken
-# link. The copy is built in a temporary directory next to DEST and renamed over it.
+# Copies a finished run (or an aggregate) into a committed example report that `bench
+# report` can redraw: report.md, run.toml, tables/, every PNG, every CSV the report reads
+# and the SVGs up to MAX_SVG_KB (default 128).
+# - CSVs over MAX_CSV_KB (default 512) are stored gzip-compressed as <name>.csv.gz (the
+#   report and `bench results` read either);
+# - the per-query rows (queries.csv), the PCA coordinates (pca.csv) and the similarity
+#   matrices (similarity/, always compressed) are kept for the protocol's first seed only:
+#   the report draws its qualitative views from that seed alone;
+# - larger SVGs are left out (`bench report` on the copy draws them again): report.md's
+#   links to them are removed.
+# A closing section of report.md says what was compressed, pruned and left out. The copy
+# is built in a temporary directory next to DEST and renamed over it.
 #
 #   scripts/example-report.sh reports/city-<time> reports/examples/city
 #   MAX_CSV_KB=1024 scripts/example-report.sh reports/campus-all reports/examples/campus
@@ -17,52 +22,85 @@ MAX_CSV_KB=${MAX_CSV_KB:-512}
 MAX_SVG_KB=${MAX_SVG_KB:-128}
 [ -f "$RUN/report.md" ] || { echo "example-report: $RUN/report.md not found (run \`bench report $RUN\` first)" >&2; exit 1; }
 [ -f "$RUN/run.toml" ] || { echo "example-report: $RUN/run.toml not found: not a run directory" >&2; exit 1; }
+[ -f "$RUN/curves.csv" ] || { echo "example-report: $RUN/curves.csv not found: not a finished run" >&2; exit 1; }
 
 mkdir -p "$(dirname "$DEST")"
 TMP=$(mktemp -d "$(dirname "$DEST")/.example-XXXXXX")
 trap 'rm -rf "$TMP"' EXIT
 LEFT="$TMP/.left-out"
+PACKED="$TMP/.packed"
 : > "$LEFT"
+: > "$PACKED"
+
+# The first seed: that of the first data row of curves.csv (rows are in protocol order).
+SEED=$(awk -F, 'NR == 2 { print $3; exit }' "$RUN/curves.csv")
 
 size_kb() { echo $(( ($(stat -c %s "$1") + 1023) / 1024 )); }
-keep() { # keep <relative path>: copy it when small enough (PNGs and tables always), else list it
+# store <file in TMP>: compress it in place when larger than MAX_CSV_KB.
+store() {
+    local f=$1
+    if [ "$(size_kb "$f")" -gt "$MAX_CSV_KB" ]; then
+        echo "${f#"$TMP"/}|$(size_kb "$f") KiB" >> "$PACKED"
+        gzip -n -9 "$f"
+    fi
+}
+keep() { # keep <relative path>
     local rel=$1 src="$RUN/$1"
     case "$rel" in
-        *.png | tables/* | report.md | run.toml) ;;
         *.svg) if [ "$(size_kb "$src")" -gt "$MAX_SVG_KB" ]; then echo "$rel|$(size_kb "$src") KiB" >> "$LEFT"; return; fi ;;
-        *) if [ "$(size_kb "$src")" -gt "$MAX_CSV_KB" ]; then echo "$rel|$(size_kb "$src") KiB" >> "$LEFT"; return; fi ;;
     esac
     mkdir -p "$TMP/$(dirname "$rel")"
-    cp "$src" "$TMP/$rel"
+    case "$rel" in
+        queries.csv | pca.csv)
+            awk -F, -v s="$SEED" 'NR == 1 || $3 == s' "$src" > "$TMP/$rel"
+            store "$TMP/$rel" ;;
+        *.csv) cp "$src" "$TMP/$rel"; store "$TMP/$rel" ;;
+        *) cp "$src" "$TMP/$rel" ;;
+    esac
 }
 
-if [ -d "$RUN/similarity" ]; then
-    echo "similarity/|$(find "$RUN/similarity" -type f | wc -l) CSVs, $(du -sk "$RUN/similarity" | cut -f1) KiB" >> "$LEFT"
-fi
 (cd "$RUN" && find . -type f \( -name '*.csv' -o -name '*.png' -o -name '*.svg' -o -name '*.md' -o -name '*.tex' -o -name 'run.toml' \) \
     -not -path './.cells/*' -not -path './similarity/*' | sed 's|^\./||' | sort) | while read -r rel; do keep "$rel"; done
+N_SIM=0
+if [ -d "$RUN/similarity" ]; then
+    mkdir -p "$TMP/similarity"
+    for f in "$RUN"/similarity/*__seed"$SEED"__*.csv; do
+        [ -e "$f" ] || continue
+        gzip -n -9 -c "$f" > "$TMP/similarity/$(basename "$f").gz"
+        N_SIM=$((N_SIM + 1))
+    done
+fi
 
-# Drop report.md's links to what was left out, then say what was.
-if [ -s "$LEFT" ]; then
-    while IFS='|' read -r rel _; do
-        esc=$(printf '%s' "$rel" | sed 's/[.[\*^$/]/\\&/g')
-        sed -i -e "s/ *(\[[A-Za-z]*\]($esc))//g" -e "s/, \[[A-Za-z]*\]($esc)//g" -e "s/\[[A-Za-z]*\]($esc), //g" "$TMP/report.md"
-    done < "$LEFT"
-    {
+# Drop report.md's links to what was left out, then say what was done.
+while IFS='|' read -r rel _; do
+    esc=$(printf '%s' "$rel" | sed 's/[.[\*^$/]/\\&/g')
+    sed -i -e "s/ *(\[[A-Za-z]*\]($esc))//g" -e "s/, \[[A-Za-z]*\]($esc)//g" -e "s/\[[A-Za-z]*\]($esc), //g" "$TMP/report.md"
+done < "$LEFT"
+{
+    echo
+    echo "## How this copy was made"
+    echo
+    echo "\`scripts/example-report.sh\` copied the run; \`bench report\` on this folder draws every figure and table again."
+    echo "The per-query rows (\`queries.csv\`), the PCA coordinates (\`pca.csv\`) and the similarity matrices ($N_SIM files in \`similarity/\`, compressed) are kept for seed $SEED only, the seed the qualitative views are drawn from."
+    if [ -s "$PACKED" ]; then
+        echo "Stored compressed (\`.gz\`, read as they are):"
         echo
-        echo "## Left out of this copy"
+        sort "$PACKED" | while IFS='|' read -r rel what; do echo "- \`$rel\` ($what)"; done
+    fi
+    if [ -s "$LEFT" ]; then
         echo
-        echo "CSVs of the run larger than $MAX_CSV_KB KiB, SVGs larger than $MAX_SVG_KB KiB and the similarity matrices are not committed here (\`scripts/example-report.sh\`); rerun the protocol to get them:"
+        echo "Left out (SVGs larger than $MAX_SVG_KB KiB; \`bench report\` draws them again):"
         echo
         sort "$LEFT" | while IFS='|' read -r rel what; do echo "- \`$rel\` ($what)"; done
-    } >> "$TMP/report.md"
-fi
+    fi
+} >> "$TMP/report.md"
 N_LEFT=$(wc -l < "$LEFT")
-rm -f "$LEFT"
+N_PACKED=$(wc -l < "$PACKED")
+rm -f "$LEFT" "$PACKED"
 
 rm -rf "$DEST.old"
 [ -e "$DEST" ] && mv "$DEST" "$DEST.old"
 mv "$TMP" "$DEST"
 rm -rf "$DEST.old"
 trap - EXIT
-echo "example report: $DEST ($(find "$DEST" -type f | wc -l) files, $(du -sh "$DEST" | cut -f1)); left out: $N_LEFT entries (see the end of report.md)"
+echo "example report: $DEST ($(find "$DEST" -type f | wc -l) files, $(du -sh "$DEST" | cut -f1)); compressed: $N_PACKED CSVs; left out: $N_LEFT SVGs (see the end of report.md)"

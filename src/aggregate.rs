@@ -238,9 +238,34 @@ impl Csv {
     }
 }
 
-/// Reads a run CSV (columns must start with method,variant,seed; every row complete).
+/// `path` itself when it exists, else its gzip-compressed copy `<path>.gz` when that exists
+/// (committed example reports compress their large CSVs; `scripts/example-report.sh`).
+pub(crate) fn stored(path: &Path) -> Option<PathBuf> {
+    if path.exists() {
+        return Some(path.to_path_buf());
+    }
+    let mut gz = path.as_os_str().to_owned();
+    gz.push(".gz");
+    let gz = PathBuf::from(gz);
+    gz.exists().then_some(gz)
+}
+
+/// A reader of a run file as [`stored`] finds it, decompressed when it is `.gz`.
+pub(crate) fn open_stored(path: &Path) -> Result<Box<dyn std::io::Read>> {
+    let found =
+        stored(path).ok_or_else(|| Error::Run { path: path.into(), message: "not found (nor a .gz copy)".into() })?;
+    let file = std::fs::File::open(&found).map_err(|e| Error::io(&found, e))?;
+    Ok(if found.extension().is_some_and(|x| x == "gz") {
+        Box::new(flate2::read::GzDecoder::new(std::io::BufReader::new(file)))
+    } else {
+        Box::new(std::io::BufReader::new(file))
+    })
+}
+
+/// Reads a run CSV (columns must start with method,variant,seed; every row complete), or
+/// its `.gz` copy.
 pub(crate) fn read_csv(path: &Path) -> Result<Csv> {
-    let mut r = csv::Reader::from_path(path).map_err(|e| Error::Run { path: path.into(), message: e.to_string() })?;
+    let mut r = csv::Reader::from_reader(open_stored(path)?);
     let header: Vec<String> = r
         .headers()
         .map_err(|e| Error::Run { path: path.into(), message: format!("unreadable header: {e}") })?
@@ -339,7 +364,7 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path) -> Result<AggregateSummary> {
         let mut rows: Vec<Vec<String>> = Vec::new();
         for r in &runs {
             let path = r.dir.join(name);
-            if !path.exists() {
+            if stored(&path).is_none() {
                 continue;
             }
             let csv = read_csv(&path)?;

@@ -129,7 +129,7 @@ impl RunData {
         let mut tables = BTreeMap::new();
         for &name in CSVS {
             let path = dir.join(name);
-            if path.exists() {
+            if crate::aggregate::stored(&path).is_some() {
                 tables.insert(name, read_csv(&path)?);
             }
         }
@@ -1013,7 +1013,7 @@ fn stage_title(stage: &str) -> String {
 
 /// A dense similarity matrix written by the runner (first column: reference frame ids).
 fn read_matrix(path: &Path) -> Option<(usize, usize, Vec<f64>)> {
-    let mut r = csv::Reader::from_path(path).ok()?;
+    let mut r = csv::Reader::from_reader(crate::aggregate::open_stored(path).ok()?);
     let cols = r.headers().ok()?.len().checked_sub(1)?;
     let mut values = Vec::new();
     let mut rows = 0;

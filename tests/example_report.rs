@@ -1,0 +1,81 @@
+//! `scripts/example-report.sh` makes a copy that `bench report` redraws: every figure and
+//! table of the copy's redraw equals the run's own, with the large CSVs stored compressed
+//! and the qualitative views' inputs kept for the first seed only.
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn bench() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_bench"))
+}
+
+fn files(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .map(|r| r.flatten().map(|e| e.file_name().to_string_lossy().to_string()).collect())
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+#[test]
+fn an_example_copy_redraws_the_same_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("p.toml");
+    std::fs::write(
+        &p,
+        format!(
+            "datasets_file = \"{}\"\nname = \"t\"\ndataset = \"toy-city-small\"\ndomains = [\"area1\", \"area2\"]\n\
+             epochs_per_segment = 1\nrecall_k = 6\nseeds = [0, 1]\n[methods.raw]\n[methods.finetune]\nbatch = 8\n",
+            repo().join("datasets.toml").display()
+        ),
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    let r = bench().args(["run", "--quiet", "--out"]).arg(&run).arg(&p).output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+
+    // A 4 KiB limit compresses the bigger CSVs of this tiny run.
+    let copy = dir.path().join("examples").join("t");
+    let s = Command::new("bash")
+        .arg(repo().join("scripts/example-report.sh"))
+        .arg(&run)
+        .arg(&copy)
+        .env("MAX_CSV_KB", "4")
+        .output()
+        .unwrap();
+    assert!(s.status.success(), "{}", String::from_utf8_lossy(&s.stderr));
+    let top = files(&copy);
+    assert!(top.contains(&"curves.csv.gz".to_string()) && !top.contains(&"curves.csv".to_string()), "{top:?}");
+    assert!(top.contains(&"r_matrix.csv".to_string()), "small CSVs stay plain: {top:?}");
+    // Qualitative inputs: seed 0 only.
+    let sim = files(&copy.join("similarity"));
+    assert!(!sim.is_empty() && sim.iter().all(|f| f.contains("__seed0__") && f.ends_with(".csv.gz")), "{sim:?}");
+    let q = std::fs::read_to_string(copy.join("queries.csv"))
+        .or_else(|_| {
+            use std::io::Read;
+            let mut s = String::new();
+            flate2::read::GzDecoder::new(std::fs::File::open(copy.join("queries.csv.gz")).unwrap())
+                .read_to_string(&mut s)
+                .map(|_| s)
+        })
+        .unwrap();
+    assert!(q.lines().skip(1).all(|l| l.split(',').nth(2) == Some("0")), "seed 0 rows only");
+    assert!(std::fs::read_to_string(copy.join("report.md")).unwrap().contains("## How this copy was made"));
+
+    // Redrawn: the same tables and figures, byte for byte.
+    let redraw = bench().arg("report").arg(&copy).output().unwrap();
+    assert!(redraw.status.success(), "{}", String::from_utf8_lossy(&redraw.stderr));
+    for sub in ["tables", "figures"] {
+        let (a, b) = (files(&run.join(sub)), files(&copy.join(sub)));
+        assert_eq!(a, b, "{sub}");
+        assert!(a.iter().any(|f| f.starts_with("similarity_")) || sub == "tables", "{a:?}");
+        for f in &a {
+            let (x, y) =
+                (std::fs::read(run.join(sub).join(f)).unwrap(), std::fs::read(copy.join(sub).join(f)).unwrap());
+            assert!(x == y, "{sub}/{f} differs after the redraw");
+        }
+    }
+}
