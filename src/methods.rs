@@ -105,7 +105,15 @@ fn parse_params<P: MethodParams>(table: &toml::Table) -> std::result::Result<P, 
         let known: Vec<String> = P::DOCS.iter().map(|(name, _)| format!("`{name}`")).collect();
         return Err(format!("unknown field `{k}`, expected one of {}", known.join(", ")));
     }
-    let p: P = table.clone().try_into().map_err(|e: toml::de::Error| e.message().to_string())?;
+    // The given keys over the method's own defaults: a parameter struct that flattens a
+    // shared one (`#[serde(flatten)]`) with other defaults (netvlad's `context_convs = 3`
+    // over GplParams' 0) would otherwise take the shared struct's defaults for every key
+    // not given, since serde fills a flattened field from its own `Default`.
+    let mut full = to_table(&P::default())?;
+    for (k, v) in table {
+        full.insert(k.clone(), v.clone());
+    }
+    let p: P = full.try_into().map_err(|e: toml::de::Error| e.message().to_string())?;
     p.check()?;
     Ok(p)
 }
@@ -241,6 +249,30 @@ mod tests {
             let (short, wide) = (f.to_string().len(), (x as f64).to_string().len());
             prop_assert!(short <= wide);
         }
+    }
+
+    /// A method whose flattened shared parameters have other defaults than the shared
+    /// struct's keeps its own for every key not given (netvlad's and regionvlad's
+    /// `context_convs = 3`; the shared GplParams' is 0), with or without other keys.
+    #[test]
+    fn flattened_parameters_keep_the_methods_own_defaults() {
+        let reg = Registry::builtin();
+        for name in ["netvlad", "regionvlad"] {
+            let spec = reg.get(name).unwrap();
+            for body in ["", "lr = 3e-4", "lr = 3e-4\nbatch = 8"] {
+                let t: toml::Table = toml::from_str(body).unwrap();
+                let r = spec.resolve(&t).unwrap();
+                assert_eq!(r["context_convs"].as_integer(), Some(3), "{name} `{body}`: {r:?}");
+                if body.contains("lr") {
+                    assert!((r["lr"].as_float().unwrap() - 3e-4).abs() < 1e-9);
+                }
+            }
+            let t: toml::Table = toml::from_str("context_convs = 0").unwrap();
+            assert_eq!(spec.resolve(&t).unwrap()["context_convs"].as_integer(), Some(0), "{name}: a given key wins");
+        }
+        // finetune's shared default stays 0.
+        let t: toml::Table = toml::from_str("lr = 3e-4").unwrap();
+        assert_eq!(reg.get("finetune").unwrap().resolve(&t).unwrap()["context_convs"].as_integer(), Some(0));
     }
 
     #[test]
