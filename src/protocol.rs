@@ -83,6 +83,23 @@ pub struct MethodRun {
     pub params: toml::Table,
 }
 
+/// How a method variant is named in tables, figures and `run.toml`: `label` for the
+/// default variant, else `label/variant`.
+pub fn variant_key(label: &str, variant: &str) -> String {
+    if variant == DEFAULT_VARIANT {
+        label.to_string()
+    } else {
+        format!("{label}/{variant}")
+    }
+}
+
+impl MethodRun {
+    /// [`variant_key`] of this method variant.
+    pub fn key(&self) -> String {
+        variant_key(&self.label, &self.variant)
+    }
+}
+
 /// A checked protocol with every default resolved: what `run.toml` records.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Protocol {

@@ -66,13 +66,7 @@ fn column(run: &Path, name: &str, method: &str, seed: u64) -> String {
 
 /// resources.csv's process peak RSS of one cell.
 fn peak(run: &Path, method: &str, seed: u64) -> u64 {
-    let text = std::fs::read_to_string(run.join("resources.csv")).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = header.iter().position(|h| *h == "process_peak_rss_bytes").unwrap();
-    let row: Vec<&str> =
-        lines.map(|l| l.split(',').collect::<Vec<_>>()).find(|r| r[0] == method && r[2] == seed.to_string()).unwrap();
-    row[col].parse().unwrap()
+    column(run, "process_peak_rss_bytes", method, seed).parse().unwrap()
 }
 
 #[test]

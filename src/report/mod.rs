@@ -63,11 +63,7 @@ pub fn look_of(key: &str) -> Look {
 }
 
 fn key_of(label: &str, variant: &str) -> String {
-    if variant == crate::protocol::DEFAULT_VARIANT {
-        label.to_string()
-    } else {
-        format!("{label}/{variant}")
-    }
+    crate::protocol::variant_key(label, variant)
 }
 
 /// A run directory, read.

@@ -398,11 +398,7 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
             let id = &cells[i];
             let m = &p.methods[id.method_index];
             let prior = ctx.registry.get(&m.kind).map(|s| s.cost_prior(&m.params)).unwrap_or_default();
-            let key = if m.variant == crate::protocol::DEFAULT_VARIANT {
-                m.label.clone()
-            } else {
-                format!("{}/{}", m.label, m.variant)
-            };
+            let key = m.key();
             let name = format!("{key} seed {}", id.seed);
             progress::CellPlan::new(&key, &name, prior, &schedule)
         })
@@ -527,33 +523,27 @@ pub fn seed_independent_cells(ctx: &RunCtx) -> Vec<String> {
         .methods
         .iter()
         .filter(|m| ctx.registry.get(&m.kind).is_some_and(|s| s.seed_independent))
-        .map(|m| {
-            if m.variant == crate::protocol::DEFAULT_VARIANT {
-                m.label.clone()
-            } else {
-                format!("{}/{}", m.label, m.variant)
-            }
-        })
+        .map(|m| m.key())
         .collect()
 }
 
-fn run_one(
-    ctx: &RunCtx,
-    cache: &EvalCache,
-    dir: &Path,
-    (index, id): (usize, &CellId),
-    bar: (usize, &progress::Progress),
-    concurrency: &Concurrency,
-    solo: bool,
-) -> std::result::Result<CellResults, CellStop> {
-    concurrency.enter(index);
-    let r = run_one_inner(ctx, cache, dir, (index, id), bar, concurrency, solo);
-    concurrency.leave(index);
-    bar.1.finish(bar.0);
-    r
+/// A cell in progress, for as long as it lives: counted by the [`Concurrency`] registry,
+/// marked finished in the progress display when dropped (on every return path).
+struct Running<'a> {
+    concurrency: &'a Concurrency,
+    index: usize,
+    bar: &'a progress::Progress,
+    lane: usize,
 }
 
-fn run_one_inner(
+impl Drop for Running<'_> {
+    fn drop(&mut self) {
+        self.concurrency.leave(self.index);
+        self.bar.finish(self.lane);
+    }
+}
+
+fn run_one(
     ctx: &RunCtx,
     cache: &EvalCache,
     dir: &Path,
@@ -562,6 +552,8 @@ fn run_one_inner(
     concurrency: &Concurrency,
     solo: bool,
 ) -> std::result::Result<CellResults, CellStop> {
+    concurrency.enter(index);
+    let _running = Running { concurrency, index, bar, lane };
     let cdir = dir.join(".cells").join(id.dir_name());
     let done_path = cdir.join("done.json");
     let state_path = cdir.join("state.json");
