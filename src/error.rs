@@ -56,3 +56,11 @@ impl Error {
         Error::Learner { method: method.to_string(), call: call.to_string(), message: message.into() }
     }
 }
+
+/// A checkpoint error of the nn crate keeps its message (it names the checkpoint's
+/// tensor or header at fault); the caller adds the cell or file it came from.
+impl From<crate::nn::Error> for Error {
+    fn from(e: crate::nn::Error) -> Self {
+        Error::Invalid(e.0)
+    }
+}

@@ -16,7 +16,7 @@ pub mod gpl;
 pub mod learner;
 pub mod methods;
 pub mod metrics;
-pub mod nn;
+pub use lifelong_nn as nn;
 pub mod output;
 pub mod projection;
 pub mod protocol;

@@ -18,7 +18,7 @@ pub struct KMeans {
     pub inertia: f64,
 }
 
-use crate::nn::kernels::sq_dist as dist2;
+use crate::kernels::sq_dist as dist2;
 
 /// k-means of the `points.len() / dim` rows of `points` into `k` clusters (k is lowered to
 /// the number of points). Deterministic for a given generator state. Empty clusters are
@@ -63,7 +63,7 @@ pub fn kmeans(points: &[f32], dim: usize, k: usize, iterations: usize, rng: &mut
         dots.par_chunks_mut(BLOCK * k).enumerate().for_each(|(b, d)| {
             let rows = d.len() / k;
             let pts = &points[b * BLOCK * dim..(b * BLOCK + rows) * dim];
-            crate::nn::kernels::gemm(d, rows, k, dim, pts, false, &centroids, true, false);
+            crate::kernels::gemm(d, rows, k, dim, pts, false, &centroids, true, false);
         });
         let cn: Vec<f32> = centroids.chunks(dim).map(|c| c.iter().map(|v| v * v).sum()).collect();
         let (next, mut far): (Vec<usize>, Vec<f32>) = (0..n)

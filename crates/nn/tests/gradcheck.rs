@@ -1,9 +1,9 @@
 //! The hand-written backward passes of the deep-learning stack against central finite
 //! differences, and the spherical-harmonic transform against its mathematical identities.
-use lifelong_bench::nn::graph::Tuple;
-use lifelong_bench::nn::layers::{Conv, NetVlad, SphericalConv};
-use lifelong_bench::nn::sht::{degree_power, real_harmonics, Sht};
-use lifelong_bench::nn::{gradcheck, Graph, Pad, PadMode, ParamStore, Tensor};
+use lifelong_nn::graph::Tuple;
+use lifelong_nn::layers::{Conv, NetVlad, SphericalConv};
+use lifelong_nn::sht::{degree_power, real_harmonics, Sht};
+use lifelong_nn::{gradcheck, Graph, Pad, PadMode, ParamStore, Tensor};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -21,7 +21,7 @@ fn rand_away_from_zero(shape: &[usize], rng: &mut ChaCha8Rng) -> Tensor {
 }
 
 /// A fixed random projection to a scalar, so every output value matters to the loss.
-fn project(g: &mut Graph, y: lifelong_bench::nn::Var, seed: u64) -> lifelong_bench::nn::Var {
+fn project(g: &mut Graph, y: lifelong_nn::Var, seed: u64) -> lifelong_nn::Var {
     let t = g.value(y).clone();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let r = g.input(rand_tensor(&t.shape, &mut rng));
@@ -317,8 +317,8 @@ fn spherical_conv_output_shifts_with_its_input() {
 
 #[test]
 fn checkpoint_round_trip_with_adam_state() {
-    use lifelong_bench::nn::checkpoint;
-    use lifelong_bench::nn::optim::{Adam, AdamConfig};
+    use lifelong_nn::checkpoint;
+    use lifelong_nn::optim::{Adam, AdamConfig};
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut store = ParamStore::new();
     let conv = Conv::new(&mut store, "c", 3, 4, 3, 1, PadMode::Zero, &mut rng);

@@ -1,7 +1,7 @@
 //! Adam (Kingma & Ba 2015) over a [`ParamStore`], with its state exposed for checkpoints.
-use super::graph::Grads;
-use super::params::ParamStore;
-use super::tensor::Tensor;
+use crate::graph::Grads;
+use crate::params::ParamStore;
+use crate::tensor::Tensor;
 use serde::{Deserialize, Serialize};
 
 /// Adam hyper-parameters.

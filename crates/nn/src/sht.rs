@@ -9,7 +9,7 @@
 //! w_j = (2/B)·sin(β_j)·Σ_{k<B} sin((2j+1)(2k+1)π/(4B))/(2k+1) (they sum to 2):
 //! f_lm = (2π/2B) Σ_j w_j Σ_k f(β_j, α_k)·Y_lm(β_j, α_k). It is exact (orthonormal) for
 //! every l < B; the matrices are stored in f32 and applied as one matmul each.
-use super::tensor::Tensor;
+use crate::tensor::Tensor;
 use std::f64::consts::PI;
 use std::sync::Arc;
 

@@ -2,10 +2,10 @@
 //!
 //! Tensor names: `param/<name>`, `adam.m/<name>`, `adam.v/<name>`; the Adam step count and
 //! any caller metadata go in the safetensors header's metadata, as one JSON object.
-use super::optim::Adam;
-use super::params::ParamStore;
-use super::tensor::Tensor;
 use crate::error::{Error, Result};
+use crate::optim::Adam;
+use crate::params::ParamStore;
+use crate::tensor::Tensor;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use std::collections::{BTreeMap, HashMap};
 
@@ -40,20 +40,20 @@ pub fn save(
     if let Some(a) = adam {
         ordered.insert("adam.step".into(), a.step.to_string());
     }
-    let json = serde_json::to_string(&ordered).map_err(|e| Error::Invalid(format!("checkpoint: {e}")))?;
+    let json = serde_json::to_string(&ordered).map_err(|e| Error(format!("checkpoint: {e}")))?;
     let info: HashMap<String, String> = [(META_KEY.to_string(), json)].into_iter().collect();
     let views = owned
         .iter()
         .map(|(n, s, b)| TensorView::new(Dtype::F32, s.clone(), b).map(|v| (n.clone(), v)))
         .collect::<std::result::Result<Vec<_>, _>>()
-        .map_err(|e| Error::Invalid(format!("checkpoint: {e}")))?;
-    safetensors::serialize(views, Some(info)).map_err(|e| Error::Invalid(format!("checkpoint: {e}")))
+        .map_err(|e| Error(format!("checkpoint: {e}")))?;
+    safetensors::serialize(views, Some(info)).map_err(|e| Error(format!("checkpoint: {e}")))
 }
 
 fn read_into(st: &SafeTensors, name: &str, dst: &mut Tensor) -> Result<()> {
-    let v = st.tensor(name).map_err(|e| Error::Invalid(format!("checkpoint: tensor `{name}`: {e}")))?;
+    let v = st.tensor(name).map_err(|e| Error(format!("checkpoint: tensor `{name}`: {e}")))?;
     if v.dtype() != Dtype::F32 || v.shape() != dst.shape.as_slice() {
-        return Err(Error::Invalid(format!(
+        return Err(Error(format!(
             "checkpoint: tensor `{name}` is {:?} {:?}, expected F32 {:?}",
             v.dtype(),
             v.shape(),
@@ -75,13 +75,12 @@ pub struct Loaded {
 
 /// Restores parameters (and Adam state) written by [`save`]; returns metadata and extras.
 pub fn load(bytes: &[u8], store: &mut ParamStore, mut adam: Option<&mut Adam>) -> Result<Loaded> {
-    let (_, header) =
-        SafeTensors::read_metadata(bytes).map_err(|e| Error::Invalid(format!("checkpoint header: {e}")))?;
+    let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| Error(format!("checkpoint header: {e}")))?;
     let meta: HashMap<String, String> = match header.metadata().as_ref().and_then(|m| m.get(META_KEY)) {
-        Some(json) => serde_json::from_str(json).map_err(|e| Error::Invalid(format!("checkpoint metadata: {e}")))?,
+        Some(json) => serde_json::from_str(json).map_err(|e| Error(format!("checkpoint metadata: {e}")))?,
         None => HashMap::new(),
     };
-    let st = SafeTensors::deserialize(bytes).map_err(|e| Error::Invalid(format!("checkpoint: {e}")))?;
+    let st = SafeTensors::deserialize(bytes).map_err(|e| Error(format!("checkpoint: {e}")))?;
     let ids: Vec<_> = store.ids().collect();
     for id in ids {
         let name = store.name(id).to_string();
@@ -95,7 +94,7 @@ pub fn load(bytes: &[u8], store: &mut ParamStore, mut adam: Option<&mut Adam>) -
         a.step = meta
             .get("adam.step")
             .and_then(|s| s.parse().ok())
-            .ok_or_else(|| Error::Invalid("checkpoint: no Adam step count".into()))?;
+            .ok_or_else(|| Error("checkpoint: no Adam step count".into()))?;
     }
     let mut extra = HashMap::new();
     for (name, view) in st.tensors() {

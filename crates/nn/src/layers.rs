@@ -1,10 +1,10 @@
 //! Layers built from graph ops: padded convolution, spherical convolution, NetVLAD.
 //! Each layer owns [`ParamId`]s into a shared [`ParamStore`] and builds its part of a
 //! [`Graph`] in `forward`.
-use super::graph::{Graph, Pad, PadMode, Var};
-use super::params::{ParamId, ParamStore};
-use super::sht::Sht;
-use super::tensor::Tensor;
+use crate::graph::{Graph, Pad, PadMode, Var};
+use crate::params::{ParamId, ParamStore};
+use crate::sht::Sht;
+use crate::tensor::Tensor;
 use rand_chacha::ChaCha8Rng;
 
 /// 2-D convolution k×k with "same"-style padding (circular along the width) and a stride.

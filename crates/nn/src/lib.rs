@@ -10,12 +10,13 @@
 //! matrix products (im2col lowering, one sequential product per image, images in parallel
 //! with rayon) they are faster than a general framework's small-op graph, build in seconds
 //! from crates.io, and their backward passes are checked against finite differences
-//! (`tests/nn_gradcheck.rs`). The measured figures against PyTorch are in docs/performance.md
+//! (`tests/gradcheck.rs` of this crate). The measured figures against PyTorch are in the harness's docs/performance.md
 //! (`benches/reference/`, `bench bench-train`).
 //!
 //! The methods never touch the tape directly beyond building forward passes from layers;
 //! checkpointing and optimization go through [`checkpoint`] and [`optim`].
 pub mod checkpoint;
+pub mod error;
 pub mod graph;
 pub mod kernels;
 pub mod kmeans;
@@ -25,6 +26,7 @@ pub mod params;
 pub mod sht;
 pub mod tensor;
 
+pub use error::{Error, Result};
 pub use graph::{Grads, Graph, Pad, PadMode, Tuple, Var};
 pub use params::{ParamId, ParamStore};
 pub use tensor::Tensor;

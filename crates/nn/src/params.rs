@@ -1,6 +1,6 @@
 //! Named parameters of a network, their initialization, and flat views for optimizers and
 //! regularizers (SI, EWC).
-use super::tensor::Tensor;
+use crate::tensor::Tensor;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
