@@ -255,7 +255,18 @@ impl Protocol {
                 for (k, v) in overrides {
                     merged.insert(k.clone(), v.clone());
                 }
-                let resolved = spec.resolve(&merged).map_err(|m| merr(format!("variant `{vname}`: {m}")))?;
+                let resolved = spec.resolve(&merged).map_err(|m| {
+                    // `[methods.si.variants.c-0.01]` is TOML for variant `c-0` holding a table `01`.
+                    let dotted = overrides.iter().find(|(_, v)| v.is_table()).map(|(k, _)| k);
+                    let hint = dotted.map_or(String::new(), |k| {
+                        format!(
+                            " (a `.` in a section name starts a sub-table: `{vname}.{k}` was read as variant \
+                             `{vname}` with a table `{k}`; quote the name, `[methods.{label}.variants.\"{vname}.{k}\"]`, \
+                             or leave the dot out)"
+                        )
+                    });
+                    merr(format!("variant `{vname}`: {m}{hint}"))
+                })?;
                 methods.push(MethodRun {
                     label: label.clone(),
                     kind: kind.clone(),
@@ -405,6 +416,12 @@ mod tests {
         assert!(e.contains("base variant"), "{e}");
         let e = parse(BASE).unwrap_err().to_string();
         assert!(e.contains("no methods"), "{e}");
+        // A dot in a variant's name splits the TOML key: say so, and how to write it.
+        let e = parse(&format!("{BASE}[methods.raw.variants.h-0.5]\nheight = 4\n")).unwrap_err().to_string();
+        assert!(e.contains("variant `h-0`") && e.contains("`h-0.5` was read as variant"), "{e}");
+        assert!(e.contains(r#"[methods.raw.variants."h-0.5"]"#), "{e}");
+        let quoted = parse(&format!("{BASE}[methods.raw.variants.\"h-0.5\"]\nheight = 4\n")).unwrap();
+        assert_eq!(quoted.methods[1].variant, "h-0.5");
     }
 
     #[test]
