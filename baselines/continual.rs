@@ -16,10 +16,14 @@
 //!   domain's segments; when a domain ends, Ω ← γ_ewc · Ω + F_domain and θ̃ ← θ. Strength
 //!   s = λ/2 (the penalty is λ/2 · Σ F (θ − θ̃)²).
 //!
-//! Defaults (not tuned on the protocols yet: say so next to any result): SI c = 0.1,
-//! ξ = 0.1 (docs/methods.md; Zenke et al. use c ∈ [0.1, 1]); EWC λ = 500 (chosen so that the
-//! penalty of a typical drift of 0.01 per parameter at a mean-squared gradient of 1e-4 over
-//! 58 k parameters is of the order of L_loc), γ_ewc = 1 (plain accumulation).
+//! Defaults, chosen by the tuning procedure (docs/tuning.md: development protocol, 3 seeds,
+//! `seen` split; the configurations tried and their numbers in docs/experiments/tuning.md):
+//! SI lr 3 × 10⁻⁴ and c = 1 (of c ∈ {0.01, 0.1, 1, 10}, all tied on the `seen` ACC; c = 1
+//! forgot least; Zenke et al. use c ∈ [0.1, 1]), ξ = 0.1 (not tuned); EWC lr 1 × 10⁻³ and
+//! λ = 5000 (of λ ∈ {50, 500, 5000, 50000}: 5000 tied with 500 and forgot less; 50000 fell
+//! behind), γ_ewc = 1 (plain accumulation, not tuned). The untuned starting points were
+//! c = 0.1 and λ = 500 (the penalty of a typical drift of 0.01 per parameter at a
+//! mean-squared gradient of 1e-4 over 58 k parameters of the order of L_loc).
 use crate::gpl::train::{make_batch, plan_epoch, positive_lists, TrainConfig};
 use crate::gpl::Gpl;
 use crate::nn::graph::Grads;
@@ -28,7 +32,7 @@ use crate::nn::{Graph, Tensor};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::learned::{gpl_docs, GplParams};
+use super::learned::{gpl_docs, GplParams, TUNED_LR_3E4};
 use crate::data::Segment;
 use crate::methods::MethodParams;
 
@@ -44,7 +48,7 @@ pub struct SiParams {
 
 impl Default for SiParams {
     fn default() -> Self {
-        SiParams { net: GplParams::default(), c: 0.1, xi: 0.1 }
+        SiParams { net: GplParams { lr: TUNED_LR_3E4, ..GplParams::default() }, c: 1.0, xi: 0.1 }
     }
 }
 
@@ -72,7 +76,7 @@ pub struct EwcParams {
 
 impl Default for EwcParams {
     fn default() -> Self {
-        EwcParams { net: GplParams::default(), lambda: 500.0, decay: 1.0 }
+        EwcParams { net: GplParams::default(), lambda: 5000.0, decay: 1.0 }
     }
 }
 

@@ -37,6 +37,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+/// Learning rate of `gr`, chosen by the tuning procedure: on the development protocol its
+/// three rates tied on the `seen` ACC and 1 × 10⁻⁴ forgot least (docs/experiments/tuning.md).
+pub const GR_LR: f32 = 1e-4;
+
 /// Parameters of `gr`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -52,7 +56,14 @@ pub struct GrParams {
 
 impl Default for GrParams {
     fn default() -> Self {
-        GrParams { net: GplParams::default(), noise_dim: 32, replay_batch: 0, w_distill: 1.0, w_image: 1.0, w_gan: 1.0 }
+        GrParams {
+            net: GplParams { lr: GR_LR, ..GplParams::default() },
+            noise_dim: 32,
+            replay_batch: 0,
+            w_distill: 1.0,
+            w_image: 1.0,
+            w_gan: 1.0,
+        }
     }
 }
 

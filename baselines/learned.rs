@@ -150,6 +150,40 @@ impl MethodParams for GplParams {
     }
 }
 
+/// Learning rate of the methods whose tuning chose 3 × 10⁻⁴ (`finetune`, `netvlad`,
+/// `regionvlad`, `si`): on the development protocol it tied with 1 × 10⁻³ on the `seen`
+/// ACC and forgot less, or (`netvlad`, `regionvlad`) led it (docs/experiments/tuning.md).
+/// `joint`, `ewc` and `bioslam` keep [`TrainConfig`]'s 1 × 10⁻³, `gr` was tuned to 1 × 10⁻⁴.
+pub const TUNED_LR_3E4: f32 = 3e-4;
+
+/// Parameters of `finetune`: the network's, with the tuned [`TUNED_LR_3E4`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct FinetuneParams {
+    #[serde(flatten)]
+    pub net: GplParams,
+}
+
+impl Default for FinetuneParams {
+    fn default() -> Self {
+        FinetuneParams { net: GplParams { lr: TUNED_LR_3E4, ..GplParams::default() } }
+    }
+}
+
+impl MethodParams for FinetuneParams {
+    const DOCS: &'static [(&'static str, &'static str)] = gpl_docs!();
+
+    fn check(&self) -> std::result::Result<(), String> {
+        self.net.check()
+    }
+}
+
+impl SequentialParams for FinetuneParams {
+    fn split(self) -> (GplParams, Reg) {
+        (self.net, Reg::None)
+    }
+}
+
 /// How `joint` schedules its steps over the kept segments (see the module documentation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -194,7 +228,8 @@ impl MethodParams for JointParams {
 /// paper's E: their spherical convolution mixes the whole map.
 pub const VLAD_CONTEXT_CONVS: usize = 3;
 
-/// Parameters of `netvlad`: the network's, with [`VLAD_CONTEXT_CONVS`] by default.
+/// Parameters of `netvlad`: the network's, with [`VLAD_CONTEXT_CONVS`] and the tuned
+/// [`TUNED_LR_3E4`] by default.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct NetVladParams {
@@ -204,7 +239,7 @@ pub struct NetVladParams {
 
 impl Default for NetVladParams {
     fn default() -> Self {
-        NetVladParams { net: GplParams { context_convs: VLAD_CONTEXT_CONVS, ..GplParams::default() } }
+        NetVladParams { net: GplParams { context_convs: VLAD_CONTEXT_CONVS, lr: TUNED_LR_3E4, ..GplParams::default() } }
     }
 }
 
@@ -638,7 +673,7 @@ sequential_method!(
     Finetune,
     "finetune",
     Scheme::Finetune,
-    GplParams,
+    FinetuneParams,
     1.0,
     "GPL network (E + spherical conv + NetVLAD) fine-tuned naively: the lower bound"
 );
@@ -690,7 +725,7 @@ mod tests {
             assert_eq!(b.samples, second, "{schedule:?}");
         }
         let mut f = Finetune::build(
-            GplParams { clusters: 4, batch: 8, ..GplParams::default() },
+            FinetuneParams { net: GplParams { clusters: 4, batch: 8, ..FinetuneParams::default().net } },
             &BuildCtx { seed: 1, shape: s1.frames[0].shape },
         )
         .unwrap();

@@ -45,7 +45,11 @@ pub struct RegionVladParams {
 impl Default for RegionVladParams {
     fn default() -> Self {
         RegionVladParams {
-            net: GplParams { context_convs: super::learned::VLAD_CONTEXT_CONVS, ..GplParams::default() },
+            net: GplParams {
+                context_convs: super::learned::VLAD_CONTEXT_CONVS,
+                lr: super::learned::TUNED_LR_3E4,
+                ..GplParams::default()
+            },
             regions: 32,
             words: 32,
         }

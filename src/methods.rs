@@ -259,13 +259,12 @@ mod tests {
         let reg = Registry::builtin();
         for name in ["netvlad", "regionvlad"] {
             let spec = reg.get(name).unwrap();
-            for body in ["", "lr = 3e-4", "lr = 3e-4\nbatch = 8"] {
+            for body in ["", "lr = 1e-4", "lr = 1e-4\nbatch = 8"] {
                 let t: toml::Table = toml::from_str(body).unwrap();
                 let r = spec.resolve(&t).unwrap();
                 assert_eq!(r["context_convs"].as_integer(), Some(3), "{name} `{body}`: {r:?}");
-                if body.contains("lr") {
-                    assert!((r["lr"].as_float().unwrap() - 3e-4).abs() < 1e-9);
-                }
+                let lr = if body.contains("lr") { 1e-4 } else { 3e-4 };
+                assert!((r["lr"].as_float().unwrap() - lr).abs() < 1e-9, "{name} `{body}`: {r:?}");
             }
             let t: toml::Table = toml::from_str("context_convs = 0").unwrap();
             assert_eq!(spec.resolve(&t).unwrap()["context_convs"].as_integer(), Some(0), "{name}: a given key wins");
@@ -273,6 +272,29 @@ mod tests {
         // finetune's shared default stays 0.
         let t: toml::Table = toml::from_str("lr = 3e-4").unwrap();
         assert_eq!(reg.get("finetune").unwrap().resolve(&t).unwrap()["context_convs"].as_integer(), Some(0));
+    }
+
+    /// Each learned method's defaults are the values the tuning procedure chose
+    /// (docs/experiments/tuning.md), whatever the shared struct's default is.
+    #[test]
+    fn learned_methods_default_to_their_tuned_values() {
+        let reg = Registry::builtin();
+        let resolved = |name: &str| reg.get(name).unwrap().resolve(&toml::Table::new()).unwrap();
+        let float = |name: &str, key: &str| resolved(name)[key].as_float().unwrap();
+        for (name, lr) in [
+            ("finetune", 3e-4),
+            ("netvlad", 3e-4),
+            ("regionvlad", 3e-4),
+            ("si", 3e-4),
+            ("ewc", 1e-3),
+            ("gr", 1e-4),
+            ("joint", 1e-3),
+            ("bioslam", 1e-3),
+        ] {
+            assert!((float(name, "lr") - lr).abs() < 1e-9, "{name}: lr {}", float(name, "lr"));
+        }
+        assert_eq!(float("si", "c"), 1.0);
+        assert_eq!(float("ewc", "lambda"), 5000.0);
     }
 
     #[test]
