@@ -18,7 +18,7 @@
 //!   places are unknown).
 //! - D is trained in the same step on the real rows and the replays (as "real") against
 //!   G(ε) (as "fake"), detached; each loss's gradient only reaches its own side.
-use super::learned::{gpl_docs, GplParams};
+use super::learned::{gpl_docs, GplParams, TUNED_LR_3E4};
 use crate::data::{DomainInfo, Frame, FrameShape, Segment};
 use crate::error::{Error, Result};
 use crate::gpl::train::{
@@ -37,10 +37,6 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-/// Learning rate of `gr`, chosen by the tuning procedure: on the development protocol its
-/// three rates tied on the `seen` ACC and 1 × 10⁻⁴ forgot least (docs/experiments/tuning.md).
-pub const GR_LR: f32 = 1e-4;
-
 /// Parameters of `gr`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -57,7 +53,7 @@ pub struct GrParams {
 impl Default for GrParams {
     fn default() -> Self {
         GrParams {
-            net: GplParams { lr: GR_LR, ..GplParams::default() },
+            net: GplParams { lr: TUNED_LR_3E4, ..GplParams::default() },
             noise_dim: 32,
             replay_batch: 0,
             w_distill: 1.0,

@@ -151,9 +151,10 @@ impl MethodParams for GplParams {
 }
 
 /// Learning rate of the methods whose tuning chose 3 × 10⁻⁴ (`finetune`, `netvlad`,
-/// `regionvlad`, `si`): on the development protocol it tied with 1 × 10⁻³ on the `seen`
-/// ACC and forgot less, or (`netvlad`, `regionvlad`) led it (docs/experiments/tuning.md).
-/// `joint`, `ewc` and `bioslam` keep [`TrainConfig`]'s 1 × 10⁻³, `gr` was tuned to 1 × 10⁻⁴.
+/// `regionvlad`, `si`, `gr`): on the development protocol it tied with 1 × 10⁻³ on the
+/// `seen` ACC and forgot less, or (`netvlad`, `regionvlad`) led it; 1 × 10⁻⁴ learned too
+/// little (docs/experiments/tuning.md). `joint`, `ewc` and `bioslam` keep
+/// [`TrainConfig`]'s 1 × 10⁻³.
 pub const TUNED_LR_3E4: f32 = 3e-4;
 
 /// Parameters of `finetune`: the network's, with the tuned [`TUNED_LR_3E4`].

@@ -287,7 +287,7 @@ mod tests {
             ("regionvlad", 3e-4),
             ("si", 3e-4),
             ("ewc", 1e-3),
-            ("gr", 1e-4),
+            ("gr", 3e-4),
             ("joint", 1e-3),
             ("bioslam", 1e-3),
         ] {
