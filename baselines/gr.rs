@@ -37,6 +37,11 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+/// `gr`'s distillation weight chosen by the tuning procedure: its strengths tie on the
+/// development protocol's `seen` ACC, and this one forgets least
+/// (docs/experiments/tuning.md).
+pub const GR_W_DISTILL: f32 = 3.0;
+
 /// Parameters of `gr`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -56,7 +61,8 @@ impl Default for GrParams {
             net: GplParams { lr: TUNED_LR_3E4, ..GplParams::default() },
             noise_dim: 32,
             replay_batch: 0,
-            w_distill: 1.0,
+            // Tuned (docs/experiments/tuning.md): of 0.3, 1, 3 and 9 at lr 3e-4.
+            w_distill: GR_W_DISTILL,
             w_image: 1.0,
             w_gan: 1.0,
         }
