@@ -62,9 +62,8 @@ pub fn look_of(key: &str) -> Look {
     }
 }
 
-fn key_of(label: &str, variant: &str) -> String {
-    crate::protocol::variant_key(label, variant)
-}
+// A row's `label/variant` key: the one naming rule, `protocol::variant_key`.
+use crate::protocol::variant_key as key_of;
 
 /// A run directory, read.
 pub struct RunData {

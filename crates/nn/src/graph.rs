@@ -4,8 +4,8 @@
 //! was made); [`Graph::backward`] walks the tape backwards and returns the gradient of a
 //! scalar with respect to every parameter that took part. Ops are coarse (a whole
 //! convolution, a whole NetVLAD layer, a whole triplet loss) with hand-derived backward
-//! passes (in [`backprop`]), each checked against finite differences in the tests. A graph built with
-//! `train = false` keeps no backward caches (inference).
+//! passes (in the `backprop` module), each checked against finite differences in the tests. A graph
+//! built with `train = false` keeps no backward caches (inference).
 use crate::kernels::{self, ConvGeom};
 use crate::params::{ParamId, ParamStore};
 use crate::tensor::Tensor;

@@ -10,8 +10,8 @@
 //! matrix products (im2col lowering, one sequential product per image, images in parallel
 //! with rayon) they are faster than a general framework's small-op graph, build in seconds
 //! from crates.io, and their backward passes are checked against finite differences
-//! (`tests/gradcheck.rs` of this crate). The measured figures against PyTorch are in the harness's docs/performance.md
-//! (`benches/reference/`, `bench bench-train`).
+//! (`tests/gradcheck.rs` of this crate). The measured figures against PyTorch are in the
+//! harness's docs/performance.md (`benches/reference/`, `bench bench-train`).
 //!
 //! The methods never touch the tape directly beyond building forward passes from layers;
 //! checkpointing and optimization go through [`checkpoint`] and [`optim`].
