@@ -33,7 +33,7 @@ use super::{channel_mean, check_shapes};
 use crate::data::{Frame, FrameShape, Segment};
 use crate::error::{Error, Result};
 use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, Similarity, TrainCtx};
-use crate::methods::{BuildCtx, Method, MethodParams};
+use crate::method::{BuildCtx, Method, MethodParams};
 use image::imageops::{resize, FilterType};
 use image::GrayImage;
 use imageproc::binary_descriptors::brief::{brief, TestPair};
@@ -321,8 +321,8 @@ impl Method for Bow {
         "DBoW2-style bag of binary words: FAST + BRIEF, Hamming vocabulary tree from the first segment, tf-idf, L1 score";
 
     /// features and a vocabulary lookup per frame, the tree built once (its measured ratio to `finetune`'s cost, rounded).
-    fn cost_prior(_params: &Self::Params) -> crate::methods::CostPrior {
-        crate::methods::CostPrior::training_free(0.4)
+    fn cost_prior(_params: &Self::Params) -> crate::method::CostPrior {
+        crate::method::CostPrior::training_free(0.4)
     }
     fn build(params: BowParams, ctx: &BuildCtx) -> Result<Self> {
         Ok(Bow { params, shape: ctx.shape, seed: ctx.seed, pairs: test_pairs(), vocabulary: None })

@@ -36,7 +36,7 @@ use super::{channel_mean, describe_each};
 use crate::data::{Frame, FrameShape};
 use crate::error::{Error, Result};
 use crate::learner::{Descriptors, Learner, Similarity};
-use crate::methods::{BuildCtx, Method, MethodParams};
+use crate::method::{BuildCtx, Method, MethodParams};
 use crate::resample::area_resample;
 use image::GrayImage;
 use imageproc::hog::{hog, HogOptions};
@@ -134,8 +134,8 @@ impl Method for Cohog {
     const SEED_INDEPENDENT: bool = true;
 
     /// region matching in every evaluation (its measured ratio to `finetune`'s cost, rounded).
-    fn cost_prior(_params: &Self::Params) -> crate::methods::CostPrior {
-        crate::methods::CostPrior::training_free(1.5)
+    fn cost_prior(_params: &Self::Params) -> crate::method::CostPrior {
+        crate::method::CostPrior::training_free(1.5)
     }
     fn build(params: CohogParams, ctx: &BuildCtx) -> Result<Self> {
         let params = params.resolved().map_err(|message| Error::Method { method: Self::NAME.into(), message })?;

@@ -32,9 +32,11 @@ use crate::nn::{Graph, Tensor};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::learned::{gpl_docs, GplParams, TUNED_LR_3E4};
 use crate::data::Segment;
-use crate::methods::MethodParams;
+use crate::gpl::GplParams;
+use crate::method::{nonnegative, MethodParams};
+use crate::TUNED_LR_3E4;
+use lifelong_core::gpl_docs;
 
 /// Parameters of `si`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -89,14 +91,6 @@ impl MethodParams for EwcParams {
     fn check(&self) -> std::result::Result<(), String> {
         self.net.check()?;
         nonnegative(&[("lambda", self.lambda), ("decay", self.decay)])
-    }
-}
-
-/// The first of `values` that is negative or not finite, as a message naming it.
-pub(crate) fn nonnegative(values: &[(&str, f32)]) -> std::result::Result<(), String> {
-    match values.iter().find(|(_, v)| !(*v >= 0.0 && v.is_finite())) {
-        Some((name, v)) => Err(format!("{name} must be finite and ≥ 0, got {v}")),
-        None => Ok(()),
     }
 }
 

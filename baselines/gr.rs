@@ -18,7 +18,6 @@
 //!   places are unknown).
 //! - D is trained in the same step on the real rows and the replays (as "real") against
 //!   G(ε) (as "fake"), detached; each loss's gradient only reaches its own side.
-use super::learned::{gpl_docs, GplParams, TUNED_LR_3E4};
 use crate::data::{DomainInfo, Frame, FrameShape, Segment};
 use crate::error::{Error, Result};
 use crate::gpl::train::{
@@ -26,13 +25,16 @@ use crate::gpl::train::{
     TrainConfig,
 };
 use crate::gpl::Gpl;
+use crate::gpl::GplParams;
 use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, TrainCtx};
-use crate::methods::{BuildCtx, Method, MethodParams};
+use crate::method::{BuildCtx, Method, MethodParams};
 use crate::nn::checkpoint;
 use crate::nn::graph::Tuple;
 use crate::nn::layers::Linear;
 use crate::nn::optim::{add_grads, Adam, AdamConfig};
 use crate::nn::{Graph, Tensor, Var};
+use crate::TUNED_LR_3E4;
+use lifelong_core::gpl_docs;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -86,11 +88,7 @@ impl MethodParams for GrParams {
         if self.noise_dim == 0 {
             return Err("noise_dim must be at least 1".into());
         }
-        super::continual::nonnegative(&[
-            ("w_distill", self.w_distill),
-            ("w_image", self.w_image),
-            ("w_gan", self.w_gan),
-        ])
+        crate::method::nonnegative(&[("w_distill", self.w_distill), ("w_image", self.w_image), ("w_gan", self.w_gan)])
     }
 }
 
@@ -119,8 +117,8 @@ impl Method for GenerativeReplay {
         "deep generative replay on the GPL network: GAN generator with a noise prior, uniform replay, distillation";
 
     /// the solver, a GAN and the replayed batches (its measured ratio to `finetune`'s cost, rounded).
-    fn cost_prior(_params: &Self::Params) -> crate::methods::CostPrior {
-        crate::methods::CostPrior::times(3.5)
+    fn cost_prior(_params: &Self::Params) -> crate::method::CostPrior {
+        crate::method::CostPrior::times(3.5)
     }
     fn build(params: GrParams, ctx: &BuildCtx) -> Result<Self> {
         let err = |m: String| Error::Method { method: Self::NAME.into(), message: m };

@@ -1,8 +1,9 @@
 //! The re-implemented methods other than BioSLAM, one file each, all behind `Learner`.
 //!
-//! This folder is compiled as the `baselines` module of the library crate (see
-//! `src/lib.rs`), so the arrows stay one-way: baselines use the harness's data model and
-//! trait; only the registry (`src/methods.rs`) names them.
+//! This folder is the crate `lifelong-baselines`: it depends on `lifelong-core` (the data
+//! model, the `Learner` and `Method` traits, the GPL network and its shared parameters)
+//! and on nothing else of the harness, so the arrows stay one-way; only the harness's
+//! registry (`src/registry.rs`) names the baselines.
 /// The `Learner` methods of a training-free learner: its descriptors never change
 /// (`revision`: the harness evaluates each set once), and there is nothing to checkpoint
 /// (a resumed run restores it from an empty state).
@@ -22,6 +23,13 @@ macro_rules! training_free {
     };
 }
 
+/// Learning rate of the methods whose tuning chose 3 × 10⁻⁴ (`finetune`, `netvlad`,
+/// `regionvlad`, `si`, `gr`): on the development protocol it tied with 1 × 10⁻³ on the
+/// `seen` ACC and forgot less, or (`netvlad`, `regionvlad`) led it; 1 × 10⁻⁴ learned too
+/// little (docs/experiments/tuning.md). `joint`, `ewc` and `bioslam` keep
+/// [`TrainConfig`]'s 1 × 10⁻³.
+pub const TUNED_LR_3E4: f32 = 3e-4;
+
 pub mod bow;
 pub mod cohog;
 pub mod continual;
@@ -33,22 +41,13 @@ pub mod row_fft;
 pub mod scan_context;
 pub mod sh_spectrum;
 
+use lifelong_core::{data, error, gpl, learner, method, nn, resample};
+
 use crate::data::{Frame, FrameShape};
-use crate::error::{Error, Result};
+use crate::error::Result;
+use crate::learner::check_shapes;
 use crate::learner::Descriptors;
 use rayon::prelude::*;
-
-/// An error naming the method and call when a frame does not have the learner's shape.
-pub(crate) fn check_shapes(method: &str, call: &str, shape: FrameShape, frames: &[Frame]) -> Result<()> {
-    match frames.iter().find(|f| f.shape != shape) {
-        Some(f) => Err(Error::learner(
-            method,
-            call,
-            format!("frame of shape {} given to a learner built for {shape}", f.shape),
-        )),
-        None => Ok(()),
-    }
-}
 
 /// Describes every frame independently (in parallel) with `one`, after checking that the
 /// frames have the shape the learner was built for.

@@ -3,7 +3,7 @@ use super::{channel_mean, describe_each};
 use crate::data::{Frame, FrameShape};
 use crate::error::Result;
 use crate::learner::{Descriptors, Learner};
-use crate::methods::{BuildCtx, Method, MethodParams};
+use crate::method::{BuildCtx, Method, MethodParams};
 use crate::resample::area_resample;
 use serde::{Deserialize, Serialize};
 
@@ -59,8 +59,8 @@ impl Method for Raw {
     const SEED_INDEPENDENT: bool = true;
 
     /// a downsampled image per frame (its measured ratio to `finetune`'s cost, rounded).
-    fn cost_prior(_params: &Self::Params) -> crate::methods::CostPrior {
-        crate::methods::CostPrior::training_free(0.01)
+    fn cost_prior(_params: &Self::Params) -> crate::method::CostPrior {
+        crate::method::CostPrior::training_free(0.01)
     }
     fn build(params: RawParams, ctx: &BuildCtx) -> Result<Self> {
         Ok(Raw { params, shape: ctx.shape })

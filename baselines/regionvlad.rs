@@ -21,12 +21,14 @@
 //!    is then (non-lifelong: CNN and vocabulary follow the latest segment). Before the first
 //!    segment's end it is fitted at the first training epoch, on that segment with the
 //!    untrained CNN; before any training every frame has the same constant descriptor.
-use super::learned::{gpl_docs, GplParams, Reg, Scheme, Sequential};
+use super::learned::{Reg, Scheme, Sequential};
 use crate::data::{DomainInfo, Frame, FrameShape, Segment};
 use crate::error::{Error, Result};
+use crate::gpl::GplParams;
 use crate::learner::{normalize_l2, Descriptors, EpochStats, Learner, TrainCtx};
-use crate::methods::{BuildCtx, Method, MethodParams};
+use crate::method::{BuildCtx, Method, MethodParams};
 use crate::nn::kmeans::kmeans;
+use lifelong_core::gpl_docs;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -47,7 +49,7 @@ impl Default for RegionVladParams {
         RegionVladParams {
             net: GplParams {
                 context_convs: super::learned::VLAD_CONTEXT_CONVS,
-                lr: super::learned::TUNED_LR_3E4,
+                lr: crate::TUNED_LR_3E4,
                 ..GplParams::default()
             },
             regions: 32,
@@ -177,8 +179,8 @@ impl Method for RegionVlad {
         "RegionVLAD (Khaliq et al. 2019): CNN trained like netvlad, top-N feature-map regions, hard-assignment VLAD";
 
     /// netvlad's training and the region pooling (the example runs' measured ratio to `finetune`).
-    fn cost_prior(_params: &Self::Params) -> crate::methods::CostPrior {
-        crate::methods::CostPrior::times(1.2)
+    fn cost_prior(_params: &Self::Params) -> crate::method::CostPrior {
+        crate::method::CostPrior::times(1.2)
     }
     fn build(params: RegionVladParams, ctx: &BuildCtx) -> Result<Self> {
         let inner = Sequential::build(Self::NAME, Scheme::NetVlad, params.net.clone(), Reg::None, ctx)?;

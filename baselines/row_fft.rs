@@ -4,7 +4,7 @@ use super::{channel_mean, describe_each};
 use crate::data::{Frame, FrameShape};
 use crate::error::{Error, Result};
 use crate::learner::{Descriptors, Learner};
-use crate::methods::{BuildCtx, Method, MethodParams};
+use crate::method::{BuildCtx, Method, MethodParams};
 use crate::resample::area_resample;
 use rustfft::num_complex::Complex32;
 use rustfft::{Fft, FftPlanner};
@@ -62,8 +62,8 @@ impl Method for RowFft {
     const SEED_INDEPENDENT: bool = true;
 
     /// one FFT per row (its measured ratio to `finetune`'s cost, rounded).
-    fn cost_prior(_params: &Self::Params) -> crate::methods::CostPrior {
-        crate::methods::CostPrior::training_free(0.01)
+    fn cost_prior(_params: &Self::Params) -> crate::method::CostPrior {
+        crate::method::CostPrior::training_free(0.01)
     }
     fn build(params: RowFftParams, ctx: &BuildCtx) -> Result<Self> {
         let max = ctx.shape.width / 2 + 1;

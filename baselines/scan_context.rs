@@ -30,7 +30,7 @@ use super::{channel_mean, describe_each};
 use crate::data::{DomainInfo, Frame, FrameShape};
 use crate::error::{Error, Result};
 use crate::learner::{Descriptors, Learner, Similarity};
-use crate::methods::{BuildCtx, Method, MethodParams};
+use crate::method::{BuildCtx, Method, MethodParams};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -94,8 +94,8 @@ impl Method for ScanContext {
     const SEED_INDEPENDENT: bool = true;
 
     /// the shift search dominates the evaluations (its measured ratio to `finetune`'s cost, rounded).
-    fn cost_prior(_params: &Self::Params) -> crate::methods::CostPrior {
-        crate::methods::CostPrior::training_free(0.15)
+    fn cost_prior(_params: &Self::Params) -> crate::method::CostPrior {
+        crate::method::CostPrior::training_free(0.15)
     }
     fn build(params: ScanContextParams, ctx: &BuildCtx) -> Result<Self> {
         Ok(ScanContext { params, shape: ctx.shape })
@@ -226,7 +226,7 @@ impl Learner for ScanContext {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::projection::Projection;
+    use lifelong_core::projection::Projection;
 
     fn method(params: ScanContextParams) -> ScanContext {
         ScanContext { params, shape: FrameShape { channels: 1, height: 64, width: 64 } }

@@ -10,7 +10,7 @@
 use crate::data::{Frame, FrameShape};
 use crate::error::Result;
 use crate::learner::{Descriptors, Learner};
-use crate::methods::{BuildCtx, Method, MethodParams};
+use crate::method::{BuildCtx, Method, MethodParams};
 use crate::nn::sht::{degree_power, Sht};
 use crate::resample::area_resample;
 use rayon::prelude::*;
@@ -63,8 +63,8 @@ impl Method for ShSpectrum {
     const SEED_INDEPENDENT: bool = true;
 
     /// a spherical-harmonic transform per frame (its measured ratio to `finetune`'s cost, rounded).
-    fn cost_prior(_params: &Self::Params) -> crate::methods::CostPrior {
-        crate::methods::CostPrior::training_free(0.15)
+    fn cost_prior(_params: &Self::Params) -> crate::method::CostPrior {
+        crate::method::CostPrior::training_free(0.15)
     }
     fn build(params: ShSpectrumParams, ctx: &BuildCtx) -> Result<Self> {
         let b = if params.bandwidth == 0 { (ctx.shape.width / 2).max(1) } else { params.bandwidth };

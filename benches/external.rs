@@ -5,7 +5,8 @@
 //! another client instead.
 use criterion::{criterion_group, criterion_main, Criterion};
 use lifelong_bench::data::{Frame, FrameId, FrameMeta, FrameShape};
-use lifelong_bench::methods::{BuildCtx, Registry};
+use lifelong_bench::method::BuildCtx;
+use lifelong_bench::registry::Registry;
 
 fn bench(c: &mut Criterion) {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));

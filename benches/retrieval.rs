@@ -1,6 +1,7 @@
 //! Exact top-25 retrieval throughput at 10k queries × 100k references × 256 dims.
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use lifelong_bench::retrieval::{bench::random_unit_rows, top_k_inner_product};
+use lifelong_bench::perf::retrieval::random_unit_rows;
+use lifelong_bench::retrieval::top_k_inner_product;
 use std::hint::black_box;
 
 fn retrieval(c: &mut Criterion) {

@@ -4,7 +4,8 @@
 use crate::data::{Dataset, DEFAULT_POSITIVE_RADIUS_M};
 use crate::error::Result;
 use crate::evaluation::{evaluate, EvalSet};
-use crate::methods::{BuildCtx, Registry};
+use crate::method::BuildCtx;
+use crate::registry::Registry;
 
 /// Methods calibrated by default.
 pub const CALIBRATION_METHODS: [&str; 2] = ["raw", "row-fft"];

@@ -15,7 +15,8 @@ use crate::datasets::toy::{ToyConfig, ToyDataset};
 use crate::error::Result;
 use crate::evaluation::check_descriptors;
 use crate::learner::{Descriptors, Learner, Similarity, TrainCtx};
-use crate::methods::{BuildCtx, MethodSpec};
+use crate::method::BuildCtx;
+use crate::registry::MethodSpec;
 
 /// The tiny dataset the suite runs on: 2 domains, 1 train and 1 test trajectory each,
 /// 3×32×32 frames (square, as the spherical grid of the learned methods needs, and large

@@ -11,7 +11,7 @@
 use crate::data::{DomainInfo, Frame, FrameShape, Segment};
 use crate::error::{Error, Result};
 use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, MemoryShare, TrainCtx};
-use crate::methods::{BuildCtx, Method, MethodParams};
+use crate::method::{BuildCtx, Method, MethodParams};
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 use std::io::{BufRead, Read, Write};
@@ -476,7 +476,7 @@ impl Learner for External {
     }
 
     fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
-        crate::baselines::check_shapes(&self.desc, "describe", self.shape, frames)?;
+        crate::learner::check_shapes(&self.desc, "describe", self.shape, frames)?;
         let s = self.shape;
         let h = json!({"type": "describe", "shape": [frames.len(), s.channels, s.height, s.width]});
         let reply = self.call_frames("describe", h, frames)?;

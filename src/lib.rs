@@ -6,30 +6,28 @@ pub mod aggregate;
 pub mod bioslam;
 pub mod calibration;
 pub mod conformance;
-pub mod data;
 pub mod datasets;
-pub mod error;
 pub mod evaluation;
 pub mod external;
 pub mod formats;
-pub mod gpl;
-pub mod learner;
-pub mod methods;
 pub mod metrics;
-pub use lifelong_nn as nn;
 pub mod output;
-pub mod projection;
 pub mod protocol;
 pub mod report;
-pub mod resample;
 pub mod resources;
 pub mod retrieval;
+pub mod rundir;
 pub mod runner;
 pub mod synthetic;
 
-/// The re-implemented baselines (the `baselines/` folder of the repository).
-#[path = "../baselines/mod.rs"]
-pub mod baselines;
+pub mod perf;
+pub mod registry;
+
+// The crates below the harness, under the paths the harness and its users name them by.
+/// The re-implemented baselines (the `baselines/` folder: crate `lifelong-baselines`).
+pub use lifelong_baselines as baselines;
+pub use lifelong_core::{data, error, gpl, learner, method, projection, resample};
+pub use lifelong_nn as nn;
 
 /// What a method implementation needs, in one import.
 pub mod prelude {
@@ -38,5 +36,6 @@ pub mod prelude {
     pub use crate::learner::{
         Descriptors, EpochStats, Learner, MemoryActivity, MemoryQuantity, MemoryShare, Similarity, TrainCtx,
     };
-    pub use crate::methods::{BuildCtx, Method, MethodParams, Registry};
+    pub use crate::method::{BuildCtx, Method, MethodParams};
+    pub use crate::registry::Registry;
 }

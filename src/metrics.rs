@@ -152,6 +152,17 @@ pub fn normalized_auc(x: &[f64], y: &[f64]) -> Option<f64> {
     Some(area / span)
 }
 
+/// Mean and sample standard deviation (n − 1; None below two values).
+pub fn mean_std(v: &[f64]) -> (f64, Option<f64>) {
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    if v.len() < 2 {
+        return (mean, None);
+    }
+    let var = v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1.0);
+    (mean, Some(var.sqrt()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -16,7 +16,7 @@
 //! variant (`default`) and each listed variant.
 use crate::data::{Dataset, Split, DEFAULT_NEGATIVE_RADIUS_M, DEFAULT_POSITIVE_RADIUS_M};
 use crate::error::{Error, Result};
-use crate::methods::Registry;
+use crate::registry::Registry;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};

@@ -146,7 +146,8 @@ fn misbehaving_clients_fail_cleanly_and_leave_no_process() {
 fn a_failed_call_reaps_the_child_inside_the_harness() {
     use lifelong_bench::data::{Frame, FrameId, FrameMeta, FrameShape};
     use lifelong_bench::learner::Learner;
-    use lifelong_bench::methods::{BuildCtx, Registry};
+    use lifelong_bench::method::BuildCtx;
+    use lifelong_bench::registry::Registry;
     let dir = tempfile::tempdir().unwrap();
     let pid_file = dir.path().join("pid");
     let script = repo().join("tests/fixtures/external/misbehave.py");
@@ -188,7 +189,8 @@ fn a_failed_call_reaps_the_child_inside_the_harness() {
 #[test]
 fn large_requests_through_shared_memory_give_the_same_descriptors() {
     use lifelong_bench::data::{Frame, FrameId, FrameMeta, FrameShape};
-    use lifelong_bench::methods::{BuildCtx, Registry};
+    use lifelong_bench::method::BuildCtx;
+    use lifelong_bench::registry::Registry;
     if !Path::new("/dev/shm").is_dir() {
         eprintln!("no /dev/shm: the inline path is covered by the other tests");
         return;

@@ -327,7 +327,7 @@ fn read_all(bytes: &[u8]) {
             let _ = file.open(name);
         }
     }
-    let registry = lifelong_bench::methods::Registry::builtin();
+    let registry = lifelong_bench::registry::Registry::builtin();
     let _ = lifelong_bench::protocol::Protocol::parse(&text, &dir.path().join("p.toml"), &registry);
 }
 

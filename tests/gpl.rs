@@ -3,9 +3,10 @@
 use lifelong_bench::data::{DomainInfo, Frame, FrameId, FrameMeta, FrameShape, Segment};
 use lifelong_bench::gpl::{Gpl, GplConfig};
 use lifelong_bench::learner::TrainCtx;
-use lifelong_bench::methods::{BuildCtx, Registry};
+use lifelong_bench::method::BuildCtx;
 use lifelong_bench::nn::optim::{Adam, AdamConfig};
 use lifelong_bench::nn::{gradcheck, Graph, ParamStore, Tensor};
+use lifelong_bench::registry::Registry;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

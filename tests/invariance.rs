@@ -1,7 +1,8 @@
 //! Yaw invariance (circular column shifts) of `row-fft`, `sh-spectrum` and the GPL
 //! descriptor, and sanity of `raw`.
 use lifelong_bench::data::{Frame, FrameId, FrameMeta, FrameShape};
-use lifelong_bench::methods::{BuildCtx, Registry};
+use lifelong_bench::method::BuildCtx;
+use lifelong_bench::registry::Registry;
 use proptest::prelude::*;
 
 fn frame(shape: FrameShape, data: Vec<f32>) -> Frame {

@@ -218,7 +218,7 @@ fn report_names_the_builds_that_computed_the_results() {
         text.replace("git_revision = \"fixture\"\n", "")
     );
     std::fs::write(run.join("run.toml"), merged).unwrap();
-    let rec = lifelong_bench::aggregate::RunRecord::load(&run).unwrap();
+    let rec = lifelong_bench::rundir::RunRecord::load(&run).unwrap();
     assert_eq!(rec.sources, 4);
     assert_eq!(rec.revisions, ["3b02ee7f87b0712e", "0330fb3aaaaaaaaa", "ecc04acbbbbbbbbb"]);
     report(&run).unwrap();

@@ -479,10 +479,10 @@ fn shards_aggregate_to_the_unsharded_run() {
     reversed.reverse();
     let summary = aggregate(&reversed, &b).unwrap();
     // One build computed every shard: one revision, the aggregate's, named by each source.
-    let own = lifelong_bench::aggregate::RunRecord::load(&whole).unwrap().revisions;
+    let own = lifelong_bench::rundir::RunRecord::load(&whole).unwrap().revisions;
     assert_eq!(own.len(), 1);
     assert_eq!(summary.revisions, own);
-    assert_eq!(lifelong_bench::aggregate::RunRecord::load(&b).unwrap().revisions, own);
+    assert_eq!(lifelong_bench::rundir::RunRecord::load(&b).unwrap().revisions, own);
     for f in DETERMINISTIC {
         let whole_bytes = std::fs::read(whole.join(f)).unwrap();
         assert!(std::fs::read(a.join(f)).unwrap() == whole_bytes, "{f}: aggregate of the whole run changed it");

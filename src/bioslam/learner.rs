@@ -70,7 +70,6 @@
 //! appearance within ≈ 30–100 m.
 use super::memory::{DecayCount, DynamicMemory, MemoryConfig, StaticMemory, Trace};
 use super::rewards;
-use crate::baselines::learned::{gpl_docs, GplParams};
 use crate::data::{Frame, FrameId, FrameMeta, FrameShape, Segment};
 use crate::error::{Error, Result};
 use crate::gpl::train::{
@@ -78,11 +77,13 @@ use crate::gpl::train::{
     SegmentState, TrainConfig,
 };
 use crate::gpl::Gpl;
+use crate::gpl::GplParams;
 use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, MemoryQuantity, MemoryShare, TrainCtx};
-use crate::methods::{BuildCtx, Method, MethodParams};
+use crate::method::{BuildCtx, Method, MethodParams};
 use crate::nn::checkpoint;
 use crate::nn::optim::{add_grads, Adam, AdamConfig};
 use crate::nn::{Graph, Tensor, Tuple, Var};
+use lifelong_core::gpl_docs;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -232,7 +233,7 @@ impl MethodParams for BioslamParams {
         if !(0.0..=1.0).contains(&self.gamma) {
             return Err(format!("gamma must be in [0, 1], got {}", self.gamma));
         }
-        crate::baselines::continual::nonnegative(&[
+        crate::method::nonnegative(&[
             ("lambda", self.lambda),
             ("w_replay", self.w_replay),
             ("lr_generator", self.lr_generator),
@@ -301,8 +302,8 @@ impl Method for Bioslam {
         "BioSLAM: GPL network + generative replay from the BiLM dual memory (rewards, consolidation, forgetting)";
 
     /// the GPL network with G, D and the replayed expectations (its measured ratio to `finetune`'s cost, rounded).
-    fn cost_prior(_params: &Self::Params) -> crate::methods::CostPrior {
-        crate::methods::CostPrior::times(3.5)
+    fn cost_prior(_params: &Self::Params) -> crate::method::CostPrior {
+        crate::method::CostPrior::times(3.5)
     }
     fn build(params: BioslamParams, ctx: &BuildCtx) -> Result<Self> {
         let (mut netcfg, train) = params.net.configs(true);
@@ -698,7 +699,7 @@ impl Learner for Bioslam {
     }
 
     fn train_epoch(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<EpochStats> {
-        crate::baselines::check_shapes(Self::NAME, "train_epoch", self.shape, &segment.frames)?;
+        crate::learner::check_shapes(Self::NAME, "train_epoch", self.shape, &segment.frames)?;
         if segment.frames.is_empty() {
             return Ok(EpochStats::default());
         }
@@ -735,7 +736,7 @@ impl Learner for Bioslam {
     }
 
     fn end_segment(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<()> {
-        crate::baselines::check_shapes(Self::NAME, "end_segment", self.shape, &segment.frames)?;
+        crate::learner::check_shapes(Self::NAME, "end_segment", self.shape, &segment.frames)?;
         if segment.frames.is_empty() {
             return Ok(());
         }
@@ -796,7 +797,7 @@ impl Learner for Bioslam {
     }
 
     fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
-        crate::baselines::check_shapes(Self::NAME, "describe", self.shape, frames)?;
+        crate::learner::check_shapes(Self::NAME, "describe", self.shape, frames)?;
         let refs: Vec<&[f32]> = frames.iter().map(|f| f.data.as_slice()).collect();
         Descriptors::from_vec(frames.len(), self.net.descriptor_dim(), self.net.descriptors(&refs))
     }

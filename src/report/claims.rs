@@ -16,7 +16,8 @@
 //! dynamic memory's shares follow the reward ratios (per seed, the Pearson correlation
 //! over trajectories between M_D's share and the normalized reward ratio after the last
 //! consolidation; the claim holds when the correlations' interval lies above 0).
-use crate::aggregate::{mean_std, Csv};
+use crate::metrics::mean_std;
+use crate::rundir::Csv;
 use std::collections::BTreeMap;
 
 /// A claim's verdict (see the module documentation).

@@ -11,9 +11,10 @@ pub mod chart;
 pub mod claims;
 pub mod results;
 
-use crate::aggregate::{mean_std, read_csv, Csv};
 use crate::error::{Error, Result};
+use crate::metrics::mean_std;
 use crate::output::write_atomic;
+use crate::rundir::{read_csv, Csv};
 use chart::{BarSeries, Chart, Look, Panel, PanelKind, Series, OKABE_ITO, PALETTE};
 use plotters::style::RGBColor;
 use std::collections::BTreeMap;
@@ -103,7 +104,7 @@ const CSVS: &[&str] = &[
 
 impl RunData {
     pub fn load(dir: &Path) -> Result<RunData> {
-        let rec = crate::aggregate::RunRecord::load(dir)?;
+        let rec = crate::rundir::RunRecord::load(dir)?;
         let p = &rec.protocol;
         let s = |t: &toml::Table, k: &str| t.get(k).and_then(|v| v.as_str()).unwrap_or("").to_string();
         let domains: Vec<String> = p
@@ -124,7 +125,7 @@ impl RunData {
         let mut tables = BTreeMap::new();
         for &name in CSVS {
             let path = dir.join(name);
-            if crate::aggregate::stored(&path).is_some() {
+            if crate::rundir::stored(&path).is_some() {
                 tables.insert(name, read_csv(&path)?);
             }
         }
@@ -344,8 +345,7 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
         data.epochs_per_segment,
         if data.aggregate_of > 0 { format!(" (aggregate of {} runs)", data.aggregate_of) } else { String::new() },
     ));
-    let short: Vec<String> =
-        data.revisions.iter().map(|r| format!("`{}`", crate::aggregate::short_revision(r))).collect();
+    let short: Vec<String> = data.revisions.iter().map(|r| format!("`{}`", crate::rundir::short_revision(r))).collect();
     match short.len() {
         0 => {}
         1 => w.md.push_str(&format!("Computed by the build of git revision {}.\n\n", short[0])),
@@ -1008,7 +1008,7 @@ fn stage_title(stage: &str) -> String {
 
 /// A dense similarity matrix written by the runner (first column: reference frame ids).
 fn read_matrix(path: &Path) -> Option<(usize, usize, Vec<f64>)> {
-    let mut r = csv::Reader::from_reader(crate::aggregate::open_stored(path).ok()?);
+    let mut r = csv::Reader::from_reader(crate::rundir::open_stored(path).ok()?);
     let cols = r.headers().ok()?.len().checked_sub(1)?;
     let mut values = Vec::new();
     let mut rows = 0;
@@ -1028,7 +1028,7 @@ fn similarity_figure(data: &RunData, key: &str, seed: i64, tag: &str) -> Option<
     let mut mats = Vec::new();
     for stage in view_stages(data) {
         for d in &data.domains {
-            let name = crate::runner::outputs::similarity_file(label, variant, seed as u64, &stage, d);
+            let name = crate::rundir::similarity_file(label, variant, seed as u64, &stage, d);
             mats.push((stage.clone(), d.clone(), read_matrix(&data.dir.join("similarity").join(name))));
         }
     }

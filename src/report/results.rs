@@ -4,8 +4,8 @@
 //! the cells), never retyped. `tests/docs.rs` regenerates `docs/results.md` from the
 //! committed example reports and fails when the file differs, so the summary cannot drift
 //! from the reports it quotes.
-use crate::aggregate::{short_revision, RunRecord};
 use crate::error::{Error, Result};
+use crate::rundir::{short_revision, RunRecord};
 use std::path::{Component, Path, PathBuf};
 
 /// What the summary says about one run directory (from its `run.toml`).

@@ -1,11 +1,12 @@
 //! One cell of a run: one method variant with one seed, through the whole stream.
 use super::stream::StreamSegment;
+use super::views::{PcaRow, SimilarityView};
 use super::{EvalCache, RunCtx};
 use crate::data::{DomainInfo, Segment};
 use crate::error::{Error, Result};
 use crate::evaluation::{evaluate, EvalSplit, QueryOutcome};
 use crate::learner::{Learner, TrainCtx};
-use crate::methods::BuildCtx;
+use crate::method::BuildCtx;
 use crate::protocol::MethodRun;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -105,31 +106,6 @@ pub struct QueryRow {
     pub x: f64,
     pub y: f64,
     pub outcome: QueryOutcome,
-}
-
-/// Reference × query cosine of one sampled test trajectory (see `views`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SimilarityView {
-    pub epoch: u64,
-    pub after_domain: String,
-    pub eval_domain: String,
-    pub trajectory: String,
-    pub references: Vec<u32>,
-    pub queries: Vec<u32>,
-    /// Row-major references × queries.
-    pub values: Vec<f32>,
-}
-
-/// 2-D PCA coordinates of one frame's descriptor (see `views`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PcaRow {
-    pub epoch: u64,
-    pub after_domain: String,
-    pub eval_domain: String,
-    pub trajectory: String,
-    pub frame: u32,
-    pub pc1: f64,
-    pub pc2: f64,
 }
 
 /// Everything a cell measured.
@@ -356,7 +332,9 @@ pub fn run_cell(
         // The untrained model (epoch 0): the FWT baseline b_j.
         evaluate_all(ctx, cache, learner, &mut progress, -1, "none", None, &mut clock, &mut reuse)?;
         let t = Instant::now();
-        super::views::record(ctx, cache.tests(), learner, &mut progress, "none")?;
+        let views = super::views::record(ctx, cache.tests(), learner, progress.global_epoch, "none")?;
+        progress.results.similarity.extend(views.similarity);
+        progress.results.pca.extend(views.pca);
         clock.add("views", t.elapsed());
         clock.flush(-1, &mut progress.results.timings);
     }
@@ -443,7 +421,9 @@ pub fn run_cell(
             evaluate_all(ctx, cache, learner, &mut progress, sidx, &seg.domain, r_row, &mut clock, &mut reuse)?;
             if seg.last_of_domain {
                 let t = Instant::now();
-                super::views::record(ctx, cache.tests(), learner, &mut progress, &seg.domain)?;
+                let views = super::views::record(ctx, cache.tests(), learner, progress.global_epoch, &seg.domain)?;
+                progress.results.similarity.extend(views.similarity);
+                progress.results.pca.extend(views.pca);
                 clock.add("views", t.elapsed());
             }
         }

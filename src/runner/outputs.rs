@@ -5,6 +5,7 @@ use crate::error::Result;
 use crate::evaluation::EvalSplit;
 use crate::metrics::{normalized_auc, RMatrix};
 use crate::output::{fmt_f64, write_atomic, CsvTable};
+use crate::rundir::similarity_file;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -343,10 +344,4 @@ pub fn write_csvs(ctx: &RunCtx, dir: &Path, cells: &[(CellId, CellResults)]) -> 
         write(&format!("similarity/{name}"), t)?;
     }
     Ok(files)
-}
-
-/// File name of a similarity matrix in `similarity/`: method, variant, seed, the domain
-/// trained last (`none`: untrained) and the evaluated domain, separated by `__`.
-pub fn similarity_file(label: &str, variant: &str, seed: u64, after: &str, eval: &str) -> String {
-    format!("{label}__{variant}__seed{seed}__after-{after}__{eval}.csv")
 }

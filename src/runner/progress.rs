@@ -13,40 +13,8 @@
 //! work list-scheduled on `--jobs` lanes (the running cells first, then the queue in
 //! order). Times come from the caller (seconds since the start), so the estimator is
 //! tested on a fake clock.
+pub use crate::method::CostPrior;
 use std::collections::BTreeMap;
-
-/// What a method is expected to cost before any of its epochs has been measured, relative
-/// to `finetune` on the same frames.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CostPrior {
-    /// Seconds of a training epoch relative to `finetune`'s (0: nothing is trained).
-    pub per_epoch: f64,
-    /// Seconds to describe a frame (an evaluation) relative to `finetune`'s network,
-    /// ranking included (CoHOG's region matching is part of its describing cost).
-    pub per_frame_described: f64,
-    /// An epoch passes over every segment streamed so far (`joint`'s cumulative schedule).
-    pub cumulative: bool,
-}
-
-impl Default for CostPrior {
-    /// A learned method like `finetune`.
-    fn default() -> Self {
-        CostPrior { per_epoch: 1.0, per_frame_described: 1.0, cumulative: false }
-    }
-}
-
-impl CostPrior {
-    /// A learned method that trains at `per_epoch` times `finetune`'s cost and describes
-    /// at its cost.
-    pub const fn times(per_epoch: f64) -> Self {
-        CostPrior { per_epoch, per_frame_described: 1.0, cumulative: false }
-    }
-
-    /// A training-free method that describes a frame at `per_frame` times `finetune`'s cost.
-    pub const fn training_free(per_frame: f64) -> Self {
-        CostPrior { per_epoch: 0.0, per_frame_described: per_frame, cumulative: false }
-    }
-}
 
 /// Seconds of a `finetune` training epoch per frame of 3 × 64 × 64 values on one core (the
 /// development protocol's finetune cells: 71–76 s of training for 45 epochs of 420–810

@@ -3,8 +3,8 @@
 //! dataset or starts anything. For the shards of a cluster run, one line per shard's cell.
 use super::cell::CellId;
 use super::{cells_of, utc_civil, Shard};
-use crate::aggregate::RunRecord;
 use crate::error::{Error, Result};
+use crate::rundir::RunRecord;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use std::time::SystemTime;

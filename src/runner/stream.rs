@@ -82,7 +82,7 @@ pub fn build_stream(dataset: &dyn Dataset, protocol: &Protocol) -> Vec<StreamSeg
 mod tests {
     use super::*;
     use crate::datasets::toy::{ToyConfig, ToyDataset};
-    use crate::methods::Registry;
+    use crate::registry::Registry;
     use std::path::Path;
 
     fn protocol(segment_length: usize) -> Protocol {

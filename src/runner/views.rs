@@ -13,12 +13,44 @@
 //!
 //! Frames are described again for these views (a few hundred per domain), so a method
 //! whose evaluation was reused (training-free ones) still gets them.
-use super::cell::{CellProgress, PcaRow, SimilarityView};
 use super::RunCtx;
 use crate::data::{FrameId, VisitRole};
 use crate::error::{Error, Result};
 use crate::evaluation::{cosine, describe_frames, EvalSet};
 use crate::learner::Learner;
+use serde::{Deserialize, Serialize};
+
+/// Reference × query cosine of one sampled test trajectory (see `views`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SimilarityView {
+    pub epoch: u64,
+    pub after_domain: String,
+    pub eval_domain: String,
+    pub trajectory: String,
+    pub references: Vec<u32>,
+    pub queries: Vec<u32>,
+    /// Row-major references × queries.
+    pub values: Vec<f32>,
+}
+
+/// 2-D PCA coordinates of one frame's descriptor (see `views`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PcaRow {
+    pub epoch: u64,
+    pub after_domain: String,
+    pub eval_domain: String,
+    pub trajectory: String,
+    pub frame: u32,
+    pub pc1: f64,
+    pub pc2: f64,
+}
+
+/// The views recorded at one point of a cell's stream, in recording order.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Views {
+    pub similarity: Vec<SimilarityView>,
+    pub pca: Vec<PcaRow>,
+}
 
 /// Most frames per side of a similarity matrix.
 pub const SIMILARITY_MAX: usize = 100;
@@ -33,17 +65,17 @@ pub fn subsample<T: Copy>(v: &[T], n: usize) -> Vec<T> {
     (0..n).map(|i| v[i * v.len() / n]).collect()
 }
 
-/// Records the similarity matrices and the PCA of all domains after `after` (a domain name,
-/// or `none` for the untrained model).
+/// The similarity matrices and the PCA of all domains after `after` (a domain name, or
+/// `none` for the untrained model), at the cell's global `epoch`.
 pub fn record(
     ctx: &RunCtx,
     tests: &[std::sync::Arc<EvalSet>],
     learner: &dyn Learner,
-    progress: &mut CellProgress,
+    epoch: u64,
     after: &str,
-) -> Result<()> {
+) -> Result<Views> {
     let ds = ctx.dataset.as_ref();
-    let epoch = progress.global_epoch;
+    let mut views = Views::default();
     let mut pca_frames: Vec<(usize, FrameId)> = Vec::new();
     for (j, set) in tests.iter().enumerate() {
         let Some(traj) = set.trajectories.first() else { continue };
@@ -62,7 +94,7 @@ pub fn record(
                     values.push(cosine(dr.row(r), dq.row(q)));
                 }
             }
-            progress.results.similarity.push(SimilarityView {
+            views.similarity.push(SimilarityView {
                 epoch,
                 after_domain: after.to_string(),
                 eval_domain: set.domain.clone(),
@@ -79,7 +111,7 @@ pub fn record(
         let d = describe_frames(learner, ds, &ids)?;
         let coords = pca_2d(&d.data, d.rows, d.dim).map_err(|m| Error::learner(learner.name(), "describe", m))?;
         for (i, &(j, f)) in pca_frames.iter().enumerate() {
-            progress.results.pca.push(PcaRow {
+            views.pca.push(PcaRow {
                 epoch,
                 after_domain: after.to_string(),
                 eval_domain: tests[j].domain.clone(),
@@ -90,7 +122,7 @@ pub fn record(
             });
         }
     }
-    Ok(())
+    Ok(views)
 }
 
 /// 2-D PCA coordinates of the `n` rows (dimension `dim`) of `x`: the rows are centred and

@@ -11,8 +11,8 @@
 //! The directory name carries the hash of the generator's parameters and version, so a
 //! changed configuration uses a new directory. On open every file is checked (size and
 //! SHA-256); a missing, truncated or corrupt file is re-rendered, never read.
-use super::dataset::{Sensor, SyntheticDataset, GENERATOR_VERSION};
-use crate::data::{Dataset, FrameId};
+use super::dataset::{Sensor, StoredFrames, SyntheticDataset, GENERATOR_VERSION};
+use crate::data::{Dataset, FrameId, FrameShape};
 use crate::error::{Error, Result};
 use crate::output::write_atomic;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -234,7 +234,7 @@ pub fn ensure(ds: &mut SyntheticDataset, quiet: bool) -> Result<GenReport> {
         )?;
     }
     let cache = open(ds, &dir, &entries)?;
-    ds.set_cache(cache);
+    ds.set_cache(Box::new(cache));
     Ok(report)
 }
 
@@ -261,25 +261,26 @@ impl Cache {
     pub fn dir(&self) -> &Path {
         &self.dir
     }
+}
 
+impl StoredFrames for Cache {
     /// Reads one frame, expanding stored channels to the dataset's.
-    pub fn read(&self, ds: &SyntheticDataset, id: FrameId) -> Result<Vec<f32>> {
-        let shape = ds.frame_shape();
+    fn read(&self, shape: FrameShape, dataset: &str, id: FrameId) -> Result<Vec<f32>> {
         let plane = shape.height * shape.width;
-        let (fi, k) = *self.place.get(id.0 as usize).ok_or_else(|| Error::Dataset {
-            dataset: ds.name().into(),
-            message: format!("no frame with id {}", id.0),
-        })?;
+        let (fi, k) = *self
+            .place
+            .get(id.0 as usize)
+            .ok_or_else(|| Error::Dataset { dataset: dataset.into(), message: format!("no frame with id {}", id.0) })?;
         let stored = self.stored[fi as usize];
         let len = stored * plane * 4;
         let mut buf = vec![0u8; len];
         self.files[fi as usize].read_exact_at(&mut buf, k as u64 * len as u64).map_err(|e| Error::Dataset {
-            dataset: ds.name().into(),
+            dataset: dataset.into(),
             message: format!(
                 "cache file of frame {} in {} is unreadable ({e}); run `bench gen {}` to repair it",
                 id.0,
                 self.dir.display(),
-                ds.name()
+                dataset
             ),
         })?;
         let vals: Vec<f32> = buf.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();

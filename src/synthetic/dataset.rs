@@ -149,6 +149,14 @@ pub(crate) struct VisitRender {
     pub key: u64,
 }
 
+/// Where rendered frames are stored (the on-disk cache of `bench gen`, `cache::Cache`):
+/// the dataset reads a frame from it instead of rendering it. Defined here so that the
+/// dataset does not depend on the cache module (the cache depends on the dataset).
+pub trait StoredFrames: Send + Sync {
+    /// Frame `id` with the dataset's `shape` (`dataset` names it in errors).
+    fn read(&self, shape: FrameShape, dataset: &str, id: FrameId) -> Result<Vec<f32>>;
+}
+
 /// A synthetic world as a dataset.
 pub struct SyntheticDataset {
     name: String,
@@ -165,7 +173,7 @@ pub struct SyntheticDataset {
     pub(crate) locate: Vec<(usize, usize)>,
     lidar_dirs: Vec<[f64; 3]>,
     lidar_pixels: Vec<u32>,
-    pub(crate) cache: Option<super::cache::Cache>,
+    pub(crate) cache: Option<Box<dyn StoredFrames>>,
     base_dir: PathBuf,
     /// Hash of a few rendered probe frames: part of the cache key, so any change of the
     /// generator's code that changes pixels also changes the key (even if
@@ -516,8 +524,8 @@ impl SyntheticDataset {
         Some(self.visits[self.locate[id.0 as usize].0].area)
     }
 
-    /// Attaches an opened cache.
-    pub(crate) fn set_cache(&mut self, cache: super::cache::Cache) {
+    /// Attaches an opened cache (`cache::ensure`): frames are read from it from now on.
+    pub(crate) fn set_cache(&mut self, cache: Box<dyn StoredFrames>) {
         self.cache = Some(cache);
     }
 }
@@ -561,7 +569,7 @@ impl Dataset for SyntheticDataset {
 
     fn load_frame(&self, id: FrameId) -> Result<Frame> {
         let data = match &self.cache {
-            Some(c) => c.read(self, id)?,
+            Some(c) => c.read(self.frame_shape(), self.name(), id)?,
             None => self.render(id)?,
         };
         Ok(Frame { meta: self.metas[id.0 as usize].clone(), shape: self.frame_shape(), data })

@@ -55,7 +55,7 @@
 //! let registry = Registry::builtin().with::<ColumnMean>();
 //! assert!(registry.get("column-mean").is_some());
 //! ```
-use crate::data::{DomainInfo, Frame, Segment};
+use crate::data::{DomainInfo, Frame, FrameShape, Segment};
 use crate::error::{Error, Result};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -156,7 +156,7 @@ pub enum Similarity {
     /// A prefilter then a re-ranking (Scan Context): the first `key_dim` values of each row
     /// are a key; the `candidates` references with the nearest keys (Euclidean) are
     /// re-scored by [`Learner::score_pair`] and ranked first, the rest follow in key order
-    /// (see [`crate::retrieval::top_k_rerank`]). `candidates = 0`: re-score everything.
+    /// (the harness's `retrieval::top_k_rerank`). `candidates = 0`: re-score everything.
     Rerank { key_dim: usize, candidates: usize },
 }
 
@@ -413,5 +413,17 @@ impl MemoryActivity {
             return Err("non-zero shares reported for an empty dynamic memory".into());
         }
         Ok(())
+    }
+}
+
+/// An error naming the method and call when a frame does not have the learner's shape.
+pub fn check_shapes(method: &str, call: &str, shape: FrameShape, frames: &[Frame]) -> Result<()> {
+    match frames.iter().find(|f| f.shape != shape) {
+        Some(f) => Err(Error::learner(
+            method,
+            call,
+            format!("frame of shape {} given to a learner built for {shape}", f.shape),
+        )),
+        None => Ok(()),
     }
 }

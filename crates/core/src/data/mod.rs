@@ -188,8 +188,9 @@ impl Segment {
 /// A segment of `n` random 3×16×16 frames for unit tests of the learners: pairs of two
 /// visits at each place, places 4 m apart along x (so each frame's positive is the other
 /// visit's frame at its place), trajectory `t<index>`, offset `100 · index` m along y.
-#[cfg(test)]
-pub(crate) fn test_segment(index: usize, n: usize, seed: u64) -> Segment {
+/// (Feature `test-support`: the learners' crates enable it for their tests.)
+#[cfg(any(test, feature = "test-support"))]
+pub fn test_segment(index: usize, n: usize, seed: u64) -> Segment {
     use rand::{Rng, SeedableRng};
     let shape = FrameShape { channels: 3, height: 16, width: 16 };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);

@@ -12,8 +12,10 @@
 //! - G mirrors E with nearest upsampling ×2 + 3×3 convolution (no checkerboard artefacts of
 //!   transposed convolutions): 64→32→16→C, ReLU, sigmoid output. D: three stride-2 3×3
 //!   convolutions C→16→32→64 with LeakyReLU(0.2), global mean, linear → one logit.
-pub mod bench;
+pub mod params;
 pub mod train;
+
+pub use params::GplParams;
 
 use crate::data::FrameShape;
 use crate::error::{Error, Result};

@@ -2,8 +2,8 @@
 //! synthetic batch, with the same shapes as the PyTorch reference
 //! (`benches/reference/gpl_reference.py`): batch of `batch` frames 3×64×64 forming
 //! `batch / 2` positive pairs (rows 2i, 2i+1), every other row a negative.
-use super::{Gpl, GplConfig};
 use crate::data::FrameShape;
+use crate::gpl::{Gpl, GplConfig};
 use crate::nn::graph::Tuple;
 use crate::nn::optim::{Adam, AdamConfig};
 use rand::{Rng, SeedableRng};
@@ -60,11 +60,11 @@ pub fn run(spherical: bool, batch: usize, steps: usize, infer_runs: usize) -> Tr
     let mut adam = Adam::new(AdamConfig::default(), &net.store);
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let frames: Vec<Vec<f32>> = (0..200).map(|_| (0..shape.len()).map(|_| rng.random::<f32>()).collect()).collect();
-    let batch_frames = super::train::Batch { inputs: frames[..batch].to_vec(), tuples: bench_tuples(batch) };
+    let batch_frames = crate::gpl::train::Batch { inputs: frames[..batch].to_vec(), tuples: bench_tuples(batch) };
     let mut step_ms = Vec::new();
     for i in 0..steps + 2 {
         let t = Instant::now();
-        super::train::triplet_step(&mut net, &mut adam, &batch_frames, 0.5, false);
+        crate::gpl::train::triplet_step(&mut net, &mut adam, &batch_frames, 0.5, false);
         if i >= 2 {
             step_ms.push(t.elapsed().as_secs_f64() * 1e3);
         }

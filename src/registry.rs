@@ -3,54 +3,10 @@
 //! Each method has a parameter struct (serde, unknown keys refused against its `DOCS`, documented defaults,
 //! a `check()` run before any training, as linfa's `ParamGuard`). Registering a method is
 //! one line in [`Registry::builtin`] (or `Registry::builtin().with::<M>()` from outside).
-use crate::data::FrameShape;
 use crate::error::{Error, Result};
 use crate::learner::Learner;
-pub use crate::runner::progress::CostPrior;
-use serde::de::DeserializeOwned;
+use crate::method::{BuildCtx, CostPrior, Method, MethodParams};
 use serde::Serialize;
-
-/// Parameters of a method: a serde struct with defaults and a validity check.
-pub trait MethodParams: Serialize + DeserializeOwned + Default + Clone {
-    /// One line of documentation per field: (name, doc).
-    const DOCS: &'static [(&'static str, &'static str)];
-
-    /// Turns a bad value into a clear message before training starts.
-    fn check(&self) -> std::result::Result<(), String> {
-        Ok(())
-    }
-}
-
-/// What a constructor knows about the run it is built for.
-#[derive(Debug, Clone)]
-pub struct BuildCtx {
-    /// Seed of the run cell.
-    pub seed: u64,
-    /// Frame shape of the dataset.
-    pub shape: FrameShape,
-}
-
-/// A method the registry can build.
-pub trait Method: Learner + Sized + 'static {
-    /// Its parameter struct.
-    type Params: MethodParams;
-    /// Registry name, as written in protocol files (`kind = "..."`).
-    const NAME: &'static str;
-    /// One-line summary for `bench methods`.
-    const SUMMARY: &'static str;
-    /// The method's descriptors do not depend on the seed (training-free and
-    /// deterministic): the runner then runs one cell per variant, for the protocol's first
-    /// seed, and writes its rows for every other seed (`run.toml` lists these cells under
-    /// `seed_independent`). The conformance test checks the claim.
-    const SEED_INDEPENDENT: bool = false;
-    /// Builds the learner from checked parameters.
-    fn build(params: Self::Params, ctx: &BuildCtx) -> Result<Self>;
-    /// What one epoch is expected to cost before any has been measured (the progress
-    /// display's prior, `runner::progress`): `finetune`'s by default.
-    fn cost_prior(_params: &Self::Params) -> CostPrior {
-        CostPrior::default()
-    }
-}
 
 /// A documented parameter with its default value (TOML syntax).
 #[derive(Debug, Clone, PartialEq)]

@@ -3,10 +3,10 @@
 //! one training step with replay (through the `Learner` API, phases as the runner records
 //! them), the rewards of a segment, and its consolidation + forgetting + refresh with a
 //! full static memory (forgetting active).
-use super::learner::{Bioslam, BioslamParams};
+use crate::bioslam::learner::{Bioslam, BioslamParams};
 use crate::data::{Frame, FrameId, FrameMeta, FrameShape, Segment};
 use crate::learner::{Learner, TrainCtx};
-use crate::methods::{BuildCtx, Method};
+use crate::method::{BuildCtx, Method};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -25,7 +25,7 @@ pub struct BioslamBench {
 }
 
 fn median(v: &[f64]) -> String {
-    crate::gpl::bench::stats(v, "runs")
+    super::gpl::stats(v, "runs")
 }
 
 impl std::fmt::Display for BioslamBench {
