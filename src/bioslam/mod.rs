@@ -4,4 +4,5 @@
 //! with generative replay from that memory (`learner`).
 pub mod learner;
 pub mod memory;
+pub mod params;
 pub mod rewards;

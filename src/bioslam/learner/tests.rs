@@ -1,0 +1,249 @@
+//! Unit tests of the `bioslam` learner.
+use super::*;
+use crate::gpl::GplParams;
+
+fn segment(n: usize) -> Segment {
+    crate::data::test_segment(0, n, 9)
+}
+
+/// One step on the first 8 frames of `seg` with a replay drawn from M_D (which must
+/// hold traces): its gradients and losses, the update applied when `apply`.
+fn one_step(l: &mut Bioslam, seg: &Segment, apply: bool) -> (Option<crate::nn::Grads>, StepLosses) {
+    let frames: Vec<&Frame> = seg.frames.iter().collect();
+    let mut ctx = TrainCtx::new(3, 1, 2, 1, 3.0, 10.0);
+    let rows: Vec<usize> = (0..8).collect();
+    let b = make_batch(&frames, &rows, &l.train, 3.0, 10.0, &mut ctx.rng);
+    let metas: Vec<&FrameMeta> = rows.iter().map(|&i| &frames[i].meta).collect();
+    let replay = l.draw_replay(&mut ctx.rng);
+    assert!(replay.is_some());
+    if apply {
+        (None, l.step(b, metas, replay, &mut ctx))
+    } else {
+        l.step_grads(b, metas, replay, &mut ctx)
+    }
+}
+
+fn params_with(prefix: &str, l: &Bioslam) -> Vec<f32> {
+    l.net.store.iter().filter(|(n, _)| n.starts_with(prefix)).flat_map(|(_, t)| t.data.clone()).collect()
+}
+
+fn small(w_gan: f32, gan_fakes: GanFakes) -> BioslamParams {
+    BioslamParams {
+        w_gan,
+        gan_fakes,
+        net: GplParams { clusters: 4, batch: 8, ..GplParams::default() },
+        ..BioslamParams::default()
+    }
+}
+
+/// A learner after one epoch and the end of one segment: its dynamic memory holds
+/// traces, so the next epoch replays.
+fn primed(p: BioslamParams, seg: &Segment) -> Bioslam {
+    let mut l = Bioslam::build(p, &BuildCtx { seed: 3, shape: seg.frames[0].shape }).unwrap();
+    l.train_epoch(seg, &mut TrainCtx::new(3, 0, 1, 1, 3.0, 10.0)).unwrap();
+    l.end_segment(seg, &mut TrainCtx::new(3, 0, 1, 0, 3.0, 10.0)).unwrap();
+    assert!(!l.dynamic.traces.is_empty());
+    l
+}
+
+/// D only moves through its own loss: with w_gan = 0 it stays put while E, G learn;
+/// with w_gan > 0 it moves, once there are fakes (replay; or any real batch with
+/// `gan_fakes = all`).
+#[test]
+fn the_discriminator_learns_only_from_its_own_loss() {
+    let seg = segment(16);
+    for (w_gan, fakes) in [
+        (0.0, GanFakes::Replay),
+        (1.0, GanFakes::Replay),
+        (0.0, GanFakes::All),
+        (1.0, GanFakes::All),
+        (1.0, GanFakes::Reconstruction),
+    ] {
+        let mut l = Bioslam::build(small(w_gan, fakes), &BuildCtx { seed: 3, shape: seg.frames[0].shape }).unwrap();
+        let d0 = params_with("disc.", &l);
+        l.train_epoch(&seg, &mut TrainCtx::new(3, 0, 1, 1, 3.0, 10.0)).unwrap();
+        let moved = params_with("disc.", &l) != d0;
+        assert_eq!(moved, w_gan > 0.0 && fakes != GanFakes::Replay, "no replay yet: w_gan {w_gan}, {fakes:?}");
+        l.end_segment(&seg, &mut TrainCtx::new(3, 0, 1, 0, 3.0, 10.0)).unwrap();
+        let (d0, e0, g0) = (params_with("disc.", &l), params_with("enc.", &l), params_with("dec.", &l));
+        l.train_epoch(&seg, &mut TrainCtx::new(3, 1, 2, 1, 3.0, 10.0)).unwrap();
+        assert_ne!(params_with("enc.", &l), e0, "E learns");
+        assert_ne!(params_with("dec.", &l), g0, "G learns");
+        assert_eq!(params_with("disc.", &l) == d0, w_gan == 0.0, "D moves only through the GAN loss (w_gan {w_gan})");
+    }
+}
+
+/// With `gan_fakes = replay` the generator loss trains G and not E: one step with
+/// w_gan = 1 leaves E exactly where the same step with w_gan = 0 puts it (and moves G
+/// elsewhere); with `all` it reaches E through G(E(q)).
+#[test]
+fn the_generator_loss_reaches_the_encoder_only_with_all_fakes() {
+    let seg = segment(16);
+    for fakes in [GanFakes::Replay, GanFakes::All, GanFakes::Reconstruction] {
+        let after_one_step = |w_gan: f32| {
+            // Primed identically (w_gan does not matter before replay with `replay`
+            // fakes; with `all` both are primed at w_gan = 0), then one step.
+            let mut l = primed(small(0.0, fakes), &seg);
+            l.params.w_gan = w_gan;
+            let losses = one_step(&mut l, &seg, true).1;
+            assert!(losses.total.is_finite());
+            (params_with("enc.", &l), params_with("dec.", &l), losses)
+        };
+        let (e0, g0, l0) = after_one_step(0.0);
+        let (e1, g1, l1) = after_one_step(1.0);
+        assert_eq!(e0 == e1, fakes != GanFakes::All, "{fakes:?}: E's step depends on w_gan");
+        assert_ne!(g0, g1, "{fakes:?}: G's step depends on w_gan");
+        // Same forward pass: the same terms, the total differs by the generator loss.
+        assert_eq!(l0.terms[..3], l1.terms[..3]);
+        assert!(l0.terms[3].is_none(), "no generator loss with w_gan = 0");
+        let gen = l1.terms[3].expect("a generator loss with replay");
+        assert!((l1.total - l0.total - gen).abs() < 1e-4 * l1.total.abs().max(1.0), "{} {} {gen}", l1.total, l0.total);
+        assert!(l0.terms[4].is_none() && l1.terms[4].is_some(), "D's loss only when it trains");
+    }
+}
+
+/// The epoch's loss is the weighted sum of its terms' epoch means when every step has
+/// every term (the mean is linear), and the terms are named as in `losses.csv`.
+#[test]
+fn epoch_terms_add_up_to_the_weighted_loss() {
+    let seg = segment(16);
+    let mut p = small(0.7, GanFakes::Replay);
+    p.w_image = 0.5;
+    p.w_latent = 2.0;
+    let mut l = primed(p, &seg);
+    let s = l.train_epoch(&seg, &mut TrainCtx::new(3, 1, 2, 1, 3.0, 10.0)).unwrap();
+    let names: Vec<&str> = s.terms.keys().map(|k| k.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "discriminator",
+            "gan_generator",
+            "image",
+            "latent",
+            "loc",
+            "loc_real",
+            "loc_replay",
+            "tuples_real",
+            "tuples_replay"
+        ]
+    );
+    let t = |k: &str| s.terms[k];
+    let sum = t("loc") + 0.5 * t("image") + 2.0 * t("latent") + 0.7 * t("gan_generator");
+    let loss = s.loss.unwrap();
+    assert!((loss - sum).abs() < 1e-5 * loss.abs().max(1.0), "loss {loss} vs terms {sum}");
+    assert!(t("discriminator") > 0.0 && t("image") > 0.0);
+    // L_loc is its two expectations (w_replay = 1), each step having both.
+    assert!((t("loc") - t("loc_real") - t("loc_replay")).abs() < 1e-5, "{:?}", s.terms);
+    assert!(t("tuples_real") > 0.0 && t("tuples_replay") > 0.0);
+}
+
+/// The paper's two expectations on hand-built 1-D descriptors (L2 distances, margin
+/// 0.5): real tuples (0 | +1 −2) → max(0.1 + 0.5 − 1.0, 0) = 0 and (2 | +3 −1) →
+/// 2.0 + 0.5 − 0.9 = 1.6, mean 0.8; replayed (4 | +5 −6) → 0 and (6 | +4 −5) →
+/// 2.0 + 0.5 − 1.8 = 0.7, mean 0.35; with w_replay = 2, L_loc = 0.8 + 0.7 = 1.5.
+#[test]
+fn two_expectations_are_the_sum_of_two_hand_computed_means() {
+    let mut g = Graph::new(true);
+    let f = g.input(Tensor::new(&[7, 1], vec![0.0, 0.1, 1.0, 3.0, 0.0, 0.2, 2.0]));
+    let t = |a: usize, p: usize, n: usize| Tuple { anchor: a, positives: vec![p], negatives: vec![n] };
+    let (real, replay) = ([t(0, 1, 2), t(2, 3, 1)], [t(4, 5, 6), t(6, 4, 5)]);
+    let (loc, lr, lp) = loc_two_expectations(&mut g, f, &real, &replay, 2.0, 0.5, false);
+    let close =
+        |g: &Graph, v: Var, e: f32| assert!((g.value(v).item() - e).abs() < 1e-3, "{} vs {e}", g.value(v).item());
+    close(&g, lr, 0.8);
+    close(&g, lp.unwrap(), 0.35);
+    close(&g, loc, 1.5);
+    // No replayed tuples: L_loc is the real mean alone.
+    let (loc, _, lp) = loc_two_expectations(&mut g, f, &real, &[], 2.0, 0.5, false);
+    assert!(lp.is_none());
+    close(&g, loc, 0.8);
+}
+
+/// With `separate`, no replayed row enters a real tuple nor the reverse, and each
+/// replayed anchor has its augmented copy as a positive; `mixed` pairs real anchors
+/// with replayed negatives.
+#[test]
+fn separate_tuples_never_mix_real_and_replayed_rows() {
+    let seg = segment(16);
+    let l = Bioslam::build(small(1.0, GanFakes::Replay), &BuildCtx { seed: 3, shape: seg.frames[0].shape }).unwrap();
+    let meta = |x: f64, domain: &str| FrameMeta {
+        position: [x, 0.0, 0.0],
+        domain: domain.into(),
+        ..seg.frames[0].meta.clone()
+    };
+    // Real rows 0–3 (pairs at 0 m and 20 m), replayed rows 4–7 (pairs at 0 m, 40 m; another domain).
+    let metas = vec![
+        meta(0.0, "a"),
+        meta(1.0, "a"),
+        meta(20.0, "a"),
+        meta(21.0, "a"),
+        meta(0.0, "b"),
+        meta(0.0, "b"),
+        meta(40.0, "a"),
+        meta(40.0, "a"),
+    ];
+    let real_refs: Vec<&FrameMeta> = metas[..4].iter().collect();
+    let real = mined(batch_tuples(&real_refs, 3.0, 10.0), l.train.mining);
+    let (rt, pt) = l.loc_tuples(real, &metas, 4, 3.0, 10.0);
+    let rows =
+        |t: &Tuple| std::iter::once(t.anchor).chain(t.positives.clone()).chain(t.negatives.clone()).collect::<Vec<_>>();
+    assert!(!rt.is_empty() && !pt.is_empty());
+    assert!(rt.iter().all(|t| rows(t).iter().all(|&i| i < 4)), "a real tuple holds a replayed row");
+    assert!(pt.iter().all(|t| rows(t).iter().all(|&i| i >= 4)), "a replayed tuple holds a real row");
+    let of4: Vec<&Tuple> = pt.iter().filter(|t| t.anchor == 4).collect();
+    assert!(of4.iter().all(|t| t.positives == [5]) && of4.iter().map(|t| t.negatives[0]).collect::<Vec<_>>() == [6, 7]);
+    let mut mixed = l;
+    mixed.params.loc_tuples = LocTuples::Mixed;
+    let real = mined(batch_tuples(&real_refs, 3.0, 10.0), mixed.train.mining);
+    let (mt, none) = mixed.loc_tuples(real, &metas, 4, 3.0, 10.0);
+    assert!(none.is_empty());
+    assert!(mt.iter().any(|t| t.anchor < 4 && t.negatives.iter().any(|&n| n >= 4)));
+}
+
+/// On the tape: with w_gan = w_image = w_latent = 0 neither G nor D receives any
+/// gradient (replay on); each generative weight alone gives G one; D only with w_gan.
+#[test]
+fn generative_weights_zero_leave_g_and_d_without_gradient() {
+    let seg = segment(16);
+    let grads_with = |w_image: f32, w_latent: f32, w_gan: f32| {
+        let mut p = small(w_gan, GanFakes::Replay);
+        (p.w_image, p.w_latent) = (w_image, w_latent);
+        let mut l = primed(p, &seg);
+        let grads = one_step(&mut l, &seg, false).0.unwrap();
+        let moved = |prefix: &str| {
+            l.net.store.iter().zip(&grads).any(|((n, _), g)| {
+                n.starts_with(prefix) && g.as_ref().is_some_and(|g| g.data.iter().any(|&v| v != 0.0))
+            })
+        };
+        (moved("enc."), moved("dec."), moved("disc."))
+    };
+    assert_eq!(grads_with(0.0, 0.0, 0.0), (true, false, false));
+    assert_eq!(grads_with(1.0, 0.0, 0.0), (true, true, false));
+    assert_eq!(grads_with(0.0, 1.0, 0.0), (true, true, false));
+    assert_eq!(grads_with(0.0, 0.0, 1.0), (true, true, true));
+}
+
+/// `balance_lambda`: after the first consolidation (every trace kept, `clustering =
+/// false`) the two halves of the code have equal spreads over M_S; λ stays at that
+/// value through the next segment and a checkpoint round-trip.
+#[test]
+fn balanced_lambda_equalizes_the_spreads_of_the_first_segment() {
+    let seg = segment(16);
+    let mut p = small(0.0, GanFakes::Replay);
+    (p.balance_lambda, p.clustering) = (true, false);
+    let l = primed(p.clone(), &seg);
+    let spread = |l: &Bioslam, half: &str| {
+        l.diagnostics().into_iter().find(|q| q.quantity == "code_spread" && q.group == half).unwrap().value
+    };
+    let (f, pos) = (spread(&l, "feature"), spread(&l, "position"));
+    assert!((f - pos).abs() < 1e-4 * f, "feature {f} vs position {pos}");
+    assert_ne!(l.memcfg.lambda, 0.01, "λ was set");
+    let lambda = l.memcfg.lambda;
+    let mut l = l;
+    l.train_epoch(&seg, &mut TrainCtx::new(3, 1, 2, 1, 3.0, 10.0)).unwrap();
+    l.end_segment(&seg, &mut TrainCtx::new(3, 1, 2, 0, 3.0, 10.0)).unwrap();
+    assert_eq!(l.memcfg.lambda, lambda, "set once");
+    let mut back = Bioslam::build(p, &BuildCtx { seed: 3, shape: seg.frames[0].shape }).unwrap();
+    back.load_state(&l.save_state().unwrap().unwrap()).unwrap();
+    assert_eq!((back.memcfg.lambda, back.lambda_set), (lambda, true));
+}

@@ -1,0 +1,330 @@
+//! A run directory read for the report: its CSVs, protocol facts and per-method looks, and
+//! the statistics over seeds every figure and table uses.
+use super::chart::Look;
+use crate::error::{Error, Result};
+use crate::metrics::mean_std;
+use crate::rundir::{read_csv, Csv};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+// A row's `label/variant` key: the one naming rule, `protocol::variant_key`.
+pub(super) use crate::protocol::variant_key as key_of;
+
+/// Method variants in colour order: the palette's first colours go to these.
+pub(super) const KNOWN: &[&str] = &[
+    "bioslam",
+    "finetune",
+    "joint",
+    "si",
+    "ewc",
+    "gr",
+    "netvlad",
+    "regionvlad",
+    "bow",
+    "cohog",
+    "scan-context",
+    "raw",
+    "row-fft",
+    "sh-spectrum",
+    "bioslam/no-rex",
+    "bioslam/no-rin",
+    "bioslam/no-cluster",
+    "bioslam/no-decay",
+];
+
+/// Whether a run's numbers are synthetic: a built-in world (by the dataset entry's kind, or
+/// its name when the kind is unknown) or a miniature copy of a real layout.
+pub(crate) fn synthetic_dataset(name: &str, kind: &str, miniature: bool) -> bool {
+    let k = if kind.is_empty() { name } else { kind };
+    k.starts_with("synthetic") || k.starts_with("toy") || miniature
+}
+
+/// Look (colour, stroke, marker) of a method variant key (`label` or `label/variant`):
+/// the position in [`KNOWN`], else a stable hash, picks one of [`Look::nth`]'s looks, so a
+/// method looks the same in every figure and the known ones pairwise differ.
+pub fn look_of(key: &str) -> Look {
+    match KNOWN.iter().position(|k| *k == key) {
+        Some(i) => Look::nth(i),
+        None => {
+            // FNV-1a: stable across runs and platforms.
+            let h = key.bytes().fold(0xcbf29ce484222325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100000001b3));
+            Look::nth(KNOWN.len() + (h % 24) as usize)
+        }
+    }
+}
+
+/// A run directory, read.
+pub struct RunData {
+    pub dir: PathBuf,
+    pub name: String,
+    pub dataset: String,
+    pub dataset_kind: String,
+    /// The dataset entry says `miniature = true` (written by `bench mini`: synthetic).
+    pub dataset_miniature: bool,
+    pub domains: Vec<String>,
+    pub segments: usize,
+    pub epochs_per_segment: u64,
+    /// Method variant keys in protocol order, with their method kind.
+    pub methods: Vec<(String, String)>,
+    pub seeds: Vec<i64>,
+    pub aggregate_of: usize,
+    /// Git revisions of the binaries that computed the results (see `RunRecord::revisions`).
+    pub revisions: Vec<String>,
+    /// Seed-independent method variants whose rows for other seeds are copies of one
+    /// cell's (`run.toml`'s `seed_independent`), with that cell's seed.
+    pub seed_independent: (Vec<String>, Option<i64>),
+    pub(super) tables: BTreeMap<&'static str, Csv>,
+}
+
+pub(super) const CSVS: &[&str] = &[
+    "queries.csv",
+    "pca.csv",
+    "curves.csv",
+    "recall_at_k.csv",
+    "r_matrix.csv",
+    "continual_metrics.csv",
+    "train.csv",
+    "memory.csv",
+    "timings.csv",
+    "resources.csv",
+];
+
+impl RunData {
+    pub fn load(dir: &Path) -> Result<RunData> {
+        let rec = crate::rundir::RunRecord::load(dir)?;
+        let p = &rec.protocol;
+        let s = |t: &toml::Table, k: &str| t.get(k).and_then(|v| v.as_str()).unwrap_or("").to_string();
+        let domains: Vec<String> = p
+            .get("domains")
+            .and_then(|v| v.as_array())
+            .map(|a| a.iter().filter_map(|v| v.as_str().map(String::from)).collect())
+            .unwrap_or_default();
+        if domains.is_empty() {
+            return Err(Error::Run { path: dir.join("run.toml"), message: "the protocol names no domains".into() });
+        }
+        let methods = rec
+            .methods()
+            .into_iter()
+            .map(|((label, variant), body)| {
+                (key_of(&label, &variant), body.get("kind").and_then(|v| v.as_str()).unwrap_or("").to_string())
+            })
+            .collect();
+        let mut tables = BTreeMap::new();
+        for &name in CSVS {
+            let path = dir.join(name);
+            if crate::rundir::stored(&path).is_some() {
+                tables.insert(name, read_csv(&path)?);
+            }
+        }
+        if !tables.contains_key("curves.csv") {
+            return Err(Error::Run { path: dir.into(), message: "no curves.csv: nothing to report".into() });
+        }
+        Ok(RunData {
+            dir: dir.to_path_buf(),
+            name: s(p, "name"),
+            dataset: s(p, "dataset"),
+            dataset_kind: s(&rec.dataset, "kind"),
+            dataset_miniature: rec.dataset.get("miniature").and_then(|v| v.as_bool()).unwrap_or(false),
+            domains,
+            segments: rec.run.get("segments").and_then(|v| v.as_integer()).unwrap_or(0).max(0) as usize,
+            epochs_per_segment: p.get("epochs_per_segment").and_then(|v| v.as_integer()).unwrap_or(0).max(0) as u64,
+            methods,
+            seeds: rec.seeds(),
+            aggregate_of: rec.sources,
+            revisions: rec.revisions.clone(),
+            seed_independent: (
+                rec.run
+                    .get("seed_independent")
+                    .and_then(|v| v.as_array())
+                    .map(|a| a.iter().filter_map(|v| v.as_str().map(String::from)).collect())
+                    .unwrap_or_default(),
+                rec.run.get("seed_independent_source").and_then(|v| v.as_integer()),
+            ),
+            tables,
+        })
+    }
+
+    /// Whether the data comes from a built-in world (every result is then synthetic).
+    pub fn synthetic(&self) -> bool {
+        synthetic_dataset(&self.dataset, &self.dataset_kind, self.dataset_miniature)
+    }
+
+    pub(super) fn table(&self, name: &str) -> Option<&Csv> {
+        self.tables.get(name)
+    }
+
+    /// Method keys that have rows in `table`, in protocol order (then any others).
+    pub(super) fn keys_in(&self, table: &str) -> Vec<String> {
+        let Some(t) = self.table(table) else { return Vec::new() };
+        let mut present: Vec<String> = Vec::new();
+        for r in &t.rows {
+            let k = key_of(&r[0], &r[1]);
+            if !present.contains(&k) {
+                present.push(k);
+            }
+        }
+        let mut out: Vec<String> =
+            self.methods.iter().map(|(k, _)| k.clone()).filter(|k| present.contains(k)).collect();
+        let rest: Vec<String> = present.into_iter().filter(|k| !out.contains(k)).collect();
+        out.extend(rest);
+        out
+    }
+
+    pub(super) fn kind_of(&self, key: &str) -> String {
+        self.methods
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, kind)| kind.clone())
+            .unwrap_or_else(|| key.split('/').next().unwrap_or(key).to_string())
+    }
+}
+
+/// (seed, x, y) samples of one line.
+pub(super) type Samples = Vec<(String, f64, f64)>;
+
+/// A line's points and its band (x, low, high).
+pub(super) type Stats = (Vec<(f64, f64)>, Vec<(f64, f64, f64)>);
+
+/// Mean ± std over seeds per x from (seed, x, y) samples, x ascending.
+pub(super) fn series_stats(samples: &[(String, f64, f64)]) -> Stats {
+    let mut by_x: BTreeMap<i64, Vec<f64>> = BTreeMap::new();
+    for (_, x, y) in samples {
+        by_x.entry((x * 1e6).round() as i64).or_default().push(*y);
+    }
+    let mut points = Vec::new();
+    let mut band = Vec::new();
+    let mut all_have_std = true;
+    for (x, ys) in &by_x {
+        let x = *x as f64 / 1e6;
+        let (m, s) = mean_std(ys);
+        points.push((x, m));
+        match s {
+            Some(s) => band.push((x, m - s, m + s)),
+            None => all_have_std = false,
+        }
+    }
+    if !all_have_std {
+        band.clear();
+    }
+    (points, band)
+}
+
+pub(super) fn fmt_stat(v: &[f64], digits: usize) -> String {
+    if v.is_empty() {
+        return "–".into();
+    }
+    match mean_std(v) {
+        (m, Some(s)) => format!("{m:.digits$} ± {s:.digits$}"),
+        (m, None) => format!("{m:.digits$}"),
+    }
+}
+
+/// Final test WR per seed: key → domain → seed → wr (after the last domain).
+pub(super) fn final_wr(data: &RunData) -> BTreeMap<String, BTreeMap<String, Vec<f64>>> {
+    let mut out: BTreeMap<String, BTreeMap<String, Vec<f64>>> = BTreeMap::new();
+    let Some(t) = data.table("r_matrix.csv") else { return out };
+    let (Some(cs), Some(ca), Some(ce), Some(cw)) =
+        (t.col("split"), t.col("after_domain"), t.col("eval_domain"), t.col("wr"))
+    else {
+        return out;
+    };
+    let last = data.domains.last().cloned().unwrap_or_default();
+    for r in t.rows.iter().filter(|r| r[cs] == "test" && r[ca] == last) {
+        if let Ok(v) = r[cw].parse::<f64>() {
+            out.entry(key_of(&r[0], &r[1])).or_default().entry(r[ce].clone()).or_default().push(v);
+        }
+    }
+    out
+}
+
+/// Domains after which views were recorded: `none` (untrained) and each domain.
+pub(super) fn view_stages(data: &RunData) -> Vec<String> {
+    let mut v = vec!["none".to_string()];
+    v.extend(data.domains.iter().cloned());
+    v
+}
+
+/// A dense similarity matrix written by the runner (first column: reference frame ids).
+pub(super) fn read_matrix(path: &Path) -> Option<(usize, usize, Vec<f64>)> {
+    let mut r = csv::Reader::from_reader(crate::rundir::open_stored(path).ok()?);
+    let cols = r.headers().ok()?.len().checked_sub(1)?;
+    let mut values = Vec::new();
+    let mut rows = 0;
+    for rec in r.records() {
+        let rec = rec.ok()?;
+        if rec.len() != cols + 1 {
+            return None;
+        }
+        values.extend(rec.iter().skip(1).map(|v| v.parse::<f64>().unwrap_or(f64::NAN)));
+        rows += 1;
+    }
+    (rows > 0 && cols > 0).then_some((rows, cols, values))
+}
+
+/// Per (method key, seed): the most cells that ran at once in the cell's process
+/// (`resources.csv`'s `concurrent_cells`; absent in runs recorded before it).
+pub(super) fn concurrency(data: &RunData) -> BTreeMap<(String, String), usize> {
+    let mut out = BTreeMap::new();
+    if let Some(t) = data.table("resources.csv") {
+        if let Some(c) = t.col("concurrent_cells") {
+            for r in &t.rows {
+                if let Ok(n) = r[c].parse::<usize>() {
+                    out.insert((key_of(&r[0], &r[1]), r[2].clone()), n);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Which seeds of a method the run-time breakdown averages: those whose cell ran alone in
+/// its process when there is one, else all of them; `true` when the ones used include a
+/// cell that ran with others (their times hold the other cells' contention).
+pub(super) fn timed_seeds<'a>(
+    key: &str,
+    seeds: impl Iterator<Item = &'a String>,
+    conc: &BTreeMap<(String, String), usize>,
+) -> (Vec<String>, bool) {
+    let all: Vec<String> = seeds.cloned().collect();
+    let of = |s: &String| conc.get(&(key.to_string(), s.clone())).copied();
+    let alone: Vec<String> = all.iter().filter(|s| of(s) == Some(1)).cloned().collect();
+    if alone.is_empty() {
+        let shared = all.iter().any(|s| of(s).is_some_and(|n| n > 1));
+        (all, shared)
+    } else {
+        (alone, false)
+    }
+}
+
+/// Per method key: per seed, the mean over domains of the final test WR and of recall@1.
+pub(super) type FinalMeans = BTreeMap<String, (Vec<f64>, Vec<f64>)>;
+
+pub(super) fn final_means(data: &RunData) -> FinalMeans {
+    let mut out: BTreeMap<String, (Vec<f64>, Vec<f64>)> = BTreeMap::new();
+    for (k, per) in final_wr(data) {
+        let n = per.values().map(|v| v.len()).min().unwrap_or(0);
+        if per.len() == data.domains.len() {
+            out.entry(k).or_default().0 =
+                (0..n).map(|s| per.values().map(|v| v[s]).sum::<f64>() / per.len() as f64).collect();
+        }
+    }
+    if let Some(t) = data.table("recall_at_k.csv") {
+        if let (Some(cd), Some(cs), Some(ck), Some(cr)) =
+            (t.col("eval_domain"), t.col("split"), t.col("k"), t.col("recall"))
+        {
+            // key → seed → (sum, domains)
+            let mut acc: BTreeMap<String, BTreeMap<String, (f64, usize)>> = BTreeMap::new();
+            for r in t.rows.iter().filter(|r| r[cs] == "test" && r[ck] == "1" && data.domains.contains(&r[cd])) {
+                if let Ok(v) = r[cr].parse::<f64>() {
+                    let e = acc.entry(key_of(&r[0], &r[1])).or_default().entry(r[2].clone()).or_insert((0.0, 0));
+                    e.0 += v;
+                    e.1 += 1;
+                }
+            }
+            for (k, seeds) in acc {
+                out.entry(k).or_default().1 =
+                    seeds.values().filter(|(_, n)| *n == data.domains.len()).map(|(s, n)| s / *n as f64).collect();
+            }
+        }
+    }
+    out
+}

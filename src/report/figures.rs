@@ -1,0 +1,644 @@
+//! The report's figures: WR and recall curves per domain, ablation, memory activity,
+//! similarity matrices, PCA, confidence, run time.
+use super::chart;
+use super::chart::{BarSeries, Chart, Look, Panel, PanelKind, Series, OKABE_ITO, PALETTE};
+use super::data::{
+    concurrency, final_wr, look_of, read_matrix, series_stats, timed_seeds, view_stages, RunData, Samples,
+};
+use super::tables::Table;
+use crate::metrics::mean_std;
+use crate::protocol::variant_key as key_of;
+use plotters::style::RGBColor;
+use std::collections::BTreeMap;
+
+/// Epochs after which the training domain changes (last epoch of every domain but the
+/// last), from train.csv (one row per epoch) or else the curves.
+pub(super) fn domain_switches(data: &RunData) -> Vec<(f64, String)> {
+    let src = data.table("train.csv").or(data.table("curves.csv"));
+    let Some(t) = src else { return Vec::new() };
+    let (Some(e), Some(d)) = (t.col("epoch"), t.col("train_domain")) else { return Vec::new() };
+    let mut by_epoch: BTreeMap<u64, String> = BTreeMap::new();
+    for r in &t.rows {
+        if let Ok(ep) = r[e].parse::<u64>() {
+            if r[d] != "none" && !r[d].is_empty() {
+                by_epoch.entry(ep).or_insert_with(|| r[d].clone());
+            }
+        }
+    }
+    let v: Vec<(u64, String)> = by_epoch.into_iter().collect();
+    v.windows(2).filter(|w| w[0].1 != w[1].1).map(|w| (w[0].0 as f64, w[1].1.clone())).collect()
+}
+
+/// Samples per method key and evaluation domain from `table` (rows of `split`), x and y
+/// read from the named columns.
+pub(super) fn by_key_domain(
+    data: &RunData,
+    table: &str,
+    split: &str,
+    x: &str,
+    y: &str,
+) -> Option<BTreeMap<String, BTreeMap<String, Samples>>> {
+    let t = data.table(table)?;
+    let (cx, cd, cs, cy) = (t.col(x)?, t.col("eval_domain")?, t.col("split")?, t.col(y)?);
+    let mut per: BTreeMap<String, BTreeMap<String, Samples>> = BTreeMap::new();
+    for r in t.rows.iter().filter(|r| r[cs] == split) {
+        let (Ok(xv), Ok(yv)) = (r[cx].parse::<f64>(), r[cy].parse::<f64>()) else { continue };
+        per.entry(key_of(&r[0], &r[1])).or_default().entry(r[cd].clone()).or_default().push((r[2].clone(), xv, yv));
+    }
+    (!per.is_empty()).then_some(per)
+}
+
+/// At most this many lines in one panel: more are split into facets (rows of panels).
+pub(super) const MAX_LINES_PER_PANEL: usize = 8;
+
+/// Kinds of the training-free and place-recognition baselines (the first facet of a
+/// figure with more lines than a panel holds).
+pub(super) const TRAINING_FREE: &[&str] = &["raw", "row-fft", "sh-spectrum", "bow", "cohog", "scan-context"];
+
+/// The facets of `keys` (protocol order): one when they fit a panel; else the
+/// training-free and place-recognition baselines, then the learned and continual
+/// methods, each cut into pieces of at most [`MAX_LINES_PER_PANEL`].
+fn facets(data: &RunData, keys: &[String]) -> Vec<(String, Vec<String>)> {
+    if keys.len() <= MAX_LINES_PER_PANEL {
+        return vec![(String::new(), keys.to_vec())];
+    }
+    let (free, learned): (Vec<String>, Vec<String>) =
+        keys.iter().cloned().partition(|k| TRAINING_FREE.contains(&data.kind_of(k).as_str()));
+    let mut out = Vec::new();
+    for (name, group) in [("baselines", free), ("learned", learned)] {
+        let pieces = group.len().div_ceil(MAX_LINES_PER_PANEL);
+        for (i, chunk) in group.chunks(MAX_LINES_PER_PANEL).enumerate() {
+            let label = if pieces > 1 { format!("{name} {}", i + 1) } else { name.to_string() };
+            out.push((label, chunk.to_vec()));
+        }
+    }
+    out
+}
+
+/// One panel per domain plus the mean over domains (per seed and x, over the domains that
+/// all have the point), one line per method key; a row of such panels per facet when the
+/// keys are more than a panel holds.
+pub(super) fn domain_chart(
+    data: &RunData,
+    per: &BTreeMap<String, BTreeMap<String, Samples>>,
+    keys: &[String],
+    axes: (&str, &str),
+    x_range: (f64, f64),
+    vlines: &[(f64, String)],
+    title: String,
+) -> Chart {
+    let mut panels = Vec::new();
+    let mut titles: Vec<String> = data.domains.clone();
+    titles.push("mean over domains".into());
+    let facets = facets(data, keys);
+    for (facet, fkeys) in &facets {
+        for (i, t) in titles.iter().enumerate() {
+            let mut series = Vec::new();
+            for k in fkeys {
+                let samples: Samples = if i < data.domains.len() {
+                    per[k].get(t).cloned().unwrap_or_default()
+                } else {
+                    let mut acc: BTreeMap<(String, i64), (f64, usize)> = BTreeMap::new();
+                    for d in &data.domains {
+                        for (s, x, v) in per[k].get(d).into_iter().flatten() {
+                            let a = acc.entry((s.clone(), (x * 1e6).round() as i64)).or_insert((0.0, 0));
+                            a.0 += v;
+                            a.1 += 1;
+                        }
+                    }
+                    acc.into_iter()
+                        .filter(|(_, (_, n))| *n == data.domains.len())
+                        .map(|((s, x), (sum, n))| (s, x as f64 / 1e6, sum / n as f64))
+                        .collect()
+                };
+                if samples.is_empty() {
+                    continue;
+                }
+                let (points, band) = series_stats(&samples);
+                series.push(Series { label: k.clone(), look: look_of(k), points, band });
+            }
+            let base = if i < data.domains.len() { format!("eval domain: {t}") } else { t.clone() };
+            panels.push(Panel {
+                title: if facet.is_empty() { base } else { format!("{base} · {facet}") },
+                x_label: axes.0.into(),
+                y_label: axes.1.into(),
+                kind: PanelKind::Lines { series, vlines: vlines.to_vec(), x_range, y_range: (0.0, 1.0) },
+            });
+        }
+    }
+    // Faceted: one row of panels per facet; else the panels in two columns.
+    let faceted = facets.len() > 1;
+    Chart {
+        title,
+        columns: if faceted { titles.len() } else { 2 },
+        panel_size: if faceted { (470, 330) } else { (560, 360) },
+        legend: keys.iter().map(|k| (k.clone(), look_of(k))).collect(),
+        panels,
+    }
+}
+
+/// Which lines a figure of curves holds: every method key, or (when the run holds variants,
+/// e.g. BioSLAM's ablations) the default variants in one figure and each method's variants
+/// next to its default in a second, so that neither figure carries every line of the run.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(super) enum Lines {
+    Defaults,
+    Variants,
+}
+
+/// The keys of `lines` among `keys` (protocol order). `Defaults`: the keys without a
+/// variant, and variants whose default is not in the run (nothing to sit next to);
+/// `Variants`: each method that has variants and its default in the run, its default
+/// first. Without variants, `Defaults` is every key and `Variants` is empty.
+pub(super) fn keys_for(keys: &[String], lines: Lines) -> Vec<String> {
+    let base = |k: &str| k.split('/').next().unwrap_or(k).to_string();
+    let has_default = |k: &str| keys.iter().any(|d| *d == base(k));
+    match lines {
+        Lines::Defaults => keys.iter().filter(|k| !k.contains('/') || !has_default(k)).cloned().collect(),
+        Lines::Variants => {
+            let mut out = Vec::new();
+            for d in keys.iter().filter(|k| !k.contains('/')) {
+                let variants: Vec<String> =
+                    keys.iter().filter(|k| k.contains('/') && base(k) == **d).cloned().collect();
+                if !variants.is_empty() {
+                    out.push(d.clone());
+                    out.extend(variants);
+                }
+            }
+            out
+        }
+    }
+}
+
+pub(super) fn lines_title(lines: Lines) -> &'static str {
+    match lines {
+        Lines::Defaults => "",
+        Lines::Variants => ", variants",
+    }
+}
+
+pub(super) fn wr_curves(data: &RunData, split: &str, lines: Lines, tag: &str) -> Option<Chart> {
+    let per = by_key_domain(data, "curves.csv", split, "epoch", "wr")?;
+    let all: Vec<String> = data.keys_in("curves.csv").into_iter().filter(|k| per.contains_key(k)).collect();
+    let keys = keys_for(&all, lines);
+    if keys.is_empty() {
+        return None;
+    }
+    let max_epoch = per.values().flat_map(|d| d.values().flatten()).map(|s| s.1).fold(0.0, f64::max).max(1.0);
+    let title = format!("{}: weighted recall vs epoch, {split} split{}{tag}", data.name, lines_title(lines));
+    Some(domain_chart(data, &per, &keys, ("epoch", "weighted recall"), (0.0, max_epoch), &domain_switches(data), title))
+}
+
+pub(super) fn recall_curves(data: &RunData, lines: Lines, tag: &str) -> Option<Chart> {
+    let per = by_key_domain(data, "recall_at_k.csv", "test", "k", "recall")?;
+    let all: Vec<String> = data.keys_in("recall_at_k.csv").into_iter().filter(|k| per.contains_key(k)).collect();
+    let keys = keys_for(&all, lines);
+    if keys.is_empty() {
+        return None;
+    }
+    let kmax = per.values().flat_map(|d| d.values().flatten()).map(|s| s.1).fold(1.0, f64::max);
+    let title = format!("{}: recall@k after the last domain, test split{}{tag}", data.name, lines_title(lines));
+    Some(domain_chart(data, &per, &keys, ("k (top-k candidates)", "recall@k"), (1.0, kmax), &[], title))
+}
+
+pub(super) fn ablation(data: &RunData, tag: &str) -> Option<Chart> {
+    let fin = final_wr(data);
+    let keys: Vec<String> = data
+        .keys_in("r_matrix.csv")
+        .into_iter()
+        .filter(|k| data.kind_of(k) == "bioslam" && fin.contains_key(k))
+        .collect();
+    if keys.len() < 2 {
+        return None;
+    }
+    let mut groups = data.domains.clone();
+    groups.push("mean".into());
+    let bars = keys
+        .iter()
+        .enumerate()
+        .map(|(j, k)| {
+            let per = &fin[k];
+            let mut values: Vec<Option<(f64, Option<f64>)>> =
+                data.domains.iter().map(|d| per.get(d).filter(|v| !v.is_empty()).map(|v| mean_std(v))).collect();
+            // Mean over domains per seed, then over seeds.
+            let n = per.values().map(|v| v.len()).min().unwrap_or(0);
+            let means: Vec<f64> = (0..n)
+                .map(|s| {
+                    data.domains.iter().filter_map(|d| per.get(d).map(|v| v[s])).sum::<f64>()
+                        / data.domains.len() as f64
+                })
+                .collect();
+            values.push(if means.is_empty() { None } else { Some(mean_std(&means)) });
+            // Bars tell apart by colour alone: the figure's own sequence of distinct colours.
+            BarSeries { label: k.clone(), color: OKABE_ITO[j % OKABE_ITO.len()], values }
+        })
+        .collect::<Vec<_>>();
+    Some(Chart {
+        title: format!("{}: BioSLAM ablations, final WR, test split{tag}", data.name),
+        columns: 1,
+        panel_size: (760, 380),
+        legend: bars.iter().map(|b| (b.label.clone(), Look::plain(b.color))).collect(),
+        panels: vec![Panel {
+            title: "final weighted recall after the last domain".into(),
+            x_label: "evaluation domain".into(),
+            y_label: "weighted recall".into(),
+            kind: PanelKind::Bars { groups, bars, y_range: (0.0, 1.0) },
+        }],
+    })
+}
+
+pub(super) fn memory_figure(data: &RunData, key: &str, tag: &str) -> Option<Chart> {
+    let t = data.table("memory.csv")?;
+    let (ce, cst, cq, cgk, cg, cv) =
+        (t.col("epoch")?, t.col("stage")?, t.col("quantity")?, t.col("group_kind")?, t.col("group")?, t.col("value")?);
+    // (quantity, group_kind) → group → samples
+    let mut per: BTreeMap<(String, String), BTreeMap<String, Samples>> = BTreeMap::new();
+    // After every epoch, and after each segment's consolidation half an epoch later (the
+    // state the next segment starts from; the last one is drawn nowhere else).
+    for r in t.rows.iter().filter(|r| key_of(&r[0], &r[1]) == key) {
+        let (Ok(e), Ok(v)) = (r[ce].parse::<f64>(), r[cv].parse::<f64>()) else { continue };
+        let e = match r[cst].as_str() {
+            "epoch" => e,
+            "consolidated" => e + 0.5,
+            _ => continue,
+        };
+        let group = if r[cgk].is_empty() { r[cq].clone() } else { r[cg].clone() };
+        per.entry((r[cq].clone(), r[cgk].clone())).or_default().entry(group).or_default().push((r[2].clone(), e, v));
+    }
+    let max_epoch = per.values().flat_map(|g| g.values().flatten()).map(|s| s.1).fold(1.0, f64::max);
+    let vlines = domain_switches(data);
+    let mut panels = Vec::new();
+    let mut legend = Vec::new();
+    // Groups in stream order (first epoch they appear); domains in protocol order.
+    let ordered = |groups: &BTreeMap<String, Samples>| -> Vec<String> {
+        let mut names: Vec<String> = groups.keys().cloned().collect();
+        let first = |g: &String| groups[g].iter().map(|s| s.1).fold(f64::INFINITY, f64::min);
+        names.sort_by(|a, b| {
+            let (pa, pb) = (data.domains.iter().position(|d| d == a), data.domains.iter().position(|d| d == b));
+            pa.cmp(&pb).then(first(a).total_cmp(&first(b))).then(a.cmp(b))
+        });
+        names
+    };
+    // Per domain: lines, one look per domain (the legend's).
+    for (q, title, y) in [
+        ("share", "dynamic-memory share per domain", "share of traces"),
+        ("draw_share", "share of the segment's replay draws per domain", "share of draws"),
+        ("reward_ratio", "normalized reward ratio per domain", "reward ratio"),
+    ] {
+        let Some(groups) = per.get(&(q.to_string(), "domain".to_string())) else { continue };
+        let names = ordered(groups);
+        let series: Vec<Series> = names
+            .iter()
+            .enumerate()
+            .map(|(i, g)| {
+                let (points, band) = series_stats(&groups[g]);
+                Series { label: g.clone(), look: Look::nth(i), points, band }
+            })
+            .collect();
+        if legend.is_empty() {
+            legend.extend(names.iter().enumerate().map(|(i, g)| (format!("domain {g}"), Look::nth(i))));
+        }
+        panels.push(Panel {
+            title: title.into(),
+            x_label: "epoch".into(),
+            y_label: y.into(),
+            kind: PanelKind::Lines { series, vlines: vlines.clone(), x_range: (0.0, max_epoch), y_range: (0.0, 1.0) },
+        });
+    }
+    // Per trajectory: a heat map, trajectories (stream order) × evaluation points, the
+    // mean over seeds; white is 0, the darkest blue the panel's largest value.
+    for (q, title) in
+        [("share", "dynamic-memory share per trajectory"), ("reward_ratio", "reward ratio per trajectory")]
+    {
+        let Some(groups) = per.get(&(q.to_string(), "trajectory".to_string())) else { continue };
+        let names = ordered(groups);
+        let mut xs: Vec<f64> = groups.values().flatten().map(|s| s.1).collect();
+        xs.sort_by(f64::total_cmp);
+        xs.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
+        if names.is_empty() || xs.is_empty() {
+            continue;
+        }
+        let mut values = vec![0.0; names.len() * xs.len()];
+        for (r, g) in names.iter().enumerate() {
+            let (points, _) = series_stats(&groups[g]);
+            for (x, v) in points {
+                if let Some(c) = xs.iter().position(|e| (e - x).abs() < 1e-9) {
+                    values[r * xs.len() + c] = v;
+                }
+            }
+        }
+        let hi = values.iter().copied().fold(0.0, f64::max).max(1e-9);
+        panels.push(Panel {
+            title: format!("{title} (max {hi:.2})"),
+            x_label: format!("evaluation ({} points over {max_epoch:.0} epochs)", xs.len()),
+            y_label: "trajectory, stream order".into(),
+            kind: PanelKind::Heatmap { rows: names.len(), cols: xs.len(), values, range: (0.0, hi) },
+        });
+    }
+    // Sizes: clusters alone (they sit at K_max, where the dynamic memory's 64 traces would
+    // hide under them), then the traces of both memories.
+    let size = |qs: &[&str]| -> Vec<Series> {
+        qs.iter()
+            .filter_map(|q| {
+                let g = per.get(&(q.to_string(), String::new()))?;
+                let (points, band) = series_stats(g.get(*q)?);
+                // Looks apart from the domains' (Look::nth(0..)) and from each other.
+                let look = match *q {
+                    "clusters" => Look::nth(6),
+                    "static_traces" => Look::nth(13),
+                    _ => Look::nth(15),
+                };
+                Some(Series { label: q.replace('_', " "), look, points, band })
+            })
+            .collect()
+    };
+    for (qs, title) in [
+        (&["clusters"][..], "static memory: clusters"),
+        (&["static_traces", "dynamic_traces"][..], "traces of the static and the dynamic memory"),
+    ] {
+        let series = size(qs);
+        if series.is_empty() {
+            continue;
+        }
+        let ymax = series.iter().flat_map(|s| s.points.iter().map(|p| p.1)).fold(1.0, f64::max) * 1.1;
+        legend.extend(series.iter().map(|s| (s.label.clone(), s.look)));
+        panels.push(Panel {
+            title: title.into(),
+            x_label: "epoch".into(),
+            y_label: "count".into(),
+            kind: PanelKind::Lines { series, vlines: vlines.clone(), x_range: (0.0, max_epoch), y_range: (0.0, ymax) },
+        });
+    }
+    if panels.is_empty() {
+        return None;
+    }
+    Some(Chart {
+        title: format!("{}: memory activity of {key}{tag}", data.name),
+        columns: 2,
+        panel_size: (520, 320),
+        legend,
+        panels,
+    })
+}
+
+pub(super) fn stage_title(stage: &str) -> String {
+    if stage == "none" {
+        "untrained".into()
+    } else {
+        format!("after {stage}")
+    }
+}
+
+pub(super) fn similarity_figure(data: &RunData, key: &str, seed: i64, tag: &str) -> Option<Chart> {
+    let (label, variant) = key.split_once('/').unwrap_or((key, crate::protocol::DEFAULT_VARIANT));
+    let mut mats = Vec::new();
+    for stage in view_stages(data) {
+        for d in &data.domains {
+            let name = crate::rundir::similarity_file(label, variant, seed as u64, &stage, d);
+            mats.push((stage.clone(), d.clone(), read_matrix(&data.dir.join("similarity").join(name))));
+        }
+    }
+    let all: Vec<f64> =
+        mats.iter().filter_map(|m| m.2.as_ref()).flat_map(|m| m.2.iter().copied()).filter(|v| v.is_finite()).collect();
+    if all.is_empty() {
+        return None;
+    }
+    let lo = all.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = all.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let panels = mats
+        .into_iter()
+        .map(|(stage, d, m)| {
+            let (rows, cols, values) = m.unwrap_or((1, 1, vec![lo]));
+            Panel {
+                title: format!("{}: {d}", stage_title(&stage)),
+                x_label: "query frame (first query visit)".into(),
+                y_label: "reference frame".into(),
+                kind: PanelKind::Heatmap { rows, cols, values, range: (lo, hi) },
+            }
+        })
+        .collect();
+    Some(Chart {
+        title: format!("{}: {key} similarity matrices{tag}, cosine {lo:.2} (white) to {hi:.2} (dark blue)", data.name),
+        columns: data.domains.len(),
+        panel_size: (300, 300),
+        legend: Vec::new(),
+        panels,
+    })
+}
+
+pub(super) fn pca_figure(data: &RunData, key: &str, seed: i64, tag: &str) -> Option<Chart> {
+    let t = data.table("pca.csv")?;
+    let (ca, cd, c1, c2) = (t.col("after_domain")?, t.col("eval_domain")?, t.col("pc1")?, t.col("pc2")?);
+    let seed = seed.to_string();
+    let mut panels = Vec::new();
+    for stage in view_stages(data) {
+        let clouds: Vec<chart::Cloud> = data
+            .domains
+            .iter()
+            .enumerate()
+            .map(|(j, d)| chart::Cloud {
+                label: d.clone(),
+                color: OKABE_ITO[j % OKABE_ITO.len()],
+                points: t
+                    .rows
+                    .iter()
+                    .filter(|r| key_of(&r[0], &r[1]) == key && r[2] == seed && r[ca] == stage && r[cd] == *d)
+                    .filter_map(|r| Some((r[c1].parse().ok()?, r[c2].parse().ok()?)))
+                    .collect(),
+            })
+            .collect();
+        if clouds.iter().all(|c| c.points.is_empty()) {
+            continue;
+        }
+        panels.push(Panel {
+            title: stage_title(&stage),
+            x_label: "PC 1".into(),
+            y_label: "PC 2".into(),
+            kind: PanelKind::Scatter { clouds },
+        });
+    }
+    if panels.is_empty() {
+        return None;
+    }
+    Some(Chart {
+        title: format!("{}: {key} descriptors, 2-D PCA over all domains{tag}", data.name),
+        columns: 2,
+        panel_size: (420, 360),
+        legend: data
+            .domains
+            .iter()
+            .enumerate()
+            .map(|(j, d)| (format!("domain {d}"), Look::plain(OKABE_ITO[j % OKABE_ITO.len()])))
+            .collect(),
+        panels,
+    })
+}
+
+pub(super) fn confidence_figure(data: &RunData, key: &str, seed: i64, tag: &str) -> Option<Chart> {
+    let t = data.table("queries.csv")?;
+    let (ca, cd, cx, cy, cs, cc) = (
+        t.col("after_domain")?,
+        t.col("eval_domain")?,
+        t.col("x")?,
+        t.col("y")?,
+        t.col("scored")?,
+        t.col("confidence")?,
+    );
+    let seed = seed.to_string();
+    let mut maps = Vec::new();
+    for stage in view_stages(data) {
+        for d in &data.domains {
+            let points: Vec<(f64, f64, f64)> = t
+                .rows
+                .iter()
+                .filter(|r| {
+                    key_of(&r[0], &r[1]) == key && r[2] == seed && r[ca] == stage && r[cd] == *d && r[cs] == "1"
+                })
+                .filter_map(|r| Some((r[cx].parse().ok()?, r[cy].parse().ok()?, r[cc].parse().ok()?)))
+                .collect();
+            if !points.is_empty() {
+                maps.push((format!("{}: {d}", stage_title(&stage)), points));
+            }
+        }
+    }
+    let values: Vec<f64> = maps.iter().flat_map(|m| m.1.iter().map(|p| p.2)).filter(|v| v.is_finite()).collect();
+    if values.is_empty() {
+        return None;
+    }
+    let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let panels = maps
+        .into_iter()
+        .map(|(title, points)| Panel {
+            title,
+            x_label: "x (m)".into(),
+            y_label: "y (m)".into(),
+            kind: PanelKind::ValueMap { points, value_range: (lo, hi) },
+        })
+        .collect();
+    Some(Chart {
+        title: format!("{}: {key} confidence maps of the test queries{tag}", data.name),
+        columns: data.domains.len(),
+        panel_size: (320, 320),
+        legend: (0..=4)
+            .map(|i| {
+                let t = i as f64 / 4.0;
+                (format!("cosine {:.3}", lo + t * (hi - lo)), Look::plain(chart::heat(t)))
+            })
+            .collect(),
+        panels,
+    })
+}
+
+/// Phases of the run-time breakdown: (name, how it is computed from timings.csv phases).
+pub(super) const PHASES: &[(&str, &[&str], &[&str])] = &[
+    ("optimization", &["optimization"], &[]),
+    ("replay", &["replay"], &[]),
+    ("other training", &["training"], &["optimization", "replay"]),
+    ("rewards", &["rewards"], &[]),
+    ("consolidation", &["consolidation"], &[]),
+    ("other end of segment", &["end_segment"], &["rewards", "consolidation"]),
+    ("inference (evaluation sets)", &["inference"], &[]),
+    ("ranking and metrics", &["evaluation"], &[]),
+    ("loading", &["loading", "init"], &[]),
+];
+
+pub(super) fn runtime(data: &RunData, tag: &str) -> Option<(Chart, Table)> {
+    let t = data.table("timings.csv")?;
+    let (cp, cs) = (t.col("phase")?, t.col("seconds")?);
+    // key → seed → phase → seconds
+    let mut per: BTreeMap<String, BTreeMap<String, BTreeMap<String, f64>>> = BTreeMap::new();
+    for r in &t.rows {
+        if let Ok(v) = r[cs].parse::<f64>() {
+            *per.entry(key_of(&r[0], &r[1]))
+                .or_default()
+                .entry(r[2].clone())
+                .or_default()
+                .entry(r[cp].clone())
+                .or_default() += v;
+        }
+    }
+    let keys = data.keys_in("timings.csv");
+    let conc = concurrency(data);
+    let timed: Vec<(Vec<String>, bool)> = keys.iter().map(|k| timed_seeds(k, per[k].keys(), &conc)).collect();
+    let segs = data.segments.max(1) as f64;
+    let values: Vec<Vec<f64>> = keys
+        .iter()
+        .zip(&timed)
+        .map(|(k, (seeds, _))| {
+            PHASES
+                .iter()
+                .map(|(_, plus, minus)| {
+                    let v: Vec<f64> = seeds
+                        .iter()
+                        .map(|s| {
+                            let ph = &per[k][s];
+                            let g = |n: &&str| ph.get(*n).copied().unwrap_or(0.0);
+                            (plus.iter().map(g).sum::<f64>() - minus.iter().map(g).sum::<f64>()).max(0.0) / segs
+                        })
+                        .collect();
+                    mean_std(&v).0
+                })
+                .collect()
+        })
+        .collect();
+    let any_shared = timed.iter().any(|t| t.1);
+    let label = |k: &String, shared: bool| if shared { format!("{k} *") } else { k.clone() };
+    let rows_labels: Vec<String> = keys.iter().zip(&timed).map(|(k, t)| label(k, t.1)).collect();
+    let colors = [0, 1, 2, 3, 4, 5, 9, 7, 8].map(|i| PALETTE[i]);
+    let parts: Vec<(String, RGBColor, Vec<f64>)> = PHASES
+        .iter()
+        .enumerate()
+        .map(|(i, (name, _, _))| (name.to_string(), colors[i], values.iter().map(|v| v[i]).collect()))
+        .collect();
+    let basis = if conc.is_empty() {
+        "mean over seeds".to_string()
+    } else if any_shared {
+        "mean over the seeds that ran alone; * ran with other cells at once".to_string()
+    } else {
+        "mean over the seeds that ran alone".to_string()
+    };
+    let chart = Chart {
+        title: format!("{}: wall time per training segment by phase{tag}", data.name),
+        columns: 1,
+        panel_size: (820, (80 + 34 * keys.len()) as u32),
+        legend: parts.iter().map(|(n, c, _)| (n.clone(), Look::plain(*c))).collect(),
+        panels: vec![Panel {
+            title: format!("{basis}, {} segments", data.segments),
+            x_label: "seconds per segment".into(),
+            y_label: String::new(),
+            kind: PanelKind::StackedRows { rows: rows_labels.clone(), parts },
+        }],
+    };
+    let mut header = vec!["method".to_string()];
+    header.extend(PHASES.iter().map(|(n, _, _)| n.to_string()));
+    header.push("total".into());
+    header.push("seeds timed".into());
+    let rows = rows_labels
+        .iter()
+        .zip(&values)
+        .zip(keys.iter().zip(&timed))
+        .map(|((l, v), (k, (seeds, shared)))| {
+            let mut r = vec![l.clone()];
+            r.extend(v.iter().map(|x| format!("{x:.2}")));
+            r.push(format!("{:.2}", v.iter().sum::<f64>()));
+            let left_out = per[k].len() - seeds.len();
+            r.push(match (conc.is_empty(), shared, left_out) {
+                (true, _, _) => format!("{}", seeds.len()),
+                (false, true, _) => format!("{} (with other cells)", seeds.len()),
+                (false, false, 0) => format!("{} alone", seeds.len()),
+                (false, false, n) => format!("{} alone ({n} with other cells left out)", seeds.len()),
+            });
+            r
+        })
+        .collect();
+    let caption = if conc.is_empty() {
+        format!("{}: seconds per training segment by phase (mean over seeds; how many cells ran at once is not recorded in this run)", data.name)
+    } else {
+        format!(
+            "{}: seconds per training segment by phase, mean over the seeds whose cell ran alone in its process; a method marked * has no such seed, and its times include the contention of the cells that ran with it",
+            data.name
+        )
+    };
+    Some((chart, Table { caption, header, rows }))
+}
