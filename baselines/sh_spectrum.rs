@@ -3,7 +3,7 @@
 //! the Driscoll–Healy grid (rows = colatitude, columns = azimuth), analyzed up to degree
 //! B − 1, and described by its energy per degree, sqrt(Σ_m f_lm²). A yaw rotation (a
 //! circular column shift) only mixes the coefficients of each degree among themselves, so
-//! the descriptor is exactly invariant to it (tests/invariance.rs).
+//! the descriptor is exactly invariant to it (tests/integration/invariance.rs).
 //!
 //! Frames whose side is not 2B are area-resampled to 2B×2B first (exact invariance then
 //! holds for shifts by whole resampled columns); the default B = W/2 uses the frame as is.

@@ -1,5 +1,6 @@
 //! Per-cell peak RSS (`resources.csv`) end to end. Alone in its test binary: the RSS
 //! high-water mark is process-wide, so tests running beside it would move it.
+#[path = "integration/common.rs"]
 mod common;
 
 use common::{write_protocol, NoParams};

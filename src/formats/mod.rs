@@ -3,7 +3,7 @@
 //! Every reader takes the file's bytes and its path and returns a value or a
 //! [`FormatError`] naming the file and the line or byte offset. None of them panics on any
 //! input, and none allocates more than a small multiple of the input's size, whatever a
-//! header claims (the property tests in `tests/formats.rs` feed them random and mutated
+//! header claims (the property tests in `tests/integration/formats.rs` feed them random and mutated
 //! bytes).
 //!
 //! - [`pcd`]: PCD v0.5–0.7, `ascii`, `binary` and `binary_compressed` (LZF, [`lzf`]). Our

@@ -1,6 +1,6 @@
 //! The runner end to end: byte-identical reruns, resume after an interruption, and the
 //! lifelong contract as seen from inside a learner.
-mod common;
+use crate::common;
 
 use common::{repo, write_protocol, NoParams};
 use lifelong_bench::data::FrameId;

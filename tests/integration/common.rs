@@ -1,4 +1,4 @@
-//! Shared by the runner's test binaries (`tests/runner.rs`, `tests/resources.rs`): a
+//! Shared by the runner's tests (`tests/integration/runner.rs`, `tests/resources.rs`): a
 //! parameterless method's `Params` and the small toy-city protocol they run.
 use lifelong_bench::prelude::*;
 use serde::{Deserialize, Serialize};

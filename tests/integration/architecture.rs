@@ -377,7 +377,7 @@ fn only_the_registry_names_the_baselines() {
     let src = root().join("src");
     let mut offenders = Vec::new();
     for f in rust_files(&src) {
-        let rel = f.strip_prefix(&root()).unwrap().to_string_lossy().into_owned();
+        let rel = f.strip_prefix(root()).unwrap().to_string_lossy().into_owned();
         if rel == "src/registry.rs" || rel == "src/lib.rs" {
             continue;
         }
