@@ -18,8 +18,9 @@
 //!    used with a pre-trained vocabulary): hierarchical k-means with `branching` children
 //!    per node and `depth` levels, k-means++ seeding, Hamming distance, centroids by
 //!    bitwise majority (a bit is set when at least half the members have it, as DBoW2's
-//!    `FORB::meanValue`); a node with no more descriptors than `branching` stops
-//!    splitting. Words are the leaves.
+//!    `FORB::meanValue`); a node with no more descriptors than `branching` gets one child
+//!    per descriptor, each its own word (DBoW2's trivial case of `HKmeansStep`). Words
+//!    are the leaves.
 //! 5. **Weights**: tf-idf, idf_i = ln(N / n_i) over the N training images (n_i: images
 //!    containing word i); a descriptor's word is found by descending the tree to the
 //!    nearest child (Hamming, ties: first child) at every level.
@@ -214,9 +215,22 @@ impl Vocabulary {
         // Depth-first, children in cluster order.
         let mut stack: Vec<(usize, Vec<&Bits>, usize)> = vec![(0, all, 0)];
         while let Some((node, descs, level)) = stack.pop() {
-            if level == depth || descs.len() <= branching.max(1) && level > 0 || descs.is_empty() {
+            if level == depth || descs.is_empty() {
                 nodes[node].word = Some(words);
                 words += 1;
+                continue;
+            }
+            if descs.len() <= branching.max(1) {
+                // DBoW2's trivial case (`HKmeansStep`): one child per descriptor, each its
+                // own word (DBoW2 extends each by single-child nodes down to the last level,
+                // which a descriptor descends deterministically: the same words).
+                let mut children = Vec::new();
+                for d in &descs {
+                    children.push(nodes.len() as u32);
+                    nodes.push(Node { centroid: **d, children: Vec::new(), word: Some(words) });
+                    words += 1;
+                }
+                nodes[node].children = children;
                 continue;
             }
             let (centroids, assign) = kmeans_binary(&descs, branching, iterations, &mut rng);
@@ -528,6 +542,27 @@ mod tests {
         // An image of only the common word has the empty vector.
         assert_eq!(voc.transform(&[common], 2), vec![0.0, 0.0]);
         assert_eq!(voc.transform(&[common, rare], 2)[wr], 1.0);
+    }
+
+    #[test]
+    fn a_node_with_at_most_k_descriptors_gives_each_its_own_word() {
+        // DBoW2's trivial case: 3 descriptors under k = 10 are 3 words (not one), at the
+        // root as below it, each descriptor descending to its own.
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let d: Vec<Bits> = (0..3).map(|_| random_bits(&mut rng)).collect();
+        let voc = Vocabulary::build(&[d.clone()], 10, 3, 5, 0);
+        assert_eq!(voc.words(), 3);
+        let w: Vec<u32> = d.iter().map(|x| voc.word(x)).collect();
+        assert_eq!(w, vec![0, 1, 2]);
+        // 12 descriptors, k = 10: the root splits by k-means; every child holding at most 10
+        // gives one word per descriptor, so 12 distinct descriptors make 12 words.
+        let many: Vec<Bits> = (0..12).map(|_| random_bits(&mut rng)).collect();
+        let voc = Vocabulary::build(&[many.clone()], 10, 3, 5, 0);
+        assert_eq!(voc.words(), 12);
+        let mut seen: Vec<u32> = many.iter().map(|x| voc.word(x)).collect();
+        seen.sort_unstable();
+        seen.dedup();
+        assert_eq!(seen.len(), 12);
     }
 
     fn frame(seed: u32) -> Frame {

@@ -1,28 +1,39 @@
 //! `scan-context` (Kim & Kim, "Scan Context: Egocentric Spatial Descriptor for Place
 //! Recognition within 3D Point Cloud Map", IROS 2018), on the harness's range images.
 //!
-//! Steps, as in the paper and the authors' code:
-//! 1. **Back-projection.** Every occupied pixel (v, u) of the range image (the mean over
-//!    channels; frames are `d / max_range` under the projection's `fixed` normalization,
-//!    docs/formats.md) becomes a point at depth d = value·`max_range_m` along the pixel centre's
-//!    direction: pitch = π/2 − (v + ½)·π/H, yaw = (2(u + ½)/W − 1)·π (the inverse of
-//!    `projection::Projection::pixel`).
-//! 2. **Scan context.** `rings` × `sectors` bins in polar coordinates of the x–y plane
-//!    (ring by radius over [0, `max_radius_m`), sector by azimuth over [0, 2π)); each bin
-//!    holds the maximum height z + `lidar_height_m` of its points (0 when empty, and
-//!    heights below 0 count as 0, as the authors' code).
-//! 3. **Ring key**: the mean of each ring over its sectors (rotation invariant), used as
-//!    the retrieval key: the `candidates` references with the nearest ring keys
-//!    (Euclidean; the authors use a kd-tree, we search exactly) are re-ranked by the full
-//!    distance ([`crate::learner::Similarity::Rerank`]); the rest follow in key order.
-//! 4. **Distance**: min over the circular column (sector) shifts of the reference of
-//!    1 − the mean cosine of corresponding columns, over the columns non-empty in both
-//!    (the authors' `num_effective_cols`); 1 when no column is. Score = 1 − distance.
+//! Steps, as the authors' released code computes them (`irapkaist/scancontext`, its C++
+//! module `Scancontext.cpp` / `Scancontext.h` as in `gisbi-kim/scancontext_tro`; our reading):
+//! 1. **Back-projection** (ours: the authors take the LiDAR's points). Every occupied pixel
+//!    (v, u) of the range image (the mean over channels; frames are `d / max_range` under
+//!    the projection's `fixed` normalization, docs/formats.md) becomes a point at depth
+//!    d = value·`max_range_m` along the pixel centre's direction: pitch = π/2 − (v + ½)·π/H,
+//!    yaw = (2(u + ½)/W − 1)·π (the inverse of `projection::Projection::pixel`).
+//! 2. **Scan context** (`makeScancontext`): a point of planar radius r and azimuth θ
+//!    (degrees in [0, 360), the authors' `xy2theta`) is skipped when r > `max_radius_m`,
+//!    else it falls in ring ⌈r / R · N_r⌉ and sector ⌈θ / 360 · N_s⌉, both clamped to
+//!    [1, N] (1-based): a radius on a ring boundary belongs to the inner ring, r = 0 to the
+//!    first. A bin holds the maximum of z + `lidar_height_m` over its points, negative
+//!    values included; a bin without points holds 0.
+//! 3. **Ring key** (`makeRingkeyFromScancontext`): the mean of each ring over its sectors,
+//!    the retrieval key: the `candidates` references with the nearest ring keys (Euclidean:
+//!    the authors' kd-tree search, exact here) are re-ranked by the distance
+//!    ([`crate::learner::Similarity::Rerank`]); the rest follow in key order.
+//! 4. **Distance** (`distanceBtnScanContext`): with `shift_search = "sector-key"` (the
+//!    authors' code, default), the sector keys (each column's mean) are aligned first: the
+//!    shift s₀ of the reference's columns minimizing ‖key_q − shift(key_r, s)‖, then the
+//!    shifts s₀ ± 1 … ± round(0.05 · N_s) (their `SEARCH_RATIO` 0.1) are tried; with
+//!    `"all"`, every shift (the IROS 2018 paper's exhaustive search). Shifting moves
+//!    column c of the reference to c + s (their `circshift`). For each shift, 1 − the mean
+//!    cosine of corresponding columns over the columns non-empty in both
+//!    (`distDirectSC`); the smallest wins, ties to the smaller shift. Score = 1 − distance.
 //!
-//! Defaults: 20 rings × 60 sectors and 10 candidates as the paper; `max_radius_m` = 30 m
-//! and `max_range_m` = 30 m, the harness projection's range (the paper's 80 m is the
-//! Velodyne's). Training-free. LiDAR only: [`Learner::begin_domain`] refuses a domain whose
-//! modality is given and is not `lidar` (a camera panorama has no depth to back-project).
+//! Parameters: 20 rings × 60 sectors, 10 candidates and 2 m of LiDAR height as theirs;
+//! `max_radius_m` = `max_range_m` = 30 m, the harness projection's range (theirs: 80 m,
+//! the Velodyne's). Remaining differences, by reason: the points come from the range
+//! image (one per pixel of the projection; the harness's frames carry images, not the
+//! raw clouds), and no column pair being non-empty gives distance 1 here (theirs: 0/0).
+//! Training-free. LiDAR only: [`Learner::begin_domain`] refuses a domain whose modality
+//! is given and is not `lidar` (a camera panorama has no depth to back-project).
 //!
 //! Descriptor row: the `rings` ring key values, then the `rings × sectors` matrix,
 //! row-major (ring by ring).
@@ -44,6 +55,17 @@ pub struct ScanContextParams {
     pub max_range_m: f64,
     pub lidar_height_m: f64,
     pub candidates: usize,
+    pub shift_search: ShiftSearch,
+}
+
+/// Which column shifts the distance tries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ShiftSearch {
+    /// Align the sector keys, then ± 5 % of the sectors around (the authors' code).
+    SectorKey,
+    /// Every shift (the IROS 2018 paper).
+    All,
 }
 
 impl Default for ScanContextParams {
@@ -55,6 +77,7 @@ impl Default for ScanContextParams {
             max_range_m: 30.0,
             lidar_height_m: 2.0,
             candidates: 10,
+            shift_search: ShiftSearch::SectorKey,
         }
     }
 }
@@ -67,6 +90,7 @@ impl MethodParams for ScanContextParams {
         ("max_range_m", "range of a pixel value of 1 (the projection's max_range), metres"),
         ("lidar_height_m", "added to z so that the ground is about 0 (authors' code: 2 m)"),
         ("candidates", "references re-ranked after the ring-key search (paper: 10; 0 = all)"),
+        ("shift_search", "column shifts tried: `sector-key` (align the sector keys, then ± 5 % of the sectors: the authors' code) or `all` (the IROS 2018 paper)"),
     ];
 
     fn check(&self) -> std::result::Result<(), String> {
@@ -123,21 +147,21 @@ pub fn back_project(plane: &[f32], height: usize, width: usize, max_range: f64) 
 }
 
 impl ScanContext {
-    /// The rings × sectors matrix of a point cloud, row-major.
+    /// The rings × sectors matrix of a point cloud, row-major (`makeScancontext`).
     pub fn context_of_points(&self, points: &[[f64; 3]]) -> Vec<f32> {
         let p = &self.params;
-        let mut sc = vec![0.0f32; p.rings * p.sectors];
+        let mut sc = vec![f32::NEG_INFINITY; p.rings * p.sectors];
         for q in points {
             let r = (q[0] * q[0] + q[1] * q[1]).sqrt();
-            if r >= p.max_radius_m || r <= 0.0 || r.is_nan() {
+            if r > p.max_radius_m || r.is_nan() {
                 continue;
             }
-            let angle = q[1].atan2(q[0]).rem_euclid(2.0 * PI);
-            let ring = ((r / p.max_radius_m) * p.rings as f64) as usize;
-            let sector = ((angle / (2.0 * PI)) * p.sectors as f64) as usize;
-            let cell = &mut sc[ring.min(p.rings - 1) * p.sectors + sector.min(p.sectors - 1)];
-            *cell = cell.max((q[2] + p.lidar_height_m).max(0.0) as f32);
+            let ring = one_based_bin(r / p.max_radius_m, p.rings);
+            let sector = one_based_bin(xy2theta(q[0], q[1]) / 360.0, p.sectors);
+            let cell = &mut sc[(ring - 1) * p.sectors + sector - 1];
+            *cell = cell.max((q[2] + p.lidar_height_m) as f32);
         }
+        sc.iter_mut().filter(|v| **v == f32::NEG_INFINITY).for_each(|v| *v = 0.0);
         sc
     }
 
@@ -155,31 +179,93 @@ impl ScanContext {
         self.describe_points(&back_project(&channel_mean(f), s.height, s.width, self.params.max_range_m))
     }
 
-    /// The Scan Context distance of two matrices (rings × sectors, row-major): min over
-    /// column shifts of `b` of 1 − mean cosine of the columns non-empty in both.
+    /// `distDirectSC`: 1 − the mean cosine of column j of `a` and column j − `shift` of `b`
+    /// (cyclically) over the columns non-empty in both; `None` when no pair is.
+    fn direct(&self, a: &[f32], b: &[f32], na: &[f32], nb: &[f32], shift: usize) -> Option<f32> {
+        let (rings, sectors) = (self.params.rings, self.params.sectors);
+        let (mut sum, mut effective) = (0.0f32, 0usize);
+        for j in 0..sectors {
+            let jb = (j + sectors - shift) % sectors;
+            if na[j] == 0.0 || nb[jb] == 0.0 {
+                continue;
+            }
+            let dot: f32 = (0..rings).map(|i| a[i * sectors + j] * b[i * sectors + jb]).sum();
+            sum += dot / (na[j] * nb[jb]);
+            effective += 1;
+        }
+        (effective > 0).then(|| 1.0 - sum / effective as f32)
+    }
+
+    /// The shifts the distance tries, in increasing order (`distanceBtnScanContext`).
+    pub fn shifts(&self, a: &[f32], b: &[f32]) -> Vec<usize> {
+        let (rings, sectors) = (self.params.rings, self.params.sectors);
+        if self.params.shift_search == ShiftSearch::All {
+            return (0..sectors).collect();
+        }
+        let key = |m: &[f32]| -> Vec<f32> {
+            (0..sectors).map(|j| (0..rings).map(|i| m[i * sectors + j]).sum::<f32>() / rings as f32).collect()
+        };
+        let (ka, kb) = (key(a), key(b));
+        // `fastAlignUsingVkey`: the first shift of the smallest key difference.
+        let mut s0 = 0;
+        let mut best = f32::INFINITY;
+        for s in 0..sectors {
+            let d: f32 = (0..sectors).map(|j| (ka[j] - kb[(j + sectors - s) % sectors]).powi(2)).sum::<f32>().sqrt();
+            if d < best {
+                best = d;
+                s0 = s;
+            }
+        }
+        let radius = (0.5 * 0.1 * sectors as f64).round() as usize;
+        let mut out = vec![s0];
+        for i in 1..=radius {
+            out.push((s0 + i) % sectors);
+            out.push((s0 + sectors - i % sectors) % sectors);
+        }
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+
+    /// The Scan Context distance of two matrices (rings × sectors, row-major): the smallest
+    /// [`Self::direct`] distance over [`Self::shifts`]; 1 when no column pair is non-empty.
     pub fn distance(&self, a: &[f32], b: &[f32]) -> f32 {
         let (rings, sectors) = (self.params.rings, self.params.sectors);
         let column_norms = |m: &[f32]| -> Vec<f32> {
             (0..sectors).map(|j| (0..rings).map(|i| m[i * sectors + j].powi(2)).sum::<f32>().sqrt()).collect()
         };
         let (na, nb) = (column_norms(a), column_norms(b));
-        let mut best = 1.0f32;
-        for shift in 0..sectors {
-            let (mut sum, mut effective) = (0.0f32, 0usize);
-            for j in 0..sectors {
-                let jb = (j + shift) % sectors;
-                if na[j] == 0.0 || nb[jb] == 0.0 {
-                    continue;
+        let mut best: Option<f32> = None;
+        for s in self.shifts(a, b) {
+            if let Some(d) = self.direct(a, b, &na, &nb, s) {
+                if best.is_none_or(|b| d < b) {
+                    best = Some(d);
                 }
-                let dot: f32 = (0..rings).map(|i| a[i * sectors + j] * b[i * sectors + jb]).sum();
-                sum += dot / (na[j] * nb[jb]);
-                effective += 1;
-            }
-            if effective > 0 {
-                best = best.min(1.0 - sum / effective as f32);
             }
         }
-        best
+        best.unwrap_or(1.0)
+    }
+}
+
+/// The authors' `xy2theta`: the azimuth of (x, y) in degrees, [0, 360), NaN at the origin.
+pub fn xy2theta(x: f64, y: f64) -> f64 {
+    let deg = 180.0 / PI;
+    match (x >= 0.0, y >= 0.0) {
+        (true, true) => deg * (y / x).atan(),
+        (false, true) => 180.0 - deg * (y / -x).atan(),
+        (false, false) => 180.0 + deg * (y / x).atan(),
+        (true, false) => 360.0 - deg * (-y / x).atan(),
+    }
+}
+
+/// The authors' bin of a fraction t of the range: ⌈t · n⌉ clamped to [1, n] (1-based); a
+/// NaN (the origin's azimuth) goes to bin 1, as C's conversion of NaN then the clamp do.
+fn one_based_bin(t: f64, n: usize) -> usize {
+    let c = (t * n as f64).ceil();
+    if c.is_nan() || c < 1.0 {
+        1
+    } else {
+        (c as usize).min(n)
     }
 }
 
@@ -311,6 +397,48 @@ mod tests {
         assert_ne!(a, b);
         assert!((sc.score_pair(&a, &b) - 1.0).abs() < 1e-5);
         assert_eq!(&a[..20], &b[..20], "the ring key is rotation invariant");
+    }
+
+    #[test]
+    fn bins_follow_the_authors_ceiling_rule_and_keep_negative_heights() {
+        let sc = method(ScanContextParams { rings: 2, sectors: 4, max_radius_m: 10.0, ..Default::default() });
+        // r = 5 exactly: ⌈5/10 · 2⌉ = 1 → the inner ring (a floor would give the outer one);
+        // r = 10 exactly is kept (only r > R is skipped), ring 2; the origin goes to bin
+        // (1, 1). θ = 90° (x = 0, y > 0): ⌈90/360 · 4⌉ = 1 → sector 1 (index 0), and θ = 180°
+        // → sector 2. z = −3 + 2 m = −1 is kept.
+        let m = sc.context_of_points(&[[0.0, 5.0, 1.0], [-10.0, 0.0, 0.0], [0.0, 0.0, -3.0]]);
+        assert_eq!(m, vec![3.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0]);
+        let neg = sc.context_of_points(&[[1.0, 1.0, -3.0]]);
+        assert_eq!(neg[0], -1.0);
+        assert!((xy2theta(1.0, 1.0) - 45.0).abs() < 1e-12);
+        assert!((xy2theta(-1.0, 1.0) - 135.0).abs() < 1e-12);
+        assert!((xy2theta(-1.0, -1.0) - 225.0).abs() < 1e-12);
+        assert!((xy2theta(1.0, -1.0) - 315.0).abs() < 1e-12);
+        assert!(xy2theta(0.0, 0.0).is_nan());
+    }
+
+    #[test]
+    fn the_sector_key_aligns_first_and_searches_five_percent_around() {
+        let sc = method(ScanContextParams::default());
+        let a = sc.context_of_points(&cloud());
+        // b's column c is a's column c + 7: comparing a's column j with b's column j − s
+        // aligns them at s = 7; the search is 7 ± round(0.05 · 60) = 4..=10.
+        let b: Vec<f32> = (0..20 * 60).map(|i| a[(i / 60) * 60 + (i % 60 + 7) % 60]).collect();
+        assert_eq!(sc.shifts(&a, &b), (4..=10).collect::<Vec<_>>());
+        assert!(sc.distance(&a, &b).abs() < 1e-6);
+        // Near 0 the search wraps around: b = a gives 57, 58, 59, 0, 1, 2, 3 (sorted).
+        assert_eq!(sc.shifts(&a, &a), vec![0, 1, 2, 3, 57, 58, 59]);
+        let all = method(ScanContextParams { shift_search: ShiftSearch::All, ..Default::default() });
+        assert_eq!(all.shifts(&a, &b).len(), 60);
+        assert!(all.distance(&a, &b).abs() < 1e-6);
+        // Hand example of distDirectSC: 1 ring × 2 sectors, columns (1) and (0) vs (1) and (1):
+        // only column 0 is non-empty in both, cosine 1 → distance 0; against columns (−1), (1)
+        // the cosine is −1 → distance 2.
+        let tiny =
+            method(ScanContextParams { rings: 1, sectors: 2, shift_search: ShiftSearch::All, ..Default::default() });
+        assert_eq!(tiny.distance(&[1.0, 0.0], &[1.0, 1.0]), 0.0);
+        assert_eq!(tiny.distance(&[1.0, 0.0], &[-1.0, -1.0]), 2.0);
+        assert_eq!(tiny.distance(&[0.0, 0.0], &[1.0, 1.0]), 1.0, "no column pair: distance 1");
     }
 
     #[test]

@@ -1,37 +1,38 @@
 //! `cohog` (Zaffar et al., "CoHOG: A Light-Weight, Compute-Efficient, and Training-Free
 //! Visual Place Recognition Technique for Changing Environments", RA-L 2020).
 //!
-//! Steps, as in the paper and the authors' Python code:
-//! 1. The grayscale image (mean over channels, quantized to 8 bits as the authors' uint8
-//!    images) is resized to `size` × `size`.
-//! 2. **HOG** (imageproc): cells of `cell` px, `bins` signed orientation bins, blocks of 2 × 2
-//!    cells at a stride of one cell, each block L2-normalized. Every block is a *region*:
-//!    (size/cell − 1)² regions of 4·`bins` values.
-//! 3. **Entropy map**: the grayscale image resized to `entropy_size` × `entropy_size`,
-//!    rank entropy (bits of the 256-level histogram over a disk of radius
-//!    `entropy_radius`, pixels outside the image not counted, as skimage's
-//!    `filters.rank.entropy`), resized back to `size` × `size`.
-//! 4. **Region selection** (query side): a region is good when its mean entropy / 8 (the
-//!    authors' normalization by the 8 bits of a byte) is ≥ `et`. Range images are smooth
-//!    and often select nothing at ET = 0.4: then the `min_regions` regions of highest
-//!    entropy are taken instead (our fallback; the authors' code divides by zero there).
-//!    A region with no gradient at all (a zero HOG block) is never selected: it carries no
-//!    information, and a constant image therefore selects none and scores 0 against
-//!    everything, itself included.
-//! 5. **Score** of a reference for a query: the mean over the query's selected regions of
-//!    the best cosine with any of the reference's regions (the authors'
-//!    `conv_match_dotproduct` with binary goodness). Training-free.
+//! Two pipelines:
+//! - **`preset = "authors"`: the paper's method as the authors' code computes it**, step
+//!   for step, at their sizes (512 × 512, 16-px cells, 961 regions, entropy at 100 × 100
+//!   with disk 5, ET = 0.4): [`authors`] lists the steps and the few remaining differences.
+//!   Use it to compare with published CoHOG numbers. It costs ≈ 961² × 32 multiply-adds
+//!   per pair: fine for a few hundred images, too slow for the synthetic protocols.
+//! - **The default: our variant at the frame's native size**, the one the protocols run
+//!   (on 64 × 64 panoramas, 512 × 512 adds no detail and costs ≈ 400× per pair). It keeps
+//!   the method's idea (HOG regions, entropy-selected query regions, best-match cosine)
+//!   and changes these steps, each a choice of ours:
+//!   1. gray = mean over channels (theirs: OpenCV's luma), resized by area averaging
+//!      (theirs: bilinear) to `size` × `size`, 8 bits;
+//!   2. HOG by imageproc: no gamma (theirs: 255 √(g / max)), centred 3-tap gradients and the
+//!      Euclidean magnitude (theirs: 5 × 5 Sobel, |0.5 gx + 0.5 gy|), imageproc's binning
+//!      and block normalization; cells of `cell` px, 2 × 2-cell blocks at a stride of one
+//!      cell, (size/cell − 1)² regions of 4·`bins` values;
+//!   3. entropy map: the frame resized (area) to `entropy_size`, rank entropy over a disk
+//!      of `entropy_radius` (skimage's `filters.rank.entropy`, as theirs), resized back by
+//!      area (theirs: bilinear);
+//!   4. goodness: mean entropy / 8 ≥ `et` as theirs, but a region whose HOG block is zero
+//!      is never selected, and when fewer than `min_regions` pass, the `min_regions`
+//!      regions of highest entropy are taken (range images are smooth and often select
+//!      nothing at ET = 0.4; theirs divides by zero there);
+//!   5. score: the mean over the query's selected regions of the best cosine with any
+//!      reference region (theirs, with binary goodness).
+//!   Defaults: 64 × 64, 8-px cells (49 regions of 32 values), entropy at 64 × 64 with
+//!   radius 3: the same cell-to-image and disk-to-image ratios as theirs within 2×.
 //!
-//! Working size. The authors resize to 512 × 512 with 16 px cells (961 regions), ET = 0.4
-//! and entropy on a 100 × 100 copy with disk radius 5: those are
-//! `preset = "authors"` (`size = 512, cell = 16, entropy_size = 100, entropy_radius = 5`). On the
-//! harness's 64 × 64 panoramas upsampling adds no detail and costs 400× per pair, so the
-//! default works at the native 64 × 64: 8 px cells (49 regions of 32 values) and entropy at
-//! 64 × 64 with radius 3, the same cell-to-image and disk-to-image ratios within 2×.
-//! Resizing is by area averaging (the authors use OpenCV's bilinear).
-//!
-//! Descriptor row: the regions' HOG blocks (row-major over the block grid), then one 0/1
-//! selection flag per region.
+//! Descriptor row (both): the regions' HOG blocks (row-major over the block grid), then
+//! one 0/1 selection flag per region.
+pub mod authors;
+
 use super::{channel_mean, describe_each};
 use crate::data::{Frame, FrameShape};
 use crate::error::{Error, Result};
@@ -80,7 +81,7 @@ impl MethodParams for CohogParams {
         ("entropy_size", "side of the copy the entropy map is computed on (authors: 100)"),
         ("entropy_radius", "disk radius of the rank entropy, px of that copy (authors: 5)"),
         ("min_regions", "fallback: the highest-entropy regions taken when fewer pass et (0: none)"),
-        ("preset", "`authors`: size 512, cell 16, entropy_size 100, entropy_radius 5 (the authors' code); empty: the parameters as given"),
+        ("preset", "`authors`: the authors' pipeline step for step at their sizes (512, 16-px cells, entropy 100 / disk 5; see cohog::authors); empty: our native-size variant with the parameters as given"),
     ];
 
     fn check(&self) -> std::result::Result<(), String> {
@@ -106,14 +107,20 @@ impl CohogParams {
             "" => Ok(self.clone()),
             "authors" => {
                 let d = CohogParams::default();
-                if (self.size, self.cell, self.entropy_size, self.entropy_radius)
-                    != (d.size, d.cell, d.entropy_size, d.entropy_radius)
+                if (self.size, self.cell, self.bins, self.entropy_size, self.entropy_radius, self.min_regions)
+                    != (d.size, d.cell, d.bins, d.entropy_size, d.entropy_radius, d.min_regions)
                 {
-                    return Err(
-                        "preset `authors` sets size, cell, entropy_size and entropy_radius: give them without the preset".into(),
-                    );
+                    return Err("preset `authors` sets size, cell, bins, entropy_size, entropy_radius and min_regions (none): give only `et` with it".into());
                 }
-                Ok(CohogParams { size: 512, cell: 16, entropy_size: 100, entropy_radius: 5, ..self.clone() })
+                Ok(CohogParams {
+                    size: authors::SIZE,
+                    cell: authors::CELL,
+                    bins: authors::BINS,
+                    entropy_size: authors::ENTROPY_SIZE,
+                    entropy_radius: authors::ENTROPY_RADIUS,
+                    min_regions: 0,
+                    ..self.clone()
+                })
             }
             other => Err(format!("preset = `{other}`: expected `authors` or none")),
         }
@@ -283,7 +290,11 @@ impl Learner for Cohog {
 
     fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
         describe_each(Self::NAME, self.shape, self.descriptor_dim(), frames, |f| {
-            self.describe_plane(&channel_mean(f), f.shape.height, f.shape.width)
+            if self.params.preset == "authors" {
+                authors::describe(f, self.params.et)
+            } else {
+                self.describe_plane(&channel_mean(f), f.shape.height, f.shape.width)
+            }
         })
     }
 
@@ -362,9 +373,20 @@ mod tests {
             Cohog::build(p.clone(), &BuildCtx { seed: 0, shape: FrameShape { channels: 1, height: 64, width: 64 } })
                 .unwrap();
         assert_eq!(c.regions(), 31 * 31);
-        let row = c.describe_plane(&textured(4), 64, 64);
-        assert_eq!(row.len(), c.descriptor_dim());
-        assert!((c.score_pair(&row, &row) - 1.0).abs() < 1e-5);
+        let meta = crate::data::FrameMeta {
+            id: crate::data::FrameId(0),
+            domain: "d".into(),
+            trajectory: "t".into(),
+            visit: 0,
+            index: 0,
+            position: [0.0; 3],
+            yaw: 0.0,
+            timestamp: 0.0,
+        };
+        let f = Frame { meta, shape: c.shape, data: textured(4) };
+        let d = c.describe(&[f]).unwrap();
+        assert_eq!(d.dim, c.descriptor_dim());
+        assert!((c.score_pair(d.row(0), d.row(0)) - 1.0).abs() < 1e-5);
         assert!(CohogParams { size: 128, ..p }.check().unwrap_err().contains("preset `authors` sets"));
         assert!(CohogParams { preset: "fast".into(), ..Default::default() }.check().is_err());
     }
