@@ -30,6 +30,21 @@
 //!
 //! Before the first segment there is no vocabulary: every frame has the empty vector and
 //! every pair scores 0 (the untrained baseline of the R matrix).
+//!
+//! Parameters, theirs and ours: the DBoW2 paper's vocabulary has k = 10, L = 6 (10⁶
+//! words, trained offline on ≈ 10 000 images), its demo k = 9, L = 3; ours k = 10, L = 3
+//! (10³ word slots), as the vocabulary is learned on one segment of a few hundred
+//! frames. Remaining differences, by reason: the vocabulary comes from the stream's first
+//! segment (no external training set: the harness runs without a download); FAST and
+//! BRIEF run on the 2× upsampled, circularly padded panorama (a 64 × 64 frame is smaller
+//! than BRIEF's patch); the BRIEF test pattern is drawn by us (DBoW2 takes its
+//! descriptor's); k-means stops after `kmeans_iterations` (theirs: at convergence); only
+//! the L1 score ranks the references (DBoW2's loop detector adds the direct index,
+//! temporal consistency and a geometric check, which are not part of the place score).
+//! Checked against DBoW2's definitions: tf = occurrences / words of the image, idf =
+//! ln(N / n_i), L1 normalization, the L1 score (`L1Scoring`: −½ Σ (|v − w| − |v| − |w|) =
+//! Σ min(v, w)), descent to the first nearest child, the trivial case of `HKmeansStep`,
+//! k-means++ seeding and the bitwise-majority mean of `FORB`.
 use super::{channel_mean, check_shapes};
 use crate::data::{Frame, FrameShape, Segment};
 use crate::error::{Error, Result};
@@ -89,8 +104,8 @@ impl MethodParams for BowParams {
         ("fast_threshold", "FAST intensity threshold on 0–255 (ORB's default 20)"),
         ("max_keypoints", "keypoints kept per image, by FAST score"),
         ("grid_step", "spacing of the dense grid, px of the upsampled image"),
-        ("branching", "children per vocabulary node, k (DBoW2: 8–10)"),
-        ("depth", "levels of the vocabulary tree, L (DBoW2: 2–3)"),
+        ("branching", "children per vocabulary node, k (DBoW2 paper: 10, its demo: 9)"),
+        ("depth", "levels of the vocabulary tree, L (DBoW2 paper: 6, its demo: 3)"),
         ("kmeans_iterations", "maximum k-means iterations per node"),
     ];
 
@@ -542,6 +557,16 @@ mod tests {
         // An image of only the common word has the empty vector.
         assert_eq!(voc.transform(&[common], 2), vec![0.0, 0.0]);
         assert_eq!(voc.transform(&[common, rare], 2)[wr], 1.0);
+    }
+
+    #[test]
+    fn the_l1_score_by_hand_as_dbow2_defines_it() {
+        // v = (½, ½, 0), w = (¼, ¼, ½): Σ min = ½; DBoW2's −½ Σ (|v − w| − |v| − |w|) =
+        // −½ ((¼ − ½ − ¼) + (¼ − ½ − ¼) + (½ − 0 − ½)) = ½; 1 − ½ ‖v − w‖₁ = 1 − ½ · 1 = ½.
+        assert_eq!(l1_score(&[0.5, 0.5, 0.0], &[0.25, 0.25, 0.5]), 0.5);
+        assert_eq!(l1_score(&[0.5, 0.5, 0.0], &[0.5, 0.5, 0.0]), 1.0);
+        assert_eq!(l1_score(&[1.0, 0.0], &[0.0, 1.0]), 0.0);
+        assert_eq!(l1_score(&[0.0, 0.0], &[0.3, 0.7]), 0.0, "an empty vector scores 0");
     }
 
     #[test]
