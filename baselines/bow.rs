@@ -575,14 +575,14 @@ mod tests {
         // root as below it, each descriptor descending to its own.
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let d: Vec<Bits> = (0..3).map(|_| random_bits(&mut rng)).collect();
-        let voc = Vocabulary::build(&[d.clone()], 10, 3, 5, 0);
+        let voc = Vocabulary::build(std::slice::from_ref(&d), 10, 3, 5, 0);
         assert_eq!(voc.words(), 3);
         let w: Vec<u32> = d.iter().map(|x| voc.word(x)).collect();
         assert_eq!(w, vec![0, 1, 2]);
         // 12 descriptors, k = 10: the root splits by k-means; every child holding at most 10
         // gives one word per descriptor, so 12 distinct descriptors make 12 words.
         let many: Vec<Bits> = (0..12).map(|_| random_bits(&mut rng)).collect();
-        let voc = Vocabulary::build(&[many.clone()], 10, 3, 5, 0);
+        let voc = Vocabulary::build(std::slice::from_ref(&many), 10, 3, 5, 0);
         assert_eq!(voc.words(), 12);
         let mut seen: Vec<u32> = many.iter().map(|x| voc.word(x)).collect();
         seen.sort_unstable();

@@ -121,8 +121,8 @@ pub fn resize_u8(src: &[u8], h: usize, w: usize, dh: usize, dw: usize) -> Vec<u8
     let mut out = Vec::with_capacity(dh * dw);
     for &(y0, y1, b0, b1) in &ty {
         let (b0, b1) = (fixed(b0), fixed(b1));
-        for x in 0..dw {
-            let v = (((b0 * (rows[y0][x] >> 4)) >> 16) + ((b1 * (rows[y1][x] >> 4)) >> 16) + 2) >> 2;
+        for (h0, h1) in rows[y0].iter().zip(&rows[y1]) {
+            let v = (((b0 * (h0 >> 4)) >> 16) + ((b1 * (h1 >> 4)) >> 16) + 2) >> 2;
             out.push(v.clamp(0, 255) as u8);
         }
     }

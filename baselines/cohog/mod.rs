@@ -26,8 +26,10 @@
 //!      nothing at ET = 0.4; theirs divides by zero there);
 //!   5. score: the mean over the query's selected regions of the best cosine with any
 //!      reference region (theirs, with binary goodness).
-//!   Defaults: 64 × 64, 8-px cells (49 regions of 32 values), entropy at 64 × 64 with
-//!   radius 3: the same cell-to-image and disk-to-image ratios as theirs within 2×.
+//!
+//! The variant's defaults: 64 × 64, 8-px cells (49 regions of 32 values), entropy at
+//! 64 × 64 with radius 3: the same cell-to-image and disk-to-image ratios as theirs within
+//! 2×.
 //!
 //! Descriptor row (both): the regions' HOG blocks (row-major over the block grid), then
 //! one 0/1 selection flag per region.
