@@ -279,20 +279,10 @@ pub fn describe(frame: &Frame, et: f32) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::data::{FrameId, FrameMeta, FrameShape};
+    use crate::data::FrameShape;
 
     fn frame(channels: usize, h: usize, w: usize, data: Vec<f32>) -> Frame {
-        let meta = FrameMeta {
-            id: FrameId(0),
-            domain: "d".into(),
-            trajectory: "t".into(),
-            visit: 0,
-            index: 0,
-            position: [0.0; 3],
-            yaw: 0.0,
-            timestamp: 0.0,
-        };
-        Frame { meta, shape: FrameShape { channels, height: h, width: w }, data }
+        crate::data::test_frame(FrameShape { channels, height: h, width: w }, data)
     }
 
     #[test]

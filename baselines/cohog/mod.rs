@@ -375,17 +375,7 @@ mod tests {
             Cohog::build(p.clone(), &BuildCtx { seed: 0, shape: FrameShape { channels: 1, height: 64, width: 64 } })
                 .unwrap();
         assert_eq!(c.regions(), 31 * 31);
-        let meta = crate::data::FrameMeta {
-            id: crate::data::FrameId(0),
-            domain: "d".into(),
-            trajectory: "t".into(),
-            visit: 0,
-            index: 0,
-            position: [0.0; 3],
-            yaw: 0.0,
-            timestamp: 0.0,
-        };
-        let f = Frame { meta, shape: c.shape, data: textured(4) };
+        let f = crate::data::test_frame(c.shape, textured(4));
         let d = c.describe(&[f]).unwrap();
         assert_eq!(d.dim, c.descriptor_dim());
         assert!((c.score_pair(d.row(0), d.row(0)) - 1.0).abs() < 1e-5);

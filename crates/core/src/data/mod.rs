@@ -185,6 +185,23 @@ impl Segment {
     }
 }
 
+/// A frame of the given shape and values for unit tests (id 0, domain `d`, trajectory
+/// `t`, at the origin). (Feature `test-support`.)
+#[cfg(any(test, feature = "test-support"))]
+pub fn test_frame(shape: FrameShape, data: Vec<f32>) -> Frame {
+    let meta = FrameMeta {
+        id: FrameId(0),
+        domain: "d".into(),
+        trajectory: "t".into(),
+        visit: 0,
+        index: 0,
+        position: [0.0; 3],
+        yaw: 0.0,
+        timestamp: 0.0,
+    };
+    Frame { meta, shape, data }
+}
+
 /// A segment of `n` random 3×16×16 frames for unit tests of the learners: pairs of two
 /// visits at each place, places 4 m apart along x (so each frame's positive is the other
 /// visit's frame at its place), trajectory `t<index>`, offset `100 · index` m along y.
