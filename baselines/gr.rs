@@ -351,12 +351,11 @@ impl Learner for GenerativeReplay {
         if let Some(d) = &self.last_domain {
             meta.push(("last_domain", d.clone()));
         }
-        let prev: Vec<(String, Tensor)> = self
+        let extra: Vec<checkpoint::Extra> = self
             .previous
             .iter()
-            .flat_map(|p| p.store.iter().map(|(name, t)| (format!("previous.{name}"), t.clone())))
+            .flat_map(|p| p.store.iter().map(|(name, t)| checkpoint::Extra::tensor(format!("previous.{name}"), t)))
             .collect();
-        let extra: Vec<(String, &Tensor)> = prev.iter().map(|(n, t)| (n.clone(), t)).collect();
         Ok(Some(checkpoint::save(&self.net.store, Some(&self.adam), &meta, &extra)?))
     }
 

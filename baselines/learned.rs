@@ -33,7 +33,7 @@ use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, TrainCtx}
 use crate::method::{BuildCtx, Method, MethodParams};
 use crate::nn::checkpoint;
 use crate::nn::optim::{Adam, AdamConfig};
-use crate::nn::{Graph, Tensor};
+use crate::nn::Graph;
 use crate::TUNED_LR_3E4;
 use lifelong_core::gpl_docs;
 use rand::seq::SliceRandom;
@@ -426,24 +426,25 @@ impl Sequential {
         let json =
             serde_json::to_string(&headers).map_err(|e| Error::learner(self.name, "save_state", e.to_string()))?;
         meta.push(("kept", json));
-        let tensors: Vec<(String, Tensor)> = self
+        // The kept frames are written frame by frame, not copied into one tensor.
+        let mut extra: Vec<checkpoint::Extra> = self
             .kept
             .iter()
             .enumerate()
-            .map(|(i, (s, _))| {
-                let data: Vec<f32> = s.frames.iter().flat_map(|f| f.data.iter().copied()).collect();
-                (format!("kept{i}"), Tensor::new(&[s.frames.len(), self.shape.len()], data))
+            .map(|(i, (s, _))| checkpoint::Extra {
+                name: format!("kept{i}"),
+                shape: vec![s.frames.len(), self.shape.len()],
+                parts: s.frames.iter().map(|f| &f.data[..]).collect(),
             })
             .collect();
-        let mut tensors = tensors;
+        let reg_tensors = self.reg.as_ref().map(|reg| reg.tensors(&self.net.store)).unwrap_or_default();
+        extra.extend(reg_tensors.iter().map(|(n, t)| checkpoint::Extra::tensor(n.clone(), t)));
         if let Some(reg) = &self.reg {
-            tensors.extend(reg.tensors(&self.net.store));
             meta.push(("regularizer", reg.meta()));
         }
         if let Some(d) = &self.last_domain {
             meta.push(("last_domain", d.clone()));
         }
-        let extra: Vec<(String, &Tensor)> = tensors.iter().map(|(n, t)| (n.clone(), t)).collect();
         Ok(Some(checkpoint::save(&self.net.store, Some(&self.adam), &meta, &extra)?))
     }
 

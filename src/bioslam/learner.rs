@@ -479,10 +479,22 @@ impl Bioslam {
     }
 
     /// Metadata and codes of a set of traces, for checkpoints.
-    fn pack(traces: &[&Trace], zdim: usize) -> (Vec<Trace>, Tensor) {
-        let headers = traces.iter().map(|t| Trace { z: Vec::new(), ..(*t).clone() }).collect();
-        let data: Vec<f32> = traces.iter().flat_map(|t| t.z.iter().copied()).collect();
-        (headers, Tensor::new(&[traces.len(), zdim], data))
+    /// The traces' headers (everything but the codes) and their codes, borrowed: what a
+    /// checkpoint writes without copying the memory.
+    fn pack<'a>(traces: &[&'a Trace]) -> (Vec<Trace>, Vec<&'a [f32]>) {
+        let headers = traces
+            .iter()
+            .map(|t| Trace {
+                id: t.id,
+                z: Vec::new(),
+                p: t.p,
+                reward: t.reward,
+                replays: t.replays,
+                domain: t.domain.clone(),
+                trajectory: t.trajectory.clone(),
+            })
+            .collect();
+        (headers, traces.iter().map(|t| &t.z[..]).collect())
     }
 
     fn unpack(&self, mut headers: Vec<Trace>, t: Option<&Tensor>, what: &str) -> Result<Vec<Trace>> {
@@ -661,15 +673,20 @@ impl Learner for Bioslam {
     }
 
     fn save_state(&self) -> Result<Option<Vec<u8>>> {
+        crate::learner::state_bytes(self)
+    }
+
+    /// Streams the network, Adam, both memories' traces (headers as JSON metadata, codes
+    /// as tensors written trace by trace) and the centroids: no copy of the memory.
+    fn write_state(&self, w: &mut dyn std::io::Write) -> Result<bool> {
         let zdim: usize = self.code_shape().iter().product();
         let all: Vec<&Trace> = self.statics.clusters.iter().flat_map(|c| &c.traces).collect();
-        let (static_headers, static_z) = Self::pack(&all, zdim);
+        let (static_headers, static_z) = Self::pack(&all);
         let dynamic: Vec<&Trace> = self.dynamic.traces.iter().collect();
-        let (dyn_headers, dyn_z) = Self::pack(&dynamic, zdim);
+        let (dyn_headers, dyn_z) = Self::pack(&dynamic);
         let sizes: Vec<usize> = self.statics.clusters.iter().map(|c| c.traces.len()).collect();
         let cdim = self.statics.clusters.first().map_or(0, |c| c.centroid.len());
-        let cents: Vec<f32> = self.statics.clusters.iter().flat_map(|c| c.centroid.iter().copied()).collect();
-        let centroids = Tensor::new(&[sizes.len(), cdim], cents);
+        let cents: Vec<&[f32]> = self.statics.clusters.iter().map(|c| &c.centroid[..]).collect();
         let json = |v: serde_json::Result<String>| v.map_err(|e| self.err("save_state", e.to_string()));
         let meta = vec![
             ("method", Self::NAME.to_string()),
@@ -683,16 +700,21 @@ impl Learner for Bioslam {
             ("cluster_sizes", json(serde_json::to_string(&sizes))?),
             ("dynamic_traces", json(serde_json::to_string(&dyn_headers))?),
         ];
-        let extra = vec![
-            ("static_z".to_string(), &static_z),
-            ("dynamic_z".to_string(), &dyn_z),
-            ("centroids".into(), &centroids),
+        let extra = [
+            checkpoint::Extra { name: "static_z".into(), shape: vec![all.len(), zdim], parts: static_z },
+            checkpoint::Extra { name: "dynamic_z".into(), shape: vec![dynamic.len(), zdim], parts: dyn_z },
+            checkpoint::Extra { name: "centroids".into(), shape: vec![sizes.len(), cdim], parts: cents },
         ];
-        Ok(Some(checkpoint::save(&self.net.store, Some(&self.adam), &meta, &extra)?))
+        checkpoint::save_to(w, &self.net.store, Some(&self.adam), &meta, &extra)?;
+        Ok(true)
     }
 
     fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
-        let loaded = checkpoint::load(bytes, &mut self.net.store, Some(&mut self.adam))
+        self.read_state(&mut &bytes[..])
+    }
+
+    fn read_state(&mut self, r: &mut dyn std::io::Read) -> Result<()> {
+        let loaded = checkpoint::load_from(r, &mut self.net.store, Some(&mut self.adam))
             .map_err(|e| self.err("load_state", e.to_string()))?;
         let lerr = |m: String| Error::learner(Self::NAME, "load_state", m);
         let get = |k: &str| loaded.meta.get(k).cloned().ok_or_else(|| lerr(format!("no `{k}`")));

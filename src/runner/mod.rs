@@ -16,7 +16,7 @@ use crate::datasets::{DatasetsFile, OpenMode};
 use crate::error::{Error, Result};
 use crate::evaluation::{EvalSet, EvalSplit};
 use crate::learner::Learner;
-use crate::output::write_atomic;
+use crate::output::{write_atomic, write_atomic_with};
 use crate::protocol::Protocol;
 use crate::registry::Registry;
 use cell::{build_learner, run_cell, CellId, CellProgress, CellResults, CellStop};
@@ -571,20 +571,33 @@ fn run_one(
     if ctx.options.resume && state_path.exists() {
         let state: CellState = read_json(&state_path)?;
         if let Some(file) = &state.learner_file {
-            let bytes = std::fs::read(cdir.join(file)).map_err(|e| Error::io(cdir.join(file), e))?;
-            learner.load_state(&bytes)?;
+            let path = cdir.join(file);
+            let f = std::fs::File::open(&path).map_err(|e| Error::io(&path, e))?;
+            learner.read_state(&mut std::io::BufReader::with_capacity(1 << 20, f))?;
             progress = state.progress;
         }
     }
     bar.start(lane, ctx.protocol.epochs_for(progress.segments_done) as usize);
     let mut checkpoint = |prog: &CellProgress, l: &dyn Learner| -> Result<()> {
-        let learner_file = match l.save_state()? {
-            Some(bytes) => {
-                let name = format!("learner-{}.bin", prog.segments_done);
-                write_atomic(&cdir.join(&name), &bytes)?;
-                Some(name)
+        // Streamed into a temporary file renamed when complete: the state is never copied
+        // whole into memory. A learner error inside the write is kept as it is.
+        let name = format!("learner-{}.bin", prog.segments_done);
+        let mut failed = None;
+        let wrote = write_atomic_with(&cdir.join(&name), |w| {
+            l.write_state(w).map_err(|e| {
+                let msg = e.to_string();
+                failed = Some(e);
+                std::io::Error::other(msg)
+            })
+        });
+        let learner_file = match (wrote, failed) {
+            (_, Some(e)) => return Err(e),
+            (Err(e), None) => return Err(e),
+            (Ok(true), None) => Some(name),
+            (Ok(false), None) => {
+                let _ = std::fs::remove_file(cdir.join(&name));
+                None
             }
-            None => None,
         };
         let mut state = CellState { progress: prog.clone(), learner_file };
         crate::resources::update_peak(&mut state.progress.results.peak_rss_bytes);

@@ -85,7 +85,9 @@ pub trait Learner: Send + Sync {
     }
 
     /// Complete state as bytes, for `--resume` (None: cannot checkpoint; a resumed run
-    /// then retrains this method from the start, which gives the same results).
+    /// then retrains this method from the start, which gives the same results). A learner
+    /// with a large state overrides [`Learner::write_state`] instead, and this one as
+    /// [`state_bytes`] of it.
     fn save_state(&self) -> Result<Option<Vec<u8>>> {
         Ok(None)
     }
@@ -93,6 +95,28 @@ pub trait Learner: Send + Sync {
     /// Restores a state written by [`Learner::save_state`].
     fn load_state(&mut self, _bytes: &[u8]) -> Result<()> {
         Err(Error::learner(self.name(), "load_state", "this method cannot restore a checkpoint"))
+    }
+
+    /// Writes the complete state to `w` (what the runner calls, into a temporary file
+    /// renamed when complete); `false`: cannot checkpoint. By default the bytes of
+    /// [`Learner::save_state`]; a learner whose state is large writes it piece by piece, so
+    /// that a checkpoint never holds a second copy of it in memory.
+    fn write_state(&self, w: &mut dyn std::io::Write) -> Result<bool> {
+        match self.save_state()? {
+            Some(bytes) => {
+                w.write_all(&bytes).map_err(|e| Error::learner(self.name(), "write_state", e.to_string()))?;
+                Ok(true)
+            }
+            None => Ok(false),
+        }
+    }
+
+    /// Restores a state written by [`Learner::write_state`] from `r`. By default the whole
+    /// stream, given to [`Learner::load_state`].
+    fn read_state(&mut self, r: &mut dyn std::io::Read) -> Result<()> {
+        let mut bytes = Vec::new();
+        r.read_to_end(&mut bytes).map_err(|e| Error::learner(self.name(), "read_state", e.to_string()))?;
+        self.load_state(&bytes)
     }
 }
 
@@ -366,6 +390,13 @@ impl MemoryActivity {
         }
         Ok(())
     }
+}
+
+/// [`Learner::write_state`] into a byte vector (None: cannot checkpoint): the
+/// `save_state` of a learner that streams its state.
+pub fn state_bytes(l: &dyn Learner) -> Result<Option<Vec<u8>>> {
+    let mut out = Vec::new();
+    Ok(l.write_state(&mut out)?.then_some(out))
 }
 
 /// An error naming the method and call when a frame does not have the learner's shape.
