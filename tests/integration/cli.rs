@@ -351,3 +351,30 @@ fn a_closed_stdout_ends_bench_without_a_panic() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
+
+#[test]
+fn bench_memory_measures_each_learned_variant_in_its_own_process() {
+    // The smoke protocol, two of its learned variants, one segment each: one row per
+    // variant with a positive peak RSS below 4 GiB, and no other variant measured.
+    let out = bench()
+        .current_dir(repo())
+        .args(["bench-memory", "protocols/smoke.toml", "--segments", "1", "--methods", "finetune,bioslam/no-cluster"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}\n{}", String::from_utf8_lossy(&out.stderr));
+    let rows: Vec<&str> = text.lines().filter(|l| l.starts_with("protocols/smoke.toml | ")).collect();
+    assert_eq!(rows.len(), 2, "{text}");
+    for (row, key) in rows.iter().zip(["finetune/default", "bioslam/no-cluster"]) {
+        let cols: Vec<&str> = row.split(" | ").collect();
+        assert_eq!(cols[1], key);
+        assert!(cols[2].starts_with("1 / "), "{row}");
+        let peak: f64 = cols[3].parse().unwrap();
+        assert!(peak > 0.0 && peak < 4.0, "{row}");
+    }
+    // A bad argument is refused before anything runs.
+    let bad =
+        bench().current_dir(repo()).args(["bench-memory", "protocols/smoke.toml", "--segments", "0"]).output().unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--segments must be ≥ 1"));
+}

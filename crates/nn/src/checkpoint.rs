@@ -109,7 +109,6 @@ pub fn save(store: &ParamStore, adam: Option<&Adam>, meta: &[(&str, String)], ex
     Ok(out)
 }
 
-
 /// One tensor of a checkpoint's header.
 struct Entry {
     name: String,
@@ -165,8 +164,7 @@ pub fn load_from(r: &mut dyn Read, store: &mut ParamStore, mut adam: Option<&mut
         if v.get("dtype").and_then(|d| d.as_str()) != Some("F32") {
             return Err(Error(format!("checkpoint: tensor `{name}` is not F32")));
         }
-        let shape: Vec<usize> =
-            serde_json::from_value(v.get("shape").cloned().ok_or_else(bad)?).map_err(|_| bad())?;
+        let shape: Vec<usize> = serde_json::from_value(v.get("shape").cloned().ok_or_else(bad)?).map_err(|_| bad())?;
         let off: [u64; 2] =
             serde_json::from_value(v.get("data_offsets").cloned().ok_or_else(bad)?).map_err(|_| bad())?;
         let n = shape.iter().try_fold(1u64, |a, &d| a.checked_mul(d as u64)).ok_or_else(bad)?;

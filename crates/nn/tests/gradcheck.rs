@@ -333,7 +333,13 @@ fn checkpoint_round_trip_with_adam_state() {
         adam.step(&mut store, &grads);
     }
     let kept = rand_tensor(&[2, 3], &mut rng);
-    let bytes = checkpoint::save(&store, Some(&adam), &[("method", "test".into())], &[checkpoint::Extra::tensor("kept", &kept)]).unwrap();
+    let bytes = checkpoint::save(
+        &store,
+        Some(&adam),
+        &[("method", "test".into())],
+        &[checkpoint::Extra::tensor("kept", &kept)],
+    )
+    .unwrap();
     let mut store2 = ParamStore::new();
     let _ = Conv::new(&mut store2, "c", 3, 4, 3, 1, PadMode::Zero, &mut ChaCha8Rng::seed_from_u64(99));
     let mut adam2 = Adam::new(AdamConfig::default(), &store2);

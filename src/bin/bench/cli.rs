@@ -171,6 +171,23 @@ pub enum Command {
         #[arg(long)]
         no_spherical: bool,
     },
+    /// Peak RSS of every learned method variant of each protocol, each cell alone in a
+    /// child process for its first `--segments` segments; growing memories extrapolated to
+    /// the protocol's last segment (and marked so).
+    BenchMemory {
+        /// Protocols to measure.
+        #[arg(default_values_t = ["protocols/city.toml".to_string(), "protocols/campus.toml".to_string()])]
+        protocols: Vec<String>,
+        /// Segments to run per cell.
+        #[arg(long, default_value_t = 4)]
+        segments: usize,
+        /// Only these methods (label or label/variant), comma-separated; default: every learned one.
+        #[arg(long, value_delimiter = ',')]
+        methods: Option<Vec<String>>,
+        /// The datasets file.
+        #[arg(long, default_value = "datasets.toml")]
+        datasets: PathBuf,
+    },
     /// Time BioSLAM's phases at default sizes: a training step with replay, the rewards and
     /// the consolidation + forgetting + refresh of a 200-frame segment.
     BenchBioslam {

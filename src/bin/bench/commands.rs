@@ -214,6 +214,43 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             println!("{r}");
             Ok(ExitCode::SUCCESS)
         }
+        Command::BenchMemory { protocols, segments, methods, datasets } => {
+            if segments == 0 {
+                anyhow::bail!("--segments must be ≥ 1");
+            }
+            let exe = std::env::current_exe().context("locating the bench binary")?;
+            let work = tempfile_dir()?;
+            use lifelong_bench::perf::memory::gib;
+            println!("protocol | method | segments run / of | peak RSS GiB | after each segment GiB | growth GiB/segment | at the last segment GiB");
+            for p in &protocols {
+                lifelong_bench::perf::memory::run(
+                    &exe,
+                    std::path::Path::new(p),
+                    &datasets,
+                    methods.as_deref(),
+                    segments,
+                    &work,
+                    |r| {
+                        let after: Vec<String> =
+                            r.after_segment.iter().map(|b| b.map_or("?".into(), |b| gib(b as f64))).collect();
+                        println!(
+                            "{p} | {} | {} / {} | {} | {} | {} | {}",
+                            r.key,
+                            r.segments_run,
+                            r.segments_total,
+                            gib(r.peak as f64),
+                            after.join(" "),
+                            r.growth_per_segment.map(gib).unwrap_or_else(|| "—".into()),
+                            r.extrapolated
+                                .map(|b| format!("{} (extrapolated)", gib(b as f64)))
+                                .unwrap_or_else(|| gib(r.peak as f64)),
+                        );
+                    },
+                )?;
+            }
+            let _ = std::fs::remove_dir_all(&work);
+            Ok(ExitCode::SUCCESS)
+        }
         Command::BenchBioslam { epochs, ends, threads } => {
             if epochs == 0 || ends == 0 || threads == 0 {
                 anyhow::bail!("--epochs, --ends and --threads must be ≥ 1");
@@ -224,6 +261,13 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+/// A fresh working directory for child runs, under the system's temporary directory.
+fn tempfile_dir() -> anyhow::Result<std::path::PathBuf> {
+    let dir = std::env::temp_dir().join(format!("bench-memory-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    Ok(dir)
 }
 
 fn print_timings(path: &std::path::Path) -> anyhow::Result<()> {
