@@ -19,7 +19,7 @@
 //! aggregate merged again, its sources' `git_revisions`), `bench aggregate` prints a note
 //! when they differ, and the report says so in bold.
 use crate::error::{Error, Result};
-pub use crate::metrics::mean_std;
+use crate::metrics::mean_std;
 use crate::output::{fmt_f64, write_atomic, CsvTable};
 use crate::rundir::{push_new, read_csv, stored, RunRecord};
 use std::collections::HashMap;

@@ -6,30 +6,31 @@ use std::path::Path;
 
 /// Writes `bytes` to `path` atomically (temp file in the same directory, fsync, rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    write_atomic_with(path, |w| w.write_all(bytes)).map(|_| ())
+    write_atomic_with(path, |w| w.write_all(bytes).map_err(|e| Error::io(path, e)))
 }
 
 /// Writes to a temporary sibling of `path` through `write` (buffered), syncs it and
 /// renames it over `path`: a reader never sees a half-written file, and what is written
-/// is never held whole in memory. Returns `write`'s value; on any error the temporary file
-/// is removed.
-pub fn write_atomic_with<T>(path: &Path, write: impl FnOnce(&mut dyn Write) -> std::io::Result<T>) -> Result<T> {
+/// is never held whole in memory. Returns `write`'s value; on any error (`write`'s own,
+/// kept as it is, or the file's) the temporary file is removed.
+pub fn write_atomic_with<T>(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<T>) -> Result<T> {
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "out".into());
     let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
     let result = (|| {
-        let mut f = std::io::BufWriter::with_capacity(1 << 20, std::fs::File::create(&tmp)?);
+        let file = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+        let mut f = std::io::BufWriter::with_capacity(1 << 20, file);
         let value = write(&mut f)?;
-        let f = f.into_inner().map_err(|e| e.into_error())?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)?;
+        let f = f.into_inner().map_err(|e| Error::io(path, e.into_error()))?;
+        f.sync_all().map_err(|e| Error::io(path, e))?;
+        std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))?;
         Ok(value)
     })();
-    result.map_err(|e: std::io::Error| {
+    if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
-        Error::io(path, e)
-    })
+    }
+    result
 }
 
 /// A long-format CSV table built in memory, then written atomically.

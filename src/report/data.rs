@@ -7,7 +7,7 @@ use crate::rundir::{read_csv, Csv};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 // A row's `label/variant` key: the one naming rule, `protocol::variant_key`.
-pub(super) use crate::protocol::variant_key as key_of;
+use crate::protocol::variant_key as key_of;
 
 /// Method variants in colour order: the palette's first colours go to these.
 pub(super) const KNOWN: &[&str] = &[

@@ -580,24 +580,13 @@ fn run_one(
     bar.start(lane, ctx.protocol.epochs_for(progress.segments_done) as usize);
     let mut checkpoint = |prog: &CellProgress, l: &dyn Learner| -> Result<()> {
         // Streamed into a temporary file renamed when complete: the state is never copied
-        // whole into memory. A learner error inside the write is kept as it is.
+        // whole into memory.
         let name = format!("learner-{}.bin", prog.segments_done);
-        let mut failed = None;
-        let wrote = write_atomic_with(&cdir.join(&name), |w| {
-            l.write_state(w).map_err(|e| {
-                let msg = e.to_string();
-                failed = Some(e);
-                std::io::Error::other(msg)
-            })
-        });
-        let learner_file = match (wrote, failed) {
-            (_, Some(e)) => return Err(e),
-            (Err(e), None) => return Err(e),
-            (Ok(true), None) => Some(name),
-            (Ok(false), None) => {
-                let _ = std::fs::remove_file(cdir.join(&name));
-                None
-            }
+        let learner_file = if write_atomic_with(&cdir.join(&name), |w| l.write_state(w))? {
+            Some(name)
+        } else {
+            let _ = std::fs::remove_file(cdir.join(&name));
+            None
         };
         let mut state = CellState { progress: prog.clone(), learner_file };
         crate::resources::update_peak(&mut state.progress.results.peak_rss_bytes);

@@ -144,7 +144,7 @@ fn misbehaving_clients_fail_cleanly_and_leave_no_process() {
 /// harness keeps running), and the learner then refuses further calls clearly.
 #[test]
 fn a_failed_call_reaps_the_child_inside_the_harness() {
-    use lifelong_bench::data::{Frame, FrameId, FrameMeta, FrameShape};
+    use lifelong_bench::data::FrameShape;
     use lifelong_bench::learner::Learner;
     use lifelong_bench::method::BuildCtx;
     use lifelong_bench::registry::Registry;
@@ -166,17 +166,7 @@ fn a_failed_call_reaps_the_child_inside_the_harness() {
     let learner: Box<dyn Learner> = spec.build(&params, &BuildCtx { seed: 0, shape }).unwrap();
     let pid: u32 = std::fs::read_to_string(&pid_file).unwrap().trim().parse().unwrap();
     assert!(alive(pid));
-    let meta = FrameMeta {
-        id: FrameId(0),
-        domain: "d".into(),
-        trajectory: "t".into(),
-        visit: 0,
-        index: 0,
-        position: [0.0; 3],
-        yaw: 0.0,
-        timestamp: 0.0,
-    };
-    let frames = vec![Frame { meta, shape, data: vec![0.5; 4] }];
+    let frames = vec![lifelong_bench::data::test_frame(shape, vec![0.5; 4])];
     let e = learner.describe(&frames).unwrap_err().to_string();
     assert!(e.contains("exited") && e.contains("describe"), "{e}");
     assert!(!alive(pid), "the crashed client was not reaped");

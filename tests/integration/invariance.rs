@@ -1,22 +1,12 @@
 //! Yaw invariance (circular column shifts) of `row-fft`, `sh-spectrum` and the GPL
 //! descriptor, and sanity of `raw`.
-use lifelong_bench::data::{Frame, FrameId, FrameMeta, FrameShape};
+use lifelong_bench::data::{Frame, FrameShape};
 use lifelong_bench::method::BuildCtx;
 use lifelong_bench::registry::Registry;
 use proptest::prelude::*;
 
 fn frame(shape: FrameShape, data: Vec<f32>) -> Frame {
-    let meta = FrameMeta {
-        id: FrameId(0),
-        domain: "d".into(),
-        trajectory: "t".into(),
-        visit: 0,
-        index: 0,
-        position: [0.0; 3],
-        yaw: 0.0,
-        timestamp: 0.0,
-    };
-    Frame { meta, shape, data }
+    lifelong_bench::data::test_frame(shape, data)
 }
 
 /// Circular shift of every row by `s` columns.
