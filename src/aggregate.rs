@@ -21,26 +21,10 @@
 use crate::error::{Error, Result};
 use crate::metrics::mean_std;
 use crate::output::{fmt_f64, write_atomic, CsvTable};
-use crate::rundir::{push_new, read_csv, stored, RunRecord};
+use crate::rundir::{push_new, read_csv, stored, RunRecord, RUN_CSVS};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-/// The per-seed CSVs a run writes, with the columns that are values (summarized) rather
-/// than keys. Columns listed in the third field are neither (dropped from the summary).
-const TABLES: &[(&str, &[&str], &[&str])] = &[
-    ("curves.csv", &["wr"], &["queries"]),
-    ("recall_at_k.csv", &["recall"], &["queries"]),
-    ("r_matrix.csv", &["wr"], &[]),
-    ("continual_metrics.csv", &["value"], &[]),
-    ("train.csv", &["loss", "samples"], &[]),
-    ("losses.csv", &["value"], &[]),
-    ("memory.csv", &["value"], &[]),
-    ("timings.csv", &["seconds"], &[]),
-    ("resources.csv", &["parameters", "memory_store_bytes", "process_peak_rss_bytes"], &[]),
-    // Per-query and per-frame views: merged, not summarized.
-    ("queries.csv", &[], &[]),
-    ("pca.csv", &[], &[]),
-];
 
 /// Folder of per-cell files (named after their cell) merged by copying.
 const CELL_FILES: &str = "similarity";
@@ -181,7 +165,7 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path) -> Result<AggregateSummary> {
     let mut owner: HashMap<(String, String, String), PathBuf> = HashMap::new();
     // Everything is built in memory first: a refused merge writes nothing.
     let mut tables: Vec<(PathBuf, CsvTable)> = Vec::new();
-    for &(name, values, dropped) in TABLES {
+    for &(name, values, dropped) in RUN_CSVS {
         let mut header: Option<(Vec<String>, PathBuf)> = None;
         let mut rows: Vec<Vec<String>> = Vec::new();
         for r in &runs {

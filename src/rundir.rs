@@ -6,6 +6,23 @@
 use crate::error::{Error, Result};
 use std::path::{Path, PathBuf};
 
+/// The per-seed CSVs a run writes (the runner's `outputs`), with the columns that are
+/// values (summarized by `bench aggregate`) rather than keys. Columns listed in the third field are neither (dropped from the summary).
+pub const RUN_CSVS: &[(&str, &[&str], &[&str])] = &[
+    ("curves.csv", &["wr"], &["queries"]),
+    ("recall_at_k.csv", &["recall"], &["queries"]),
+    ("r_matrix.csv", &["wr"], &[]),
+    ("continual_metrics.csv", &["value"], &[]),
+    ("train.csv", &["loss", "samples"], &[]),
+    ("losses.csv", &["value"], &[]),
+    ("memory.csv", &["value"], &[]),
+    ("timings.csv", &["seconds"], &[]),
+    ("resources.csv", &["parameters", "memory_store_bytes", "process_peak_rss_bytes"], &[]),
+    // Per-query and per-frame views: merged, not summarized.
+    ("queries.csv", &[], &[]),
+    ("pca.csv", &[], &[]),
+];
+
 /// One run directory, read.
 #[derive(Debug, Clone)]
 pub struct RunRecord {

@@ -75,6 +75,7 @@ pub struct RunData {
     pub(super) tables: BTreeMap<&'static str, Csv>,
 }
 
+/// The run CSVs the report reads (of `rundir::RUN_CSVS`; not `losses.csv`).
 pub(super) const CSVS: &[&str] = &[
     "queries.csv",
     "pca.csv",
