@@ -25,7 +25,6 @@ use crate::rundir::{push_new, read_csv, stored, RunRecord, RUN_CSVS};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-
 /// Folder of per-cell files (named after their cell) merged by copying.
 const CELL_FILES: &str = "similarity";
 
