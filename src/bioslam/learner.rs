@@ -68,7 +68,7 @@
 //! λ default: 0.01 per metre, i.e. 100 m of travel weigh as much as the largest distance
 //! between two unit-norm codes / 2: on a 500 m segment the clusters are places of similar
 //! appearance within ≈ 30–100 m.
-use super::memory::{DynamicMemory, MemoryConfig, StaticMemory, Trace};
+use super::memory::{DynamicMemory, MemoryConfig, StaticMemory, StaticParts, Trace};
 pub use super::params::{BioslamParams, GanFakes, LocTuples, Rewards};
 use super::rewards;
 use crate::data::{Frame, FrameId, FrameMeta, FrameShape, Segment};
@@ -399,15 +399,16 @@ impl Bioslam {
     fn shares(&self) -> Vec<MemoryShare> {
         let mut out = Vec::new();
         for kind in ["trajectory", "domain"] {
-            let key = |t: &Trace| if kind == "trajectory" { t.trajectory.clone() } else { t.domain.clone() };
+            let key =
+                |domain: &str, trajectory: &str| if kind == "trajectory" { trajectory } else { domain }.to_string();
             let mut groups: BTreeMap<String, (usize, f64, usize)> = BTreeMap::new();
-            for t in self.statics.clusters.iter().flat_map(|c| &c.traces) {
-                let e = groups.entry(key(t)).or_default();
+            for t in self.statics.iter() {
+                let e = groups.entry(key(t.domain, t.trajectory)).or_default();
                 e.1 += t.reward.max(0.0) as f64;
                 e.2 += 1;
             }
             for t in &self.dynamic.traces {
-                groups.entry(key(t)).or_default().0 += 1;
+                groups.entry(key(&t.domain, &t.trajectory)).or_default().0 += 1;
             }
             let n_dyn = self.dynamic.traces.len();
             let mean = |e: &(usize, f64, usize)| if e.2 > 0 { e.1 / e.2 as f64 } else { 0.0 };
@@ -458,46 +459,42 @@ impl Bioslam {
                 }
             }
         }
-        let statics: Vec<&Trace> = self.statics.clusters.iter().flat_map(|c| &c.traces).collect();
-        let dynamic: Vec<&Trace> = self.dynamic.traces.iter().collect();
-        for (zone, ts) in [("static", &statics), ("dynamic", &dynamic)] {
-            if ts.is_empty() {
+        let statics: Vec<f64> = self.statics.iter().map(|t| t.replays as f64).collect();
+        let dynamic: Vec<f64> = self.dynamic.traces.iter().map(|t| t.replays as f64).collect();
+        for (zone, n) in [("static", &statics), ("dynamic", &dynamic)] {
+            if n.is_empty() {
                 continue;
             }
-            let n: Vec<f64> = ts.iter().map(|t| t.replays as f64).collect();
             out.push(q("n_mean", "zone", zone, n.iter().sum::<f64>() / n.len() as f64));
             out.push(q("n_max", "zone", zone, n.iter().copied().fold(0.0, f64::max)));
         }
         if !dynamic.is_empty() {
             out.push(q("ess", "", "", self.dynamic.effective_sample_size(self.memcfg.gamma)));
         }
-        if let Some((feature, position)) = super::memory::code_spreads(&statics, self.memcfg.lambda) {
+        if let Some((feature, position)) =
+            super::memory::code_spreads(self.statics.iter().map(|t| (t.z, t.p)), self.memcfg.lambda)
+        {
             out.push(q("code_spread", "half", "feature", feature));
             out.push(q("code_spread", "half", "position", position));
+        }
+        // The static memory's bytes per trace, all of it and its codes alone (the overhead
+        // of headers, cluster sizes, centroids and names is their ratio minus one).
+        let n = self.statics.traces();
+        if n > 0 {
+            out.push(q("bytes_per_trace", "zone", "static", self.statics.bytes() as f64 / n as f64));
+            out.push(q("code_bytes_per_trace", "zone", "static", self.statics.code_bytes() as f64 / n as f64));
         }
         out
     }
 
-    /// Metadata and codes of a set of traces, for checkpoints.
     /// The traces' headers (everything but the codes) and their codes, borrowed: what a
     /// checkpoint writes without copying the memory.
-    fn pack<'a>(traces: &[&'a Trace]) -> (Vec<Trace>, Vec<&'a [f32]>) {
-        let headers = traces
-            .iter()
-            .map(|t| Trace {
-                id: t.id,
-                z: Vec::new(),
-                p: t.p,
-                reward: t.reward,
-                replays: t.replays,
-                domain: t.domain.clone(),
-                trajectory: t.trajectory.clone(),
-            })
-            .collect();
+    fn pack(traces: &[Trace]) -> (Vec<Trace>, Vec<&[f32]>) {
+        let headers = traces.iter().map(Trace::header).collect();
         (headers, traces.iter().map(|t| &t.z[..]).collect())
     }
 
-    fn unpack(&self, mut headers: Vec<Trace>, t: Option<&Tensor>, what: &str) -> Result<Vec<Trace>> {
+    fn unpack(&self, mut headers: Vec<Trace>, t: Option<Tensor>, what: &str) -> Result<Vec<Trace>> {
         let zdim: usize = self.code_shape().iter().product();
         let t = match t {
             Some(t) => t,
@@ -632,8 +629,8 @@ impl Learner for Bioslam {
         // λ balanced on the first consolidation's traces: spread of λ·p equal to that of
         // z/‖z‖ (the spreads at λ = 1 give the ratio), kept for every later one.
         if self.params.balance_lambda && !self.lambda_set {
-            let refs: Vec<&Trace> = traces.iter().collect();
-            if let Some((feature, position)) = super::memory::code_spreads(&refs, 1.0) {
+            if let Some((feature, position)) = super::memory::code_spreads(traces.iter().map(|t| (&t.z[..], t.p)), 1.0)
+            {
                 if position > 0.0 && feature > 0.0 {
                     self.memcfg.lambda = (feature / position) as f32;
                 }
@@ -660,7 +657,7 @@ impl Learner for Bioslam {
         Some(MemoryActivity {
             store_bytes: self.statics.bytes() + dyn_bytes as u64,
             static_traces: self.statics.traces(),
-            clusters: self.statics.clusters.len(),
+            clusters: self.statics.clusters(),
             dynamic_traces: self.dynamic.traces.len(),
             replays: self.dynamic.replays,
             shares: self.shares(),
@@ -680,13 +677,9 @@ impl Learner for Bioslam {
     /// as tensors written trace by trace) and the centroids: no copy of the memory.
     fn write_state(&self, w: &mut dyn std::io::Write) -> Result<bool> {
         let zdim: usize = self.code_shape().iter().product();
-        let all: Vec<&Trace> = self.statics.clusters.iter().flat_map(|c| &c.traces).collect();
-        let (static_headers, static_z) = Self::pack(&all);
-        let dynamic: Vec<&Trace> = self.dynamic.traces.iter().collect();
-        let (dyn_headers, dyn_z) = Self::pack(&dynamic);
-        let sizes: Vec<usize> = self.statics.clusters.iter().map(|c| c.traces.len()).collect();
-        let cdim = self.statics.clusters.first().map_or(0, |c| c.centroid.len());
-        let cents: Vec<&[f32]> = self.statics.clusters.iter().map(|c| &c.centroid[..]).collect();
+        let parts = self.statics.parts();
+        let (dyn_headers, dyn_z) = Self::pack(&self.dynamic.traces);
+        let (cdim, cents) = self.statics.stored_centroids();
         let json = |v: serde_json::Result<String>| v.map_err(|e| self.err("save_state", e.to_string()));
         let meta = vec![
             ("method", Self::NAME.to_string()),
@@ -696,14 +689,23 @@ impl Learner for Bioslam {
             ("drawn", json(serde_json::to_string(&self.dynamic.drawn))?),
             ("lambda", self.memcfg.lambda.to_string()),
             ("lambda_set", self.lambda_set.to_string()),
-            ("static_traces", json(serde_json::to_string(&static_headers))?),
-            ("cluster_sizes", json(serde_json::to_string(&sizes))?),
+            ("static_traces", json(serde_json::to_string(&parts.headers))?),
+            ("cluster_sizes", json(serde_json::to_string(&parts.sizes))?),
             ("dynamic_traces", json(serde_json::to_string(&dyn_headers))?),
         ];
         let extra = [
-            checkpoint::Extra { name: "static_z".into(), shape: vec![all.len(), zdim], parts: static_z },
-            checkpoint::Extra { name: "dynamic_z".into(), shape: vec![dynamic.len(), zdim], parts: dyn_z },
-            checkpoint::Extra { name: "centroids".into(), shape: vec![sizes.len(), cdim], parts: cents },
+            checkpoint::Extra {
+                name: "static_z".into(),
+                shape: vec![parts.headers.len(), zdim],
+                parts: vec![self.statics.codes()],
+            },
+            checkpoint::Extra { name: "dynamic_z".into(), shape: vec![dyn_headers.len(), zdim], parts: dyn_z },
+            // Implied centroids (no-cluster) are written as none: shape [0, 0].
+            checkpoint::Extra {
+                name: "centroids".into(),
+                shape: vec![if cdim == 0 { 0 } else { parts.sizes.len() }, cdim],
+                parts: vec![cents],
+            },
         ];
         checkpoint::save_to(w, &self.net.store, Some(&self.adam), &meta, &extra)?;
         Ok(true)
@@ -714,7 +716,7 @@ impl Learner for Bioslam {
     }
 
     fn read_state(&mut self, r: &mut dyn std::io::Read) -> Result<()> {
-        let loaded = checkpoint::load_from(r, &mut self.net.store, Some(&mut self.adam))
+        let mut loaded = checkpoint::load_from(r, &mut self.net.store, Some(&mut self.adam))
             .map_err(|e| self.err("load_state", e.to_string()))?;
         let lerr = |m: String| Error::learner(Self::NAME, "load_state", m);
         let get = |k: &str| loaded.meta.get(k).cloned().ok_or_else(|| lerr(format!("no `{k}`")));
@@ -731,16 +733,8 @@ impl Learner for Bioslam {
         };
         let sizes: Vec<usize> = serde_json::from_value(from_json("cluster_sizes")?)
             .map_err(|e| self.err("load_state", format!("`cluster_sizes`: {e}")))?;
-        let static_traces = self.unpack(traces("static_traces")?, loaded.extra.get("static_z"), "static memory")?;
-        let dynamic_traces = self.unpack(traces("dynamic_traces")?, loaded.extra.get("dynamic_z"), "dynamic memory")?;
-        if sizes.iter().sum::<usize>() != static_traces.len() {
-            return Err(self.err("load_state", "cluster sizes do not add up to the static traces"));
-        }
-        let cents = loaded.extra.get("centroids").ok_or_else(|| self.err("load_state", "no centroids"))?;
-        if cents.shape.first() != Some(&sizes.len()) {
-            return Err(self.err("load_state", format!("centroids of shape {:?}", cents.shape)));
-        }
-        let cdim = cents.shape.get(1).copied().unwrap_or(0);
+        let static_headers = traces("static_traces")?;
+        let dyn_headers = traces("dynamic_traces")?;
         let (replays, next_id, initialized) = (parse("replays")?, parse("next_id")?, get("initialized")? == "true");
         // Draws of the current segment (absent from checkpoints written before revisit
         // counting, which were all taken between segments: none).
@@ -755,15 +749,28 @@ impl Learner for Bioslam {
             self.memcfg.lambda = l.parse().map_err(|e| self.err("load_state", format!("`lambda`: {e}")))?;
         }
         self.lambda_set = loaded.meta.get("lambda_set").is_some_and(|v| v == "true");
-        let mut it = static_traces.into_iter();
-        self.statics.clusters = sizes
-            .iter()
-            .enumerate()
-            .map(|(i, &n)| super::memory::Cluster {
-                centroid: cents.data[i * cdim..(i + 1) * cdim].to_vec(),
-                traces: it.by_ref().take(n).collect(),
-            })
-            .collect();
+        let dynamic_traces = self.unpack(dyn_headers, loaded.extra.remove("dynamic_z"), "dynamic memory")?;
+        // The static codes and centroids move into the memory without a copy.
+        let zdim: usize = self.code_shape().iter().product();
+        let codes = match loaded.extra.remove("static_z") {
+            Some(t) if t.shape == [static_headers.len(), zdim] => t.data,
+            Some(t) => return Err(self.err("load_state", format!("static memory codes have shape {:?}", t.shape))),
+            None if static_headers.is_empty() => Vec::new(),
+            None => return Err(self.err("load_state", "static memory has traces but no codes")),
+        };
+        let cents = loaded.extra.remove("centroids").ok_or_else(|| self.err("load_state", "no centroids"))?;
+        let cdim = match cents.shape[..] {
+            [0, _] if !sizes.is_empty() => 0,
+            [n, d] if n == sizes.len() => d,
+            _ => return Err(self.err("load_state", format!("centroids of shape {:?}", cents.shape))),
+        };
+        let parts = StaticParts { headers: static_headers, sizes, centroid_dim: cdim };
+        self.statics = StaticMemory::from_parts(parts, codes, zdim, cents.data, self.memcfg.lambda)
+            .map_err(|e| self.err("load_state", e))?;
+        // Earlier builds stored no-cluster's singleton centroids, which it never reads.
+        if self.memcfg.no_cluster {
+            self.statics.imply_centroids(self.memcfg.lambda);
+        }
         self.dynamic = DynamicMemory { traces: dynamic_traces, replays, drawn };
         self.next_id = next_id;
         self.state = SegmentState { initialized, current: None };

@@ -42,6 +42,21 @@ pub struct Trace {
     pub trajectory: String,
 }
 
+impl Trace {
+    /// The trace without its code (what a checkpoint's metadata holds).
+    pub fn header(&self) -> Trace {
+        Trace {
+            id: self.id,
+            z: Vec::new(),
+            p: self.p,
+            reward: self.reward,
+            replays: self.replays,
+            domain: self.domain.clone(),
+            trajectory: self.trajectory.clone(),
+        }
+    }
+}
+
 /// A cluster of the static memory: its centroid in code space and its traces.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Cluster {
@@ -92,40 +107,52 @@ pub struct MemoryConfig {
 
 /// The feature-spatial code c = [z/‖z‖, λ·p] of a trace.
 pub fn code(t: &Trace, lambda: f32) -> Vec<f32> {
-    let mut c = Vec::with_capacity(t.z.len() + 3);
-    push_code(&mut c, t, lambda);
-    c
+    code_of(&t.z, &t.p, lambda)
 }
 
 /// Appends the code of [`code`] to `out`.
 fn push_code(out: &mut Vec<f32>, t: &Trace, lambda: f32) {
-    let n = t.z.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12);
-    out.extend(t.z.iter().map(|v| v / n));
-    out.extend(t.p.iter().map(|v| lambda * *v as f32));
+    push_code_of(out, &t.z, &t.p, lambda);
+}
+
+fn push_code_of(out: &mut Vec<f32>, z: &[f32], p: &[f64; 3], lambda: f32) {
+    let n = z.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12);
+    out.extend(z.iter().map(|v| v / n));
+    out.extend(p.iter().map(|v| lambda * *v as f32));
+}
+
+/// The code c = [z/‖z‖, λ·p] of a code z at position p.
+fn code_of(z: &[f32], p: &[f64; 3], lambda: f32) -> Vec<f32> {
+    let mut c = Vec::with_capacity(z.len() + 3);
+    push_code_of(&mut c, z, p, lambda);
+    c
 }
 
 /// Spread (root mean squared distance to the mean) of each half of the feature-spatial
 /// codes c = [z/‖z‖, λ·p] of `traces`: (feature half, position half); None when empty.
 /// The squared spreads add up to the codes' total variance, which k-means partitions.
-pub fn code_spreads(traces: &[&Trace], lambda: f32) -> Option<(f64, f64)> {
-    let first = traces.first()?;
-    let n = traces.len() as f64;
-    let mut mean_z = vec![0.0f64; first.z.len()];
+pub fn code_spreads<'a>(traces: impl IntoIterator<Item = (&'a [f32], [f64; 3])>, lambda: f32) -> Option<(f64, f64)> {
+    let mut traces = traces.into_iter().peekable();
+    let first = traces.peek()?;
+    let mut mean_z = vec![0.0f64; first.0.len()];
     let mut mean_p = [0.0f64; 3];
     let mut sq_z = 0.0f64;
     let mut sq_p = 0.0f64;
-    for t in traces {
-        let norm = t.z.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12) as f64;
-        for (m, &v) in mean_z.iter_mut().zip(&t.z) {
+    let mut count = 0usize;
+    for (z, p) in traces {
+        count += 1;
+        let norm = z.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12) as f64;
+        for (m, &v) in mean_z.iter_mut().zip(z) {
             *m += v as f64 / norm;
         }
-        sq_z += t.z.iter().map(|&v| (v as f64 / norm).powi(2)).sum::<f64>();
-        for (m, &p) in mean_p.iter_mut().zip(&t.p) {
+        sq_z += z.iter().map(|&v| (v as f64 / norm).powi(2)).sum::<f64>();
+        for (m, &p) in mean_p.iter_mut().zip(&p) {
             let v = lambda as f64 * p;
             *m += v;
             sq_p += v * v;
         }
     }
+    let n = count as f64;
     // Σ‖x − x̄‖² / n = Σ‖x‖² / n − ‖x̄‖².
     let var_z = sq_z / n - mean_z.iter().map(|m| (m / n).powi(2)).sum::<f64>();
     let var_p = sq_p / n - mean_p.iter().map(|m| (m / n).powi(2)).sum::<f64>();
@@ -134,7 +161,12 @@ pub fn code_spreads(traces: &[&Trace], lambda: f32) -> Option<(f64, f64)> {
 
 /// Sampling weight w = γ^n · R (negative rewards count as 0).
 pub fn weight(t: &Trace, gamma: f32) -> f64 {
-    (gamma as f64).powi(t.replays as i32) * (t.reward.max(0.0) as f64)
+    weight_of(t.reward, t.replays, gamma)
+}
+
+/// w = γ^n · R of a reward R and a count n.
+fn weight_of(reward: f32, replays: u32, gamma: f32) -> f64 {
+    (gamma as f64).powi(replays as i32) * (reward.max(0.0) as f64)
 }
 
 /// Index drawn with probability proportional to `w` (uniform when all weights are 0).
@@ -175,24 +207,102 @@ pub fn sample_without_replacement(w: &[f64], m: usize, rng: &mut ChaCha8Rng) -> 
     keys.into_iter().take(m).map(|k| k.2).collect()
 }
 
-/// Static memory M_S.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+/// A trace of the static memory as stored: everything but its code, names interned.
+/// 48 bytes, against the code's 4 · |z| (64 KiB on the default protocols).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Head {
+    id: u64,
+    p: [f64; 3],
+    reward: f32,
+    replays: u32,
+    domain: u32,
+    trajectory: u32,
+}
+
+/// A trace of the static memory, borrowed (its code is a slice of the memory's buffer).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TraceRef<'a> {
+    pub id: u64,
+    pub z: &'a [f32],
+    pub p: [f64; 3],
+    pub reward: f32,
+    pub replays: u32,
+    pub domain: &'a str,
+    pub trajectory: &'a str,
+}
+
+impl TraceRef<'_> {
+    /// The trace, owned (its code copied).
+    pub fn to_trace(&self) -> Trace {
+        Trace {
+            id: self.id,
+            z: self.z.to_vec(),
+            p: self.p,
+            reward: self.reward,
+            replays: self.replays,
+            domain: self.domain.to_string(),
+            trajectory: self.trajectory.to_string(),
+        }
+    }
+}
+
+/// How the clusters' centroids are held.
+#[derive(Debug, Clone, PartialEq)]
+enum Centroids {
+    /// One row of `dim` values per cluster.
+    Stored { dim: usize, data: Vec<f32> },
+    /// Every cluster holds one trace and its centroid is that trace's code c = [z/‖z‖, λ·p]
+    /// with this λ (`no-cluster`): computed when asked for, never stored, which would
+    /// double the memory.
+    Implied { lambda: f32 },
+}
+
+/// Static memory M_S: its clusters' traces one after the other, cluster by cluster, their
+/// codes z in **one contiguous buffer** (no allocation per trace), their headers in a
+/// second one (48 bytes a trace), domain and trajectory names interned; the centroids in a
+/// third buffer, or implied by the traces under `no-cluster` (see [`Centroids`]).
+/// Forgetting compacts the buffers in place. The algorithms see the clusters in the order
+/// a `Vec<Cluster>` would hold them, so results do not depend on this layout.
+#[derive(Debug, Clone)]
 pub struct StaticMemory {
-    pub clusters: Vec<Cluster>,
+    /// Length of every code z (0 while empty).
+    zdim: usize,
+    codes: Vec<f32>,
+    heads: Vec<Head>,
+    names: Vec<String>,
+    /// Traces per cluster, clusters in order.
+    sizes: Vec<u32>,
+    centroids: Centroids,
     /// Centroid distances of the clusters the last forgetting kept (a cache, not state).
-    #[serde(skip)]
     distances: DistanceCache,
 }
 
+impl Default for StaticMemory {
+    fn default() -> Self {
+        StaticMemory {
+            zdim: 0,
+            codes: Vec::new(),
+            heads: Vec::new(),
+            names: Vec::new(),
+            sizes: Vec::new(),
+            centroids: Centroids::Stored { dim: 0, data: Vec::new() },
+            distances: DistanceCache::default(),
+        }
+    }
+}
+
 impl PartialEq for StaticMemory {
+    /// Equal clusters, traces and centroids, however they are stored.
     fn eq(&self, other: &Self) -> bool {
-        self.clusters == other.clusters
+        self.sizes == other.sizes
+            && self.iter().eq(other.iter())
+            && (0..self.sizes.len()).all(|c| self.centroid(c) == other.centroid(c))
     }
 }
 
 /// Squared centroid distances between clusters, addressed by a 64-bit hash of each
 /// centroid's bits: a pair is reused only when both centroids are unchanged, whatever
-/// happened to `clusters` in between (equal centroids hash alike and have equal
+/// happened to the clusters in between (equal centroids hash alike and have equal
 /// distances, so duplicates are harmless). Between two segments the K_max clusters kept
 /// are unchanged, so forgetting computes only the new clusters' K·(K_max + K) distances
 /// instead of all (K_max + K)² / 2.
@@ -235,33 +345,231 @@ fn centroid_key(c: &[f32]) -> u64 {
     out ^ (out >> 33)
 }
 
+/// What a checkpoint holds of a static memory besides the codes: the traces' headers
+/// (owned traces with empty codes), the cluster sizes, and the stored centroids
+/// (`dim` 0 and no data when they are implied).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StaticParts {
+    pub headers: Vec<Trace>,
+    pub sizes: Vec<usize>,
+    pub centroid_dim: usize,
+}
+
 impl StaticMemory {
     /// Number of traces.
     pub fn traces(&self) -> usize {
-        self.clusters.iter().map(|c| c.traces.len()).sum()
+        self.heads.len()
     }
 
-    /// Bytes held by the traces' codes and the centroids.
+    /// Number of clusters.
+    pub fn clusters(&self) -> usize {
+        self.sizes.len()
+    }
+
+    /// The traces, cluster by cluster.
+    pub fn iter(&self) -> impl Iterator<Item = TraceRef<'_>> + '_ {
+        (0..self.heads.len()).map(|i| self.at(i))
+    }
+
+    fn at(&self, i: usize) -> TraceRef<'_> {
+        let h = &self.heads[i];
+        TraceRef {
+            id: h.id,
+            z: &self.codes[i * self.zdim..(i + 1) * self.zdim],
+            p: h.p,
+            reward: h.reward,
+            replays: h.replays,
+            domain: &self.names[h.domain as usize],
+            trajectory: &self.names[h.trajectory as usize],
+        }
+    }
+
+    /// The codes of every trace, one after the other (`traces() × |z|`).
+    pub fn codes(&self) -> &[f32] {
+        &self.codes
+    }
+
+    /// The stored centroids, one row per cluster: (dim, rows); (0, empty) when implied.
+    pub fn stored_centroids(&self) -> (usize, &[f32]) {
+        match &self.centroids {
+            Centroids::Stored { dim, data } => (*dim, data),
+            Centroids::Implied { .. } => (0, &[]),
+        }
+    }
+
+    /// Centroid of cluster `c`.
+    pub fn centroid(&self, c: usize) -> std::borrow::Cow<'_, [f32]> {
+        match &self.centroids {
+            Centroids::Stored { dim, data } => std::borrow::Cow::Borrowed(&data[c * dim..(c + 1) * dim]),
+            // Implied: every cluster is one trace, so cluster c is trace c.
+            Centroids::Implied { lambda } => std::borrow::Cow::Owned(code_of(self.at(c).z, &self.heads[c].p, *lambda)),
+        }
+    }
+
+    /// Bytes held: the codes, the headers, the cluster sizes, the stored centroids and the
+    /// names (what the buffers hold, not their spare capacity).
     pub fn bytes(&self) -> u64 {
-        self.clusters
+        let (_, cents) = self.stored_centroids();
+        (4 * self.codes.len()
+            + std::mem::size_of::<Head>() * self.heads.len()
+            + 4 * self.sizes.len()
+            + 4 * cents.len()
+            + self.names.iter().map(|n| n.len() + std::mem::size_of::<String>()).sum::<usize>()) as u64
+    }
+
+    /// Bytes of the codes alone (4 · |z| per trace).
+    pub fn code_bytes(&self) -> u64 {
+        4 * self.codes.len() as u64
+    }
+
+    fn intern(&mut self, name: &str) -> u32 {
+        match self.names.iter().position(|n| n == name) {
+            Some(i) => i as u32,
+            None => {
+                self.names.push(name.to_string());
+                (self.names.len() - 1) as u32
+            }
+        }
+    }
+
+    /// Appends a trace (not yet in any cluster's size).
+    fn push_trace(&mut self, t: &Trace) {
+        if self.heads.is_empty() {
+            self.zdim = t.z.len();
+        }
+        assert_eq!(t.z.len(), self.zdim, "memory codes of different lengths ({} and {})", t.z.len(), self.zdim);
+        self.codes.extend_from_slice(&t.z);
+        let (domain, trajectory) = (self.intern(&t.domain), self.intern(&t.trajectory));
+        self.heads.push(Head { id: t.id, p: t.p, reward: t.reward, replays: t.replays, domain, trajectory });
+    }
+
+    /// Appends a cluster of `traces` with `centroid`.
+    fn push_cluster(&mut self, centroid: &[f32], traces: &[Trace]) {
+        self.store_centroids();
+        if let Centroids::Stored { dim, data } = &mut self.centroids {
+            if self.sizes.is_empty() {
+                *dim = centroid.len();
+                data.clear();
+            }
+            assert_eq!(centroid.len(), *dim, "centroids of different lengths");
+            data.extend_from_slice(centroid);
+        }
+        traces.iter().for_each(|t| self.push_trace(t));
+        self.sizes.push(traces.len() as u32);
+    }
+
+    /// Turns implied centroids into stored ones (before clusters of several traces join).
+    fn store_centroids(&mut self) {
+        if let Centroids::Implied { .. } = self.centroids {
+            let data: Vec<f32> = (0..self.sizes.len()).flat_map(|c| self.centroid(c).into_owned()).collect();
+            let dim = if self.sizes.is_empty() { 0 } else { data.len() / self.sizes.len() };
+            self.centroids = Centroids::Stored { dim, data };
+        }
+    }
+
+    /// A memory of these clusters (centroids stored).
+    pub fn from_clusters(clusters: Vec<Cluster>) -> Self {
+        let mut m = StaticMemory::default();
+        for c in clusters {
+            m.push_cluster(&c.centroid, &c.traces);
+        }
+        m
+    }
+
+    /// The clusters, owned (codes and centroids copied).
+    pub fn to_clusters(&self) -> Vec<Cluster> {
+        let mut at = 0;
+        self.sizes
             .iter()
-            .map(|c| 4 * c.centroid.len() + c.traces.iter().map(|t| 4 * t.z.len() + 3 * 8 + 8).sum::<usize>())
-            .sum::<usize>() as u64
+            .enumerate()
+            .map(|(c, &n)| {
+                let traces = (at..at + n as usize).map(|i| self.at(i).to_trace()).collect();
+                at += n as usize;
+                Cluster { centroid: self.centroid(c).into_owned(), traces }
+            })
+            .collect()
+    }
+
+    /// What a checkpoint writes besides [`StaticMemory::codes`] and
+    /// [`StaticMemory::stored_centroids`].
+    pub fn parts(&self) -> StaticParts {
+        StaticParts {
+            headers: self.iter().map(|t| TraceRef { z: &[], ..t }.to_trace()).collect(),
+            sizes: self.sizes.iter().map(|&n| n as usize).collect(),
+            centroid_dim: self.stored_centroids().0,
+        }
+    }
+
+    /// The memory a checkpoint describes: `parts`, the codes (`traces × zdim`, taken
+    /// without a copy), and the centroids (`clusters × parts.centroid_dim`; none with
+    /// dim 0, which means implied by singleton clusters with `lambda`).
+    pub fn from_parts(
+        parts: StaticParts,
+        codes: Vec<f32>,
+        zdim: usize,
+        centroids: Vec<f32>,
+        lambda: f32,
+    ) -> std::result::Result<Self, String> {
+        let n = parts.headers.len();
+        if codes.len() != n * zdim {
+            return Err(format!("{} code values for {n} traces of {zdim}", codes.len()));
+        }
+        if parts.sizes.iter().sum::<usize>() != n {
+            return Err("cluster sizes do not add up to the static traces".into());
+        }
+        let centroids = if parts.centroid_dim == 0 && !parts.sizes.is_empty() {
+            if parts.sizes.iter().any(|&s| s != 1) || !centroids.is_empty() {
+                return Err("centroids implied, but clusters are not single traces".into());
+            }
+            Centroids::Implied { lambda }
+        } else {
+            if centroids.len() != parts.sizes.len() * parts.centroid_dim {
+                return Err(format!("{} centroid values for {} clusters", centroids.len(), parts.sizes.len()));
+            }
+            Centroids::Stored { dim: parts.centroid_dim, data: centroids }
+        };
+        let mut m = StaticMemory { zdim, codes, centroids, ..Default::default() };
+        m.sizes = parts.sizes.iter().map(|&s| s as u32).collect();
+        for t in &parts.headers {
+            let (domain, trajectory) = (m.intern(&t.domain), m.intern(&t.trajectory));
+            m.heads.push(Head { id: t.id, p: t.p, reward: t.reward, replays: t.replays, domain, trajectory });
+        }
+        Ok(m)
+    }
+
+    /// Drops stored centroids of singleton clusters, which `no-cluster` never reads (its
+    /// memory does not forget): what a checkpoint of an earlier build held.
+    pub fn imply_centroids(&mut self, lambda: f32) {
+        if self.sizes.iter().all(|&s| s == 1) {
+            self.centroids = Centroids::Implied { lambda };
+        }
     }
 
     /// Algorithm 1 (memory consolidation): k-means of the new traces' feature-spatial codes
     /// into K clusters, downsampling of each to at most N_max traces, append, then
     /// Algorithm 2 when more than K_max clusters are held. Returns the number of clusters
     /// forgotten. With `no_cluster`, every trace becomes its own cluster (and forgetting
-    /// is off: the memory grows without bound, as the ablation intends).
+    /// is off: the memory grows without bound, as the ablation intends); its centroid is
+    /// implied by the trace, not stored.
     pub fn consolidate(&mut self, traces: Vec<Trace>, cfg: &MemoryConfig, rng: &mut ChaCha8Rng) -> usize {
         if traces.is_empty() {
             return 0;
         }
         if cfg.no_cluster {
-            for t in traces {
-                let centroid = code(&t, cfg.lambda);
-                self.clusters.push(Cluster { centroid, traces: vec![t] });
+            let implied = match self.centroids {
+                Centroids::Implied { lambda } => lambda == cfg.lambda,
+                Centroids::Stored { .. } => self.sizes.is_empty(),
+            };
+            if implied {
+                self.centroids = Centroids::Implied { lambda: cfg.lambda };
+                for t in &traces {
+                    self.push_trace(t);
+                    self.sizes.push(1);
+                }
+            } else {
+                for t in traces {
+                    self.push_cluster(&code(&t, cfg.lambda), std::slice::from_ref(&t));
+                }
             }
             return 0;
         }
@@ -282,9 +590,27 @@ impl StaticMemory {
                 let j = rng.random_range(0..g.len());
                 g.swap_remove(j);
             }
-            self.clusters.push(Cluster { centroid: km.centroids[i * dim..(i + 1) * dim].to_vec(), traces: g });
+            self.push_cluster(&km.centroids[i * dim..(i + 1) * dim], &g);
         }
         self.forget(cfg.max_clusters)
+    }
+
+    /// Mean reward of each cluster's traces (0 for an empty cluster), as
+    /// [`Cluster::mean_reward`] computes it.
+    fn mean_rewards(&self) -> Vec<f32> {
+        let mut at = 0;
+        self.sizes
+            .iter()
+            .map(|&n| {
+                let rs = &self.heads[at..at + n as usize];
+                at += n as usize;
+                if rs.is_empty() {
+                    0.0
+                } else {
+                    rs.iter().map(|h| h.reward).sum::<f32>() / rs.len() as f32
+                }
+            })
+            .collect()
     }
 
     /// Algorithm 2 (memory forgetting): while more than `max_clusters` clusters are held,
@@ -296,26 +622,26 @@ impl StaticMemory {
     /// [`closest_pair`] would find on the remaining clusters (same order, same ties).
     pub fn forget(&mut self, max_clusters: usize) -> usize {
         use rayon::prelude::*;
-        let n = self.clusters.len();
+        let n = self.sizes.len();
         let keep = max_clusters.max(1);
         if n <= keep {
             return 0;
         }
-        let cl = &self.clusters;
-        let keys: Vec<u64> = cl.par_iter().map(|c| centroid_key(&c.centroid)).collect();
+        self.store_centroids();
         let cache = std::mem::take(&mut self.distances);
+        let (cdim, cents) = self.stored_centroids();
+        let cent = |i: usize| &cents[i * cdim..(i + 1) * cdim];
+        let keys: Vec<u64> = (0..n).into_par_iter().map(|i| centroid_key(cent(i))).collect();
         let at: std::collections::HashMap<u64, usize> = cache.keys.iter().enumerate().map(|(i, &k)| (k, i)).collect();
         let d: Vec<Vec<f32>> = (0..n)
             .into_par_iter()
             .map(|i| {
                 (i + 1..n)
-                    .map(|j| {
-                        cache.get(&at, keys[i], keys[j]).unwrap_or_else(|| sq_dist(&cl[i].centroid, &cl[j].centroid))
-                    })
+                    .map(|j| cache.get(&at, keys[i], keys[j]).unwrap_or_else(|| sq_dist(cent(i), cent(j))))
                     .collect()
             })
             .collect();
-        let means: Vec<f32> = cl.iter().map(Cluster::mean_reward).collect();
+        let means = self.mean_rewards();
         let mut alive = vec![true; n];
         for _ in 0..n - keep {
             let mut best: Option<(f32, usize, usize)> = None;
@@ -330,11 +656,7 @@ impl StaticMemory {
             let Some((_, i, j)) = best else { break };
             alive[if means[i] <= means[j] { i } else { j }] = false;
         }
-        let mut k = 0;
-        self.clusters.retain(|_| {
-            k += 1;
-            alive[k - 1]
-        });
+        self.retain_clusters(&alive);
         let kept: Vec<usize> = (0..n).filter(|&i| alive[i]).collect();
         self.distances = DistanceCache {
             keys: kept.iter().map(|&i| keys[i]).collect(),
@@ -344,13 +666,42 @@ impl StaticMemory {
                 .map(|(a, &i)| kept[a + 1..].iter().map(|&j| d[i][j - i - 1]).collect())
                 .collect(),
         };
-        n - self.clusters.len()
+        n - self.sizes.len()
+    }
+
+    /// Keeps the clusters whose `alive` flag is set, in order, compacting every buffer in
+    /// place (no second copy of the codes).
+    fn retain_clusters(&mut self, alive: &[bool]) {
+        let zd = self.zdim;
+        let (mut read, mut write, mut kept) = (0usize, 0usize, 0usize);
+        for c in 0..self.sizes.len() {
+            let len = self.sizes[c] as usize;
+            if alive[c] {
+                if read != write {
+                    self.codes.copy_within(read * zd..(read + len) * zd, write * zd);
+                    self.heads.copy_within(read..read + len, write);
+                }
+                if let Centroids::Stored { dim, data } = &mut self.centroids {
+                    data.copy_within(c * *dim..(c + 1) * *dim, kept * *dim);
+                }
+                self.sizes[kept] = len as u32;
+                write += len;
+                kept += 1;
+            }
+            read += len;
+        }
+        self.codes.truncate(write * zd);
+        self.heads.truncate(write);
+        self.sizes.truncate(kept);
+        if let Centroids::Stored { dim, data } = &mut self.centroids {
+            data.truncate(kept * *dim);
+        }
     }
 
     /// Increments n of trace `id` (per draw: no set built on this hot path).
     pub fn mark_replayed(&mut self, id: u64) {
-        for t in self.clusters.iter_mut().flat_map(|c| &mut c.traces).filter(|t| t.id == id) {
-            t.replays += 1;
+        for h in self.heads.iter_mut().filter(|h| h.id == id) {
+            h.replays += 1;
         }
     }
 
@@ -359,9 +710,9 @@ impl StaticMemory {
         if ids.is_empty() {
             return;
         }
-        for t in self.clusters.iter_mut().flat_map(|c| &mut c.traces) {
-            if ids.contains(&t.id) {
-                t.replays += 1;
+        for h in self.heads.iter_mut() {
+            if ids.contains(&h.id) {
+                h.replays += 1;
             }
         }
     }
@@ -369,9 +720,8 @@ impl StaticMemory {
     /// Dynamic memory refresh: M_d traces importance-sampled from the static memory with
     /// w = γ^n · R (without replacement).
     pub fn refresh(&self, cfg: &MemoryConfig, rng: &mut ChaCha8Rng) -> Vec<Trace> {
-        let all: Vec<&Trace> = self.clusters.iter().flat_map(|c| &c.traces).collect();
-        let w: Vec<f64> = all.iter().map(|t| weight(t, cfg.gamma)).collect();
-        sample_without_replacement(&w, cfg.dynamic, rng).into_iter().map(|i| all[i].clone()).collect()
+        let w: Vec<f64> = self.heads.iter().map(|h| weight_of(h.reward, h.replays, cfg.gamma)).collect();
+        sample_without_replacement(&w, cfg.dynamic, rng).into_iter().map(|i| self.at(i).to_trace()).collect()
     }
 }
 
@@ -494,8 +844,8 @@ mod tests {
         for round in 0..5 {
             let ts = random_traces(40, &mut rng);
             m.consolidate(ts, &cfg(), &mut rng);
-            assert!(m.clusters.len() <= 6, "round {round}: {} clusters", m.clusters.len());
-            assert!(m.clusters.iter().all(|c| !c.traces.is_empty() && c.traces.len() <= 3));
+            assert!(m.clusters() <= 6, "round {round}: {} clusters", m.clusters());
+            assert!(m.to_clusters().iter().all(|c| !c.traces.is_empty() && c.traces.len() <= 3));
         }
         // `no-cluster` keeps every trace.
         let mut all = StaticMemory::default();
@@ -527,9 +877,10 @@ mod tests {
                     }
                 }
             }
-            let mut m = StaticMemory { clusters: clusters.clone(), ..Default::default() };
+            let mut m = StaticMemory::from_clusters(clusters.clone());
             assert_eq!(m.forget(7), 1);
-            let gone: Vec<usize> = (0..8).filter(|&i| !m.clusters.contains(&clusters[i])).collect();
+            let kept = m.to_clusters();
+            let gone: Vec<usize> = (0..8).filter(|&i| !kept.contains(&clusters[i])).collect();
             assert_eq!(gone.len(), 1);
             assert!(gone[0] == best.1 || gone[0] == best.2, "removed {} not in closest pair {:?}", gone[0], best);
             // The lower mean reward of the pair is the one removed.
@@ -555,9 +906,9 @@ mod tests {
                 let drop = if reference[i].mean_reward() <= reference[j].mean_reward() { i } else { j };
                 reference.remove(drop);
             }
-            let mut m = StaticMemory { clusters, ..Default::default() };
+            let mut m = StaticMemory::from_clusters(clusters);
             assert_eq!(m.forget(9), 21);
-            assert_eq!(m.clusters, reference);
+            assert_eq!(m.to_clusters(), reference);
         }
     }
 
@@ -577,22 +928,24 @@ mod tests {
                     trace(id, z, [seg as f64 * 3.0 + k as f64 * 0.1, 0.0, 0.0], rng.random_range(0.0..1.0))
                 })
                 .collect();
-            let mut cold = StaticMemory { clusters: warm.clusters.clone(), ..Default::default() };
+            let mut cold = StaticMemory::from_clusters(warm.to_clusters());
             let (mut r1, mut r2) = (ChaCha8Rng::seed_from_u64(seg), ChaCha8Rng::seed_from_u64(seg));
             let f1 = warm.consolidate(traces.clone(), &cfg(), &mut r1);
             let f2 = cold.consolidate(traces, &cfg(), &mut r2);
-            assert_eq!((f1, &warm.clusters), (f2, &cold.clusters), "segment {seg}");
+            assert_eq!((f1, warm.to_clusters()), (f2, cold.to_clusters()), "segment {seg}");
         }
-        assert_eq!(warm.clusters.len(), cfg().max_clusters);
+        assert_eq!(warm.clusters(), cfg().max_clusters);
         // Move cluster 4 onto cluster 1 and add one far cluster: the pair (1, 4) is now the
-        // closest, although the cache remembers their old distance.
-        warm.clusters[4].centroid = warm.clusters[1].centroid.clone();
-        let far = Cluster { centroid: vec![50.0; warm.clusters[0].centroid.len()], traces: vec![] };
-        warm.clusters.push(far);
-        let before = warm.clusters.clone();
+        // closest, although the cache (kept) remembers their old distance.
+        let mut before = warm.to_clusters();
+        before[4].centroid = before[1].centroid.clone();
+        before.push(Cluster { centroid: vec![50.0; before[0].centroid.len()], traces: vec![] });
+        let cache = std::mem::take(&mut warm.distances);
+        let mut warm = StaticMemory { distances: cache, ..StaticMemory::from_clusters(before.clone()) };
         assert_eq!(closest_pair(&before), Some((1, 4)));
         assert_eq!(warm.forget(cfg().max_clusters), 1);
-        let gone: Vec<usize> = (0..before.len()).filter(|&i| !warm.clusters.contains(&before[i])).collect();
+        let kept = warm.to_clusters();
+        let gone: Vec<usize> = (0..before.len()).filter(|&i| !kept.contains(&before[i])).collect();
         assert!(gone == [1] || gone == [4], "removed {gone:?}, not a member of the closest pair (1, 4)");
     }
 
@@ -678,9 +1031,8 @@ mod tests {
             trace(2, vec![1.0], [99.0, 0.0, 0.0], 0.0),
         ];
         m.consolidate(ts, &MemoryConfig { no_cluster: true, ..c }, &mut ChaCha8Rng::seed_from_u64(1));
-        let n_of =
-            |m: &StaticMemory, id: u64| m.clusters.iter().flat_map(|c| &c.traces).find(|t| t.id == id).unwrap().replays;
-        m.clusters.iter_mut().flat_map(|c| &mut c.traces).for_each(|t| t.replays = 2);
+        let n_of = |m: &StaticMemory, id: u64| m.iter().find(|t| t.id == id).unwrap().replays;
+        m.heads.iter_mut().for_each(|h| h.replays = 2);
         let mut rng = ChaCha8Rng::seed_from_u64(6);
         let mut d = DynamicMemory { traces: m.refresh(&c, &mut rng), ..DynamicMemory::default() };
         let w0: Vec<f64> = d.traces.iter().map(|t| weight(t, c.gamma)).collect();
@@ -730,6 +1082,94 @@ mod tests {
         assert!((d.effective_sample_size(1.0) - 1.6).abs() < 1e-12);
     }
 
+    fn traces_of_dim(ids: std::ops::Range<u64>, zdim: usize, rng: &mut ChaCha8Rng) -> Vec<Trace> {
+        ids.map(|i| {
+            let z = (0..zdim).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+            let mut t = trace(i, z, [i as f64, 2.0, 0.0], rng.random_range(0.0..1.0));
+            t.domain = format!("d{}", i % 3);
+            t
+        })
+        .collect()
+    }
+
+    /// `no-cluster` stores its codes and a fixed header per trace, nothing else: its bytes
+    /// grow by the same amount for every 50 traces, and exceed the codes' 4 · |z| by less
+    /// than 10 % at |z| = 1 024 (the default protocols' codes are 16 × longer); no centroid
+    /// is stored, and each cluster's centroid is its trace's code.
+    #[test]
+    fn no_cluster_memory_is_its_codes_and_a_fixed_header_per_trace() {
+        let mut rng = ChaCha8Rng::seed_from_u64(31);
+        let c = MemoryConfig { no_cluster: true, ..cfg() };
+        let mut m = StaticMemory::default();
+        let mut bytes = vec![m.bytes()];
+        for k in 0..3u64 {
+            m.consolidate(traces_of_dim(k * 50..(k + 1) * 50, 1024, &mut rng), &c, &mut rng);
+            bytes.push(m.bytes());
+        }
+        assert_eq!(m.traces(), 150);
+        assert_eq!(m.code_bytes(), 150 * 1024 * 4);
+        assert_eq!(bytes[2] - bytes[1], bytes[3] - bytes[2], "linear in traces: {bytes:?}");
+        let overhead = (m.bytes() - m.code_bytes()) as f64 / m.code_bytes() as f64;
+        assert!(overhead < 0.10, "overhead {overhead}");
+        assert!(m.stored_centroids().1.is_empty());
+        for (cl, t) in m.to_clusters().iter().zip(m.iter()) {
+            assert_eq!(cl.centroid, code(&t.to_trace(), c.lambda));
+        }
+    }
+
+    /// What a checkpoint holds (parts, codes, stored centroids) rebuilds an equal memory,
+    /// clustered or not; earlier builds' stored singleton centroids can be dropped.
+    #[test]
+    fn a_memory_round_trips_through_its_parts() {
+        let mut rng = ChaCha8Rng::seed_from_u64(32);
+        for no_cluster in [false, true] {
+            let c = MemoryConfig { no_cluster, ..cfg() };
+            let mut m = StaticMemory::default();
+            for k in 0..4u64 {
+                m.consolidate(traces_of_dim(k * 20..(k + 1) * 20, 6, &mut rng), &c, &mut rng);
+            }
+            m.mark_replayed(3);
+            let (_, cents) = m.stored_centroids();
+            let back = StaticMemory::from_parts(m.parts(), m.codes().to_vec(), 6, cents.to_vec(), c.lambda).unwrap();
+            assert_eq!(back, m, "no_cluster = {no_cluster}");
+            assert_eq!(back.to_clusters(), m.to_clusters());
+            // Stored singleton centroids (an earlier no-cluster checkpoint) load and can be
+            // implied again; the memory is the same.
+            let stored = StaticMemory::from_clusters(m.to_clusters());
+            let mut implied = stored.clone();
+            implied.imply_centroids(c.lambda);
+            assert_eq!(implied, stored);
+            assert_eq!(implied.stored_centroids().1.is_empty(), no_cluster, "only singletons are implied");
+        }
+        let mut m = StaticMemory::default();
+        m.consolidate(traces_of_dim(0..4, 6, &mut rng), &cfg(), &mut rng);
+        let short = StaticMemory::from_parts(m.parts(), vec![0.0; 5], 6, m.stored_centroids().1.to_vec(), 0.1);
+        assert!(short.unwrap_err().contains("code values"));
+    }
+
+    /// A later consolidation at another λ, or with clustering, keeps the earlier traces'
+    /// centroids as they were (implied ones become stored).
+    #[test]
+    fn implied_centroids_are_kept_when_the_memory_changes_mode() {
+        let mut rng = ChaCha8Rng::seed_from_u64(33);
+        let mut m = StaticMemory::default();
+        let first = traces_of_dim(0..5, 4, &mut rng);
+        m.consolidate(first.clone(), &MemoryConfig { no_cluster: true, lambda: 0.1, ..cfg() }, &mut rng);
+        m.consolidate(
+            traces_of_dim(5..8, 4, &mut rng),
+            &MemoryConfig { no_cluster: true, lambda: 0.5, ..cfg() },
+            &mut rng,
+        );
+        let cl = m.to_clusters();
+        assert_eq!(cl.len(), 8);
+        for (k, t) in first.iter().enumerate() {
+            assert_eq!(cl[k].centroid, code(t, 0.1));
+        }
+        assert_eq!(cl[6].centroid, code(&cl[6].traces[0], 0.5));
+        m.consolidate(traces_of_dim(8..30, 4, &mut rng), &cfg(), &mut rng);
+        assert!(m.clusters() <= cfg().max_clusters);
+    }
+
     /// Spreads by hand: codes (1,0) and (0,1) (unit norm already) at x = 0 and 10 m with
     /// λ = 0.1: the feature half's mean is (½,½), each code is √½ from it; the position
     /// half is 0 and 1, each ½ from the mean.
@@ -737,9 +1177,9 @@ mod tests {
     fn code_spreads_of_two_traces() {
         let a = trace(0, vec![2.0, 0.0], [0.0; 3], 1.0);
         let b = trace(1, vec![0.0, 3.0], [10.0, 0.0, 0.0], 1.0);
-        let (f, p) = code_spreads(&[&a, &b], 0.1).unwrap();
+        let (f, p) = code_spreads([(&a.z[..], a.p), (&b.z[..], b.p)], 0.1).unwrap();
         assert!((f - 0.5f64.sqrt()).abs() < 1e-6, "{f}");
         assert!((p - 0.5).abs() < 1e-6, "{p}");
-        assert!(code_spreads(&[], 0.1).is_none());
+        assert!(code_spreads(std::iter::empty(), 0.1).is_none());
     }
 }

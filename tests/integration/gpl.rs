@@ -249,8 +249,15 @@ fn bioslam_consolidates_replays_and_resumes_identically() {
     assert!(m.clusters <= 3 && m.static_traces <= 6 && m.static_traces >= 3, "{m:?}");
     assert_eq!(m.dynamic_traces, m.static_traces.min(5));
     let zdim = 64 * (SHAPE.height / 4) * (SHAPE.width / 4);
-    let centroid_bytes = m.clusters * 4 * (zdim + 3);
-    assert_eq!(m.store_bytes as usize, (m.static_traces + m.dynamic_traces) * (4 * zdim + 32) + centroid_bytes);
+    // Static: codes, 48-byte headers, a u32 size and a centroid per cluster, the names
+    // "a" and "t1" (24-byte String each); dynamic: codes and 32 bytes a trace.
+    let centroid_bytes = m.clusters * (4 * (zdim + 3) + 4);
+    let names = (1 + 24) + (2 + 24);
+    let statics = m.static_traces * (4 * zdim + 48) + centroid_bytes + names;
+    assert_eq!(m.store_bytes as usize, statics + m.dynamic_traces * (4 * zdim + 32));
+    let q = |name: &str| m.quantities.iter().find(|q| q.quantity == name).map(|q| q.value);
+    assert_eq!(q("bytes_per_trace"), Some(statics as f64 / m.static_traces as f64));
+    assert_eq!(q("code_bytes_per_trace"), Some(4.0 * zdim as f64));
     // The second segment replays (one replay batch = batch / 2 = 4 traces per step).
     a.train_epoch(&s2, &mut TrainCtx::new(2, 1, 2, 1, 3.0, 10.0)).unwrap();
     let replays = a.memory().unwrap().replays;
@@ -275,6 +282,33 @@ fn bioslam_consolidates_replays_and_resumes_identically() {
         assert!(groups.iter().all(|s| s.reward_ratio.is_some()));
     }
     assert!(c_refuses(&state));
+}
+
+/// no-cluster's memory (codes in one buffer, centroids implied) survives a checkpoint:
+/// the resumed learner consolidates, replays and describes as the uninterrupted one.
+#[test]
+fn bioslam_no_cluster_resumes_identically() {
+    let reg = Registry::builtin();
+    let spec = reg.get("bioslam").unwrap();
+    let build = || spec.build(&small("clustering = false"), &BuildCtx { seed: 5, shape: SHAPE }).unwrap();
+    let s1 = segment_at(frames(12, 10), 0, "a", "t1", 0.0);
+    let s2 = segment_at(frames(12, 11), 1, "b", "t2", 1000.0);
+    let mut a = build();
+    a.train_epoch(&s1, &mut TrainCtx::new(5, 0, 1, 1, 3.0, 10.0)).unwrap();
+    a.end_segment(&s1, &mut TrainCtx::new(5, 0, 1, 0, 3.0, 10.0)).unwrap();
+    a.train_epoch(&s2, &mut TrainCtx::new(5, 1, 2, 1, 3.0, 10.0)).unwrap();
+    let mut b = build();
+    b.load_state(&a.save_state().unwrap().unwrap()).unwrap();
+    assert_eq!(a.memory(), b.memory());
+    for l in [&mut a, &mut b] {
+        l.end_segment(&s2, &mut TrainCtx::new(5, 1, 2, 0, 3.0, 10.0)).unwrap();
+        l.train_epoch(&s2, &mut TrainCtx::new(5, 1, 3, 2, 3.0, 10.0)).unwrap();
+    }
+    let m = a.memory().unwrap();
+    assert_eq!((m.static_traces, m.clusters), (24, 24));
+    assert_eq!(Some(m), b.memory());
+    let probe: Vec<Frame> = s1.frames.iter().chain(&s2.frames).cloned().collect();
+    assert_eq!(a.describe(&probe).unwrap(), b.describe(&probe).unwrap());
 }
 
 fn c_refuses(state: &[u8]) -> bool {
