@@ -412,6 +412,14 @@ impl Sequential {
     }
 
     pub(crate) fn save_state(&self) -> Result<Option<Vec<u8>>> {
+        let mut out = Vec::new();
+        self.write_state(&mut out)?;
+        Ok(Some(out))
+    }
+
+    /// Streams the state to `w`: `joint`'s kept frames are written from where they live,
+    /// frame by frame, never gathered into one buffer.
+    pub(crate) fn write_state(&self, w: &mut dyn std::io::Write) -> Result<bool> {
         let mut meta = vec![("method", self.name.to_string()), ("initialized", self.state.initialized.to_string())];
         // Kept segments: metadata as JSON (frame data emptied), pixels as tensors.
         let headers: Vec<Segment> = self
@@ -445,13 +453,20 @@ impl Sequential {
         if let Some(d) = &self.last_domain {
             meta.push(("last_domain", d.clone()));
         }
-        Ok(Some(checkpoint::save(&self.net.store, Some(&self.adam), &meta, &extra)?))
+        checkpoint::save_to(w, &self.net.store, Some(&self.adam), &meta, &extra)?;
+        Ok(true)
     }
 
     pub(crate) fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        self.read_state(&mut &bytes[..])
+    }
+
+    /// Reads a state from `r`; each kept segment's pixels are moved into its frames and
+    /// their tensor dropped before the next (one copy of a segment at most in flight).
+    pub(crate) fn read_state(&mut self, r: &mut dyn std::io::Read) -> Result<()> {
         let err = |m: String| Error::learner(self.name, "load_state", m);
-        let loaded =
-            checkpoint::load(bytes, &mut self.net.store, Some(&mut self.adam)).map_err(|e| err(e.to_string()))?;
+        let mut loaded =
+            checkpoint::load_from(r, &mut self.net.store, Some(&mut self.adam)).map_err(|e| err(e.to_string()))?;
         if loaded.meta.get("method").map(String::as_str) != Some(self.name) {
             return Err(err(format!("checkpoint is of method {:?}", loaded.meta.get("method"))));
         }
@@ -460,8 +475,10 @@ impl Sequential {
             .map_err(|e| err(format!("kept segments: {e}")))?;
         self.kept.clear();
         for (i, mut seg) in headers.into_iter().enumerate() {
-            let t =
-                loaded.extra.get(&format!("kept{i}")).ok_or_else(|| err(format!("kept segment {i} has no pixels")))?;
+            let t = loaded
+                .extra
+                .remove(&format!("kept{i}"))
+                .ok_or_else(|| err(format!("kept segment {i} has no pixels")))?;
             if t.shape != [seg.frames.len(), self.shape.len()] {
                 return Err(err(format!("kept segment {i} has pixels of shape {:?}", t.shape)));
             }
@@ -505,6 +522,14 @@ macro_rules! sequential_method {
                     cumulative: $scheme == Scheme::Joint && params.schedule() == JointSchedule::Cumulative,
                 }
             }
+            /// The GPL network's; `joint` keeps every streamed frame.
+            fn memory_prior(_params: &$params, shape: FrameShape) -> crate::method::MemoryPrior {
+                let mut m = crate::method::MemoryPrior::learned(shape);
+                if $scheme == Scheme::Joint {
+                    m.per_streamed_frame = 4 * shape.len() as u64;
+                }
+                m
+            }
         }
 
         impl Learner for $ty {
@@ -541,6 +566,12 @@ macro_rules! sequential_method {
             }
             fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
                 self.0.load_state(bytes)
+            }
+            fn write_state(&self, w: &mut dyn std::io::Write) -> Result<bool> {
+                self.0.write_state(w)
+            }
+            fn read_state(&mut self, r: &mut dyn std::io::Read) -> Result<()> {
+                self.0.read_state(r)
             }
         }
     };

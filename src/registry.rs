@@ -3,9 +3,10 @@
 //! Each method has a parameter struct (serde, unknown keys refused against its `DOCS`, documented defaults,
 //! a `check()` run before any training, as linfa's `ParamGuard`). Registering a method is
 //! one line in [`Registry::builtin`] (or `Registry::builtin().with::<M>()` from outside).
+use crate::data::FrameShape;
 use crate::error::{Error, Result};
 use crate::learner::Learner;
-use crate::method::{BuildCtx, CostPrior, Method, MethodParams};
+use crate::method::{BuildCtx, CostPrior, MemoryPrior, Method, MethodParams};
 use serde::Serialize;
 
 /// A documented parameter with its default value (TOML syntax).
@@ -27,6 +28,7 @@ pub struct MethodSpec {
     resolve: fn(&toml::Table) -> std::result::Result<toml::Table, String>,
     build: fn(&toml::Table, &BuildCtx) -> Result<Box<dyn Learner>>,
     cost: fn(&toml::Table) -> CostPrior,
+    memory: fn(&toml::Table, FrameShape) -> Option<MemoryPrior>,
 }
 
 /// Rewrites every float that is an f32 widened to f64 (0.8999999761581421) as the shortest
@@ -102,7 +104,14 @@ impl MethodSpec {
                 Ok(Box::new(M::build(p, ctx)?))
             },
             cost: |t| parse_params::<M::Params>(t).map(|p| M::cost_prior(&p)).unwrap_or_default(),
+            memory: |t, shape| parse_params::<M::Params>(t).ok().map(|p| M::memory_prior(&p, shape)),
         }
+    }
+
+    /// [`Method::memory_prior`] for these parameters and frames (None when they do not
+    /// parse).
+    pub fn memory_prior(&self, params: &toml::Table, shape: FrameShape) -> Option<MemoryPrior> {
+        (self.memory)(params, shape)
     }
 
     /// [`Method::cost_prior`] for these parameters (the default prior when they do not parse).

@@ -674,9 +674,9 @@ impl StaticMemory {
     fn retain_clusters(&mut self, alive: &[bool]) {
         let zd = self.zdim;
         let (mut read, mut write, mut kept) = (0usize, 0usize, 0usize);
-        for c in 0..self.sizes.len() {
+        for (c, &keep) in alive.iter().enumerate().take(self.sizes.len()) {
             let len = self.sizes[c] as usize;
-            if alive[c] {
+            if keep {
                 if read != write {
                     self.codes.copy_within(read * zd..(read + len) * zd, write * zd);
                     self.heads.copy_within(read..read + len, write);

@@ -9,6 +9,12 @@
 //! trace; `joint` keeps every frame) is extrapolated linearly to the protocol's last
 //! segment, from the growth per segment over the second half of the measured ones: the
 //! table says which figures are extrapolated. Linux only (`/proc`).
+//!
+//! With `epochs`, the cells run a copy of the protocol with that many epochs per segment
+//! (and an evaluation after each segment): what a cell holds depends on the segments it
+//! has seen, not on how many passes it made over them (the network, its optimizer, the
+//! batch and the memories are the same after one epoch or twenty), so the peaks are those
+//! of the protocol at a fraction of its time. The table says so.
 use crate::error::{Error, Result};
 use crate::registry::Registry;
 use crate::runner::status::{status, CellState};
@@ -75,19 +81,47 @@ fn wait_rusage(pid: u32) -> (bool, u64) {
     (ok, ru.ru_maxrss.max(0) as u64 * 1024)
 }
 
+/// How far each cell runs.
+#[derive(Debug, Clone, Copy)]
+pub struct Budget {
+    /// Segments per cell.
+    pub segments: usize,
+    /// Epochs per segment instead of the protocol's (see the module documentation).
+    pub epochs: Option<u32>,
+}
+
+/// The protocol at `path` with `epochs` epochs per segment and an evaluation after each
+/// segment, written to `dir` (its dataset file is passed to the child with `--datasets`).
+fn with_epochs(path: &Path, epochs: u32, dir: &Path) -> Result<std::path::PathBuf> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let mut t: toml::Table =
+        text.parse().map_err(|e: toml::de::Error| Error::Invalid(format!("{}: {}", path.display(), e.message())))?;
+    t.insert("epochs_per_segment".into(), toml::Value::Integer(epochs as i64));
+    t.insert("eval_every".into(), toml::Value::Integer(epochs as i64));
+    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "protocol.toml".into());
+    let out = dir.join(format!("epochs{epochs}-{name}"));
+    crate::output::write_atomic(&out, toml::to_string(&t).map_err(|e| Error::Invalid(e.to_string()))?.as_bytes())?;
+    Ok(out)
+}
+
 /// Measures every learned method variant of the protocol at `protocol_path` (or those of
-/// `only`), for `segments` segments each, running `exe` (the `bench` binary) in `work`.
+/// `only`), as far as `budget` says, running `exe` (the `bench` binary) in `work`.
 pub fn run(
     exe: &Path,
     protocol_path: &Path,
     datasets: &Path,
     only: Option<&[String]>,
-    segments: usize,
+    budget: Budget,
     work: &Path,
     mut on_row: impl FnMut(&MemoryRow),
 ) -> Result<Vec<MemoryRow>> {
+    let segments = budget.segments;
     let registry = Registry::builtin();
     let protocol = crate::protocol::Protocol::load(protocol_path, &registry)?;
+    let child_protocol = match budget.epochs {
+        Some(e) => with_epochs(protocol_path, e, work)?,
+        None => protocol_path.to_path_buf(),
+    };
     let seed = *protocol.seeds.first().ok_or_else(|| Error::Invalid("the protocol has no seed".into()))?;
     let mut rows = Vec::new();
     for m in &protocol.methods {
@@ -107,7 +141,7 @@ pub fn run(
         let _ = std::fs::remove_dir_all(&out);
         let child = Command::new(exe)
             .arg("run")
-            .arg(protocol_path)
+            .arg(&child_protocol)
             .args(["--methods", &key, "--seeds", &seed.to_string(), "--jobs", "1", "--quiet"])
             .arg("--datasets")
             .arg(datasets)

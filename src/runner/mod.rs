@@ -4,6 +4,7 @@
 //! The protocol is enforced here, not trusted to learners: a learner is handed only the
 //! current segment, evaluation covers every domain (past, current, future) on both splits,
 //! the untrained model is evaluated first (epoch 0), and descriptors are checked.
+pub mod budget;
 pub mod cell;
 pub mod outputs;
 pub mod progress;
@@ -47,6 +48,9 @@ pub struct RunOptions {
     pub shard: Option<Shard>,
     /// Use this datasets file instead of the protocol's `datasets_file` (`--datasets`).
     pub datasets: Option<PathBuf>,
+    /// Memory this run may use, in bytes (`--memory-limit`; default: what the machine or
+    /// the cgroup has available), for the check of [`budget`].
+    pub memory_limit: Option<u64>,
 }
 
 /// One of `count` disjoint parts of a protocol's cells (`--shard index/count`, 1-based):
@@ -280,6 +284,37 @@ fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
     write_atomic(path, &bytes)
 }
 
+/// The memory check of [`budget`]: the `jobs` largest of the cells that run (`work`), at
+/// the end of the stream, and what they share, against the memory this run may use.
+fn check_memory(ctx: &RunCtx, cells: &[CellId], work: &[usize], jobs: usize) -> std::result::Result<(), String> {
+    let Some((available, source)) = budget::available(ctx.options.memory_limit) else { return Ok(()) };
+    let shape = ctx.dataset.frame_shape();
+    let streamed: u64 = ctx.stream.iter().map(|s| s.frames.len() as u64).sum();
+    let needs: Vec<budget::CellNeed> = work
+        .iter()
+        .map(|&i| {
+            let id = &cells[i];
+            let m = &ctx.protocol.methods[id.method_index];
+            let prior = ctx
+                .registry
+                .get(&m.kind)
+                .and_then(|s| s.memory_prior(&m.params, shape))
+                .unwrap_or_else(|| crate::method::MemoryPrior::learned(shape));
+            budget::need(format!("{} seed {}", m.key(), id.seed), prior, streamed)
+        })
+        .collect();
+    // The evaluation describes each domain's test set and a seen set of about its size.
+    let eval_frames: usize = ctx
+        .dataset
+        .trajectories()
+        .iter()
+        .filter(|t| t.split == crate::data::Split::Test && ctx.protocol.domains.contains(&t.domain))
+        .flat_map(|t| &t.visits)
+        .map(|v| v.frames.len())
+        .sum();
+    budget::check(&needs, budget::shared_bytes(shape.len(), 2 * eval_frames), jobs, available, source)
+}
+
 /// Finds the run directory to use.
 fn run_dir(ctx: &RunCtx) -> Result<PathBuf> {
     let p = &ctx.protocol;
@@ -351,6 +386,12 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
         }
         .into());
     }
+    // Cells of seed-independent methods for other seeds than the first are copies of the
+    // first seed's cell, when this run (shard) holds it.
+    let source: Vec<Option<usize>> = cells.iter().map(|id| copy_source(&ctx, &cells, id)).collect();
+    let work: Vec<usize> = (0..cells.len()).filter(|&i| source[i].is_none()).collect();
+    let jobs = ctx.options.jobs.unwrap_or_else(rayon::current_num_threads).clamp(1, work.len().max(1));
+    check_memory(&ctx, &cells, &work, jobs).map_err(|message| Error::Run { path: dir.clone(), message })?;
     check_writable(&dir)?;
     std::fs::create_dir_all(&dir).map_err(|e| Error::Run {
         path: dir.clone(),
@@ -363,11 +404,6 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
     // own parallel kernels run on rayon's global pool. (Cells as rayon tasks in the same
     // pool nest: a worker waiting inside one cell's kernel steals another whole cell and
     // runs it on top of its stack, which serializes the cells.)
-    // Cells of seed-independent methods for other seeds than the first are copies of the
-    // first seed's cell, when this run (shard) holds it.
-    let source: Vec<Option<usize>> = cells.iter().map(|id| copy_source(&ctx, &cells, id)).collect();
-    let work: Vec<usize> = (0..cells.len()).filter(|&i| source[i].is_none()).collect();
-    let jobs = ctx.options.jobs.unwrap_or_else(rayon::current_num_threads).clamp(1, work.len().max(1));
     // The progress display's plan of the cells that run (copies cost nothing).
     let lane_of: Vec<Option<usize>> = {
         let mut k = 0;

@@ -358,7 +358,8 @@ fn bench_memory_measures_each_learned_variant_in_its_own_process() {
     // variant with a positive peak RSS below 4 GiB, and no other variant measured.
     let out = bench()
         .current_dir(repo())
-        .args(["bench-memory", "protocols/smoke.toml", "--segments", "1", "--methods", "finetune,bioslam/no-cluster"])
+        .args(["bench-memory", "protocols/smoke.toml", "--segments", "1", "--epochs", "1"])
+        .args(["--methods", "finetune,bioslam/no-cluster"])
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
@@ -377,4 +378,27 @@ fn bench_memory_measures_each_learned_variant_in_its_own_process() {
         bench().current_dir(repo()).args(["bench-memory", "protocols/smoke.toml", "--segments", "0"]).output().unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--segments must be ≥ 1"));
+    assert!(text.contains("1 epoch(s) per segment instead of the protocol's"), "{text}");
+}
+
+#[test]
+fn a_run_expected_not_to_fit_in_memory_is_refused_before_anything_is_written() {
+    // 10 MiB cannot hold the smoke protocol's cells: refused, naming the cells and the
+    // budget's source, and no run directory is created.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let r = bench()
+        .current_dir(repo())
+        .args(["run", "protocols/smoke.toml", "--quiet", "--jobs", "2", "--memory-limit", "0.01", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success(), "{err}");
+    assert!(err.contains("--jobs 2: the cells expected to run side by side would need"), "{err}");
+    assert!(err.contains("0.01 GiB are available (--memory-limit)") && err.contains("seed "), "{err}");
+    assert!(err.contains("even one cell alone"), "{err}");
+    assert!(!out.exists(), "a refused run writes nothing");
+    let bad = bench().current_dir(repo()).args(["run", "protocols/smoke.toml", "--memory-limit=0"]).output().unwrap();
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--memory-limit must be a positive number of GiB"));
 }

@@ -1,6 +1,7 @@
 //! What the registry needs of a method: its parameter struct ([`MethodParams`]), how to
 //! build it ([`Method`], [`BuildCtx`]) and what an epoch is expected to cost
-//! ([`CostPrior`], for the progress display). The registry itself (name → constructor)
+//! ([`CostPrior`], for the progress display) and to hold ([`MemoryPrior`], for the
+//! runner's memory check before `--jobs N`). The registry itself (name → constructor)
 //! is the harness's `registry` module, above every method.
 use crate::data::FrameShape;
 use crate::error::Result;
@@ -47,6 +48,48 @@ pub trait Method: Learner + Sized + 'static {
     /// display's prior, `runner::progress`): `finetune`'s by default.
     fn cost_prior(_params: &Self::Params) -> CostPrior {
         CostPrior::default()
+    }
+    /// What one cell is expected to hold at its peak (the runner's check before it starts
+    /// `--jobs N` cells side by side): by default [`MemoryPrior::learned`] when the method
+    /// trains ([`CostPrior::per_epoch`] > 0), else [`MemoryPrior::training_free`].
+    fn memory_prior(params: &Self::Params, shape: FrameShape) -> MemoryPrior {
+        if Self::cost_prior(params).per_epoch > 0.0 {
+            MemoryPrior::learned(shape)
+        } else {
+            MemoryPrior::training_free(shape)
+        }
+    }
+}
+
+/// A cell's expected peak resident memory beyond what the run's cells share (the process,
+/// the datasets' frames and the evaluation sets): a fixed part and a part that grows with
+/// the training frames streamed so far. Calibrated with `bench bench-memory` on the
+/// synthetic protocols (docs/performance.md); an estimate, not a bound.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MemoryPrior {
+    /// Bytes that do not grow with the stream: network, optimizer, a batch's activations,
+    /// the descriptors of an evaluation.
+    pub fixed: u64,
+    /// Bytes kept per training frame streamed (kept frames, traces never forgotten).
+    pub per_streamed_frame: u64,
+}
+
+impl MemoryPrior {
+    /// A method on the GPL network (`finetune` and the other learned baselines): 128 MiB
+    /// and 2 048 frames' worth of f32 values (the activations of a batch and their
+    /// gradients, Adam's moments).
+    pub fn learned(shape: FrameShape) -> Self {
+        MemoryPrior { fixed: (128 << 20) + 2048 * 4 * shape.len() as u64, per_streamed_frame: 0 }
+    }
+
+    /// A training-free method: 32 MiB and 256 frames' worth of values.
+    pub fn training_free(shape: FrameShape) -> Self {
+        MemoryPrior { fixed: (32 << 20) + 256 * 4 * shape.len() as u64, per_streamed_frame: 0 }
+    }
+
+    /// The cell's expected peak after `streamed` training frames.
+    pub fn at(&self, streamed: u64) -> u64 {
+        self.fixed + self.per_streamed_frame * streamed
     }
 }
 

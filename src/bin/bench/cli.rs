@@ -32,6 +32,11 @@ pub enum Command {
         /// Cells (method variant × seed) run at the same time.
         #[arg(long)]
         jobs: Option<usize>,
+        /// Memory this run may use, in GiB (e.g. a batch job's limit); the run is refused
+        /// when its cells side by side are expected to need more. Default: what the
+        /// machine (MemAvailable) or the process's cgroup has available.
+        #[arg(long)]
+        memory_limit: Option<f64>,
         /// Run only shard i of n (1-based) of the cells, e.g. a Slurm array task:
         /// `--shard $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT` with `--array=1-N`;
         /// merge the shards' run directories with `bench aggregate`.
@@ -181,6 +186,10 @@ pub enum Command {
         /// Segments to run per cell.
         #[arg(long, default_value_t = 4)]
         segments: usize,
+        /// Epochs per segment instead of the protocol's (a cell's memory depends on the
+        /// segments it has seen, not on the passes over them): the same peaks in less time.
+        #[arg(long)]
+        epochs: Option<u32>,
         /// Only these methods (label or label/variant), comma-separated; default: every learned one.
         #[arg(long, value_delimiter = ',')]
         methods: Option<Vec<String>>,

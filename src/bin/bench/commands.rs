@@ -23,6 +23,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             methods,
             seeds,
             jobs,
+            memory_limit,
             shard,
             datasets,
             quiet,
@@ -31,6 +32,9 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         } => {
             if jobs == Some(0) {
                 bail!("--jobs must be at least 1");
+            }
+            if memory_limit.is_some_and(|g| !(g > 0.0 && g.is_finite())) {
+                bail!("--memory-limit must be a positive number of GiB");
             }
             let options = RunOptions {
                 out_dir: out,
@@ -42,6 +46,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 inspect_only: false,
                 shard,
                 datasets,
+                memory_limit: memory_limit.map(|g| (g * (1u64 << 30) as f64) as u64),
             };
             let mut ctx = runner::prepare(&protocol, registry, options)?;
             ctx.protocol.narrow(methods.as_deref(), seeds.as_deref(), &protocol)?;
@@ -214,9 +219,15 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             println!("{r}");
             Ok(ExitCode::SUCCESS)
         }
-        Command::BenchMemory { protocols, segments, methods, datasets } => {
+        Command::BenchMemory { protocols, segments, epochs, methods, datasets } => {
             if segments == 0 {
                 anyhow::bail!("--segments must be ≥ 1");
+            }
+            if epochs == Some(0) {
+                anyhow::bail!("--epochs must be ≥ 1");
+            }
+            if let Some(e) = epochs {
+                println!("(every cell runs {e} epoch(s) per segment instead of the protocol's: memory as the protocol's, time not)");
             }
             let exe = std::env::current_exe().context("locating the bench binary")?;
             let work = tempfile_dir()?;
@@ -228,7 +239,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                     std::path::Path::new(p),
                     &datasets,
                     methods.as_deref(),
-                    segments,
+                    lifelong_bench::perf::memory::Budget { segments, epochs },
                     &work,
                     |r| {
                         let after: Vec<String> =
