@@ -425,10 +425,12 @@ impl Sequential {
         let headers: Vec<Segment> = self
             .kept
             .iter()
-            .map(|(s, _)| {
-                let mut h = s.clone();
-                h.frames.iter_mut().for_each(|f| f.data.clear());
-                h
+            .map(|(s, _)| Segment {
+                // The frames' metadata only: cloning the segment would copy every pixel.
+                frames: s.frames.iter().map(|f| Frame { meta: f.meta.clone(), shape: f.shape, data: Vec::new() }).collect(),
+                domain: s.domain.clone(),
+                trajectory: s.trajectory.clone(),
+                ..*s
             })
             .collect();
         let json =
