@@ -427,7 +427,11 @@ impl Sequential {
             .iter()
             .map(|(s, _)| Segment {
                 // The frames' metadata only: cloning the segment would copy every pixel.
-                frames: s.frames.iter().map(|f| Frame { meta: f.meta.clone(), shape: f.shape, data: Vec::new() }).collect(),
+                frames: s
+                    .frames
+                    .iter()
+                    .map(|f| Frame { meta: f.meta.clone(), shape: f.shape, data: Vec::new() })
+                    .collect(),
                 domain: s.domain.clone(),
                 trajectory: s.trajectory.clone(),
                 ..*s

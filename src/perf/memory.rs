@@ -4,11 +4,14 @@
 //!
 //! The parent reads the child's high-water mark (`VmHWM` of `/proc/<pid>/status`) each
 //! time the cell's checkpoint advances (so the value after segment k includes that
-//! checkpoint's writing) and, when the child exits, its `ru_maxrss`. A method whose memory
-//! still grows at the last measured segments (BioSLAM without clustering keeps every
-//! trace; `joint` keeps every frame) is extrapolated linearly to the protocol's last
+//! checkpoint's writing) and, when the child exits, its `ru_maxrss`. A method whose store
+//! grows with the stream by its own account (its [`crate::method::MemoryPrior`] keeps
+//! bytes per streamed frame: BioSLAM without clustering keeps every trace, `joint` every
+//! frame) and whose mark still grows is extrapolated linearly to the protocol's last
 //! segment, from the growth per segment over the second half of the measured ones: the
-//! table says which figures are extrapolated. Linux only (`/proc`).
+//! table says which figures are extrapolated. A bounded method's figure is its measured
+//! peak (BioSLAM's static memory is full after K_max / K = 4 consolidations: measure at
+//! least 5 segments). Linux only (`/proc`).
 //!
 //! With `epochs`, the cells run a copy of the protocol with that many epochs per segment
 //! (and an evaluation after each segment): what a cell holds depends on the segments it
@@ -35,8 +38,9 @@ pub struct MemoryRow {
     pub after_segment: Vec<Option<u64>>,
     /// The child's peak RSS over its whole life (bytes).
     pub peak: u64,
-    /// Growth per segment over the second half of the measured segments (bytes), when it
-    /// grows by more than 1 % of the peak per segment.
+    /// Growth per segment over the second half of the measured segments (bytes), when the
+    /// method's store grows with the stream and its mark by more than 1 % of the peak per
+    /// segment.
     pub growth_per_segment: Option<f64>,
     /// The peak extrapolated to the protocol's last segment (bytes), when it grows.
     pub extrapolated: Option<u64>,
@@ -182,7 +186,11 @@ pub fn run(
         if let Some(last) = after.last_mut() {
             last.get_or_insert(peak);
         }
-        let (growth, extrapolated) = extrapolate(&after, total);
+        let grows = registry
+            .get(&m.kind)
+            .and_then(|spec| spec.memory_prior(&m.params, crate::data::FrameShape::default()))
+            .is_some_and(|p| p.per_streamed_frame > 0);
+        let (growth, extrapolated) = if grows { extrapolate(&after, total) } else { (None, None) };
         let row = MemoryRow {
             key,
             segments_run: after.len(),
