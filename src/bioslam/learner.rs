@@ -146,11 +146,13 @@ impl Method for Bioslam {
     fn cost_prior(_params: &Self::Params) -> crate::method::CostPrior {
         crate::method::CostPrior::times(3.5)
     }
-    /// The GPL network's with G and D beside it; without clustering, every trace is kept:
-    /// its code (channels[2] × ⌈H/4⌉ × ⌈W/4⌉ values) and header per streamed frame.
+    /// 2.5 × the GPL network's (G, D, their optimizers, the rewards' batches, a full static
+    /// memory: measured 0.54 GiB beyond the shared part on Campus, against 0.22 for
+    /// finetune); without clustering, every trace is kept: its code (channels[2] ×
+    /// ⌈H/4⌉ × ⌈W/4⌉ values) and header per streamed frame.
     fn memory_prior(params: &Self::Params, shape: FrameShape) -> crate::method::MemoryPrior {
         let mut m = crate::method::MemoryPrior::learned(shape);
-        m.fixed += m.fixed / 2;
+        m.fixed = m.fixed * 5 / 2;
         if !params.clustering {
             let zdim = params.net.channels[2] * shape.height.div_ceil(4) * shape.width.div_ceil(4);
             m.per_streamed_frame = 4 * zdim as u64 + 48;

@@ -17,10 +17,12 @@ pub struct CellNeed {
     pub bytes: u64,
 }
 
-/// What the run's cells share, expected: the process, the frames being read and the
-/// evaluation sets' descriptors (192 MiB and twice the evaluated frames' values).
-pub fn shared_bytes(frame_values: usize, eval_frames: usize) -> u64 {
-    (192 << 20) + 2 * 4 * (frame_values * eval_frames) as u64
+/// What the run's cells share, expected: the process and the frames being read (they are
+/// read in blocks, never all at once): 128 MiB and 1 024 frames' values. Calibrated on a
+/// training-free cell alone (`bench bench-memory --methods raw`: 0.20 GiB on Campus,
+/// 0.14 GiB on City).
+pub fn shared_bytes(frame_values: usize) -> u64 {
+    (128 << 20) + 1024 * 4 * frame_values as u64
 }
 
 /// A cell's expected peak after `streamed` training frames.

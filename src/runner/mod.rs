@@ -303,16 +303,7 @@ fn check_memory(ctx: &RunCtx, cells: &[CellId], work: &[usize], jobs: usize) -> 
             budget::need(format!("{} seed {}", m.key(), id.seed), prior, streamed)
         })
         .collect();
-    // The evaluation describes each domain's test set and a seen set of about its size.
-    let eval_frames: usize = ctx
-        .dataset
-        .trajectories()
-        .iter()
-        .filter(|t| t.split == crate::data::Split::Test && ctx.protocol.domains.contains(&t.domain))
-        .flat_map(|t| &t.visits)
-        .map(|v| v.frames.len())
-        .sum();
-    budget::check(&needs, budget::shared_bytes(shape.len(), 2 * eval_frames), jobs, available, source)
+    budget::check(&needs, budget::shared_bytes(shape.len()), jobs, available, source)
 }
 
 /// Finds the run directory to use.
