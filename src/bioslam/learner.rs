@@ -149,13 +149,14 @@ impl Method for Bioslam {
     /// 2.5 × the GPL network's (G, D, their optimizers, the rewards' batches, a full static
     /// memory: measured 0.54 GiB beyond the shared part on Campus, against 0.22 for
     /// finetune); without clustering, every trace is kept: its code (channels[2] ×
-    /// ⌈H/4⌉ × ⌈W/4⌉ values) and header per streamed frame.
+    /// ⌈H/4⌉ × ⌈W/4⌉ values) and header per streamed frame, × 1.5 (the resident set was
+    /// measured to grow by 1.2–1.6 × the codes, docs/performance.md).
     fn memory_prior(params: &Self::Params, shape: FrameShape) -> crate::method::MemoryPrior {
         let mut m = crate::method::MemoryPrior::learned(shape);
         m.fixed = m.fixed * 5 / 2;
         if !params.clustering {
             let zdim = params.net.channels[2] * shape.height.div_ceil(4) * shape.width.div_ceil(4);
-            m.per_streamed_frame = 4 * zdim as u64 + 48;
+            m.per_streamed_frame = (4 * zdim as u64 + 48) * 3 / 2;
         }
         m
     }
@@ -710,7 +711,7 @@ impl Learner for Bioslam {
             checkpoint::Extra {
                 name: "static_z".into(),
                 shape: vec![parts.headers.len(), zdim],
-                parts: vec![self.statics.codes()],
+                parts: self.statics.codes(),
             },
             checkpoint::Extra { name: "dynamic_z".into(), shape: vec![dyn_headers.len(), zdim], parts: dyn_z },
             // Implied centroids (no-cluster) are written as none: shape [0, 0].

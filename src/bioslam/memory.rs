@@ -258,16 +258,20 @@ enum Centroids {
 }
 
 /// Static memory M_S: its clusters' traces one after the other, cluster by cluster, their
-/// codes z in **one contiguous buffer** (no allocation per trace), their headers in a
-/// second one (48 bytes a trace), domain and trajectory names interned; the centroids in a
-/// third buffer, or implied by the traces under `no-cluster` (see [`Centroids`]).
-/// Forgetting compacts the buffers in place. The algorithms see the clusters in the order
-/// a `Vec<Cluster>` would hold them, so results do not depend on this layout.
+/// codes z in buffers of [`CHUNK`] traces each, allocated once at their full size (no
+/// allocation per trace, and none reallocated as the memory grows: a doubling buffer left
+/// the old pages resident, see docs/performance.md), their headers in one buffer (48
+/// bytes a trace), domain and trajectory names interned; the centroids in a third
+/// buffer, or implied by the traces under `no-cluster` (see [`Centroids`]). Forgetting
+/// compacts the buffers in place. The algorithms see the clusters in the order a
+/// `Vec<Cluster>` would hold them, so results do not depend on this layout.
 #[derive(Debug, Clone)]
 pub struct StaticMemory {
     /// Length of every code z (0 while empty).
     zdim: usize,
-    codes: Vec<f32>,
+    /// Trace i's code is `codes[i / CHUNK][(i % CHUNK) * zdim..]`; every buffer but the
+    /// last is full.
+    codes: Vec<Vec<f32>>,
     heads: Vec<Head>,
     names: Vec<String>,
     /// Traces per cluster, clusters in order.
@@ -276,6 +280,9 @@ pub struct StaticMemory {
     /// Centroid distances of the clusters the last forgetting kept (a cache, not state).
     distances: DistanceCache,
 }
+
+/// Traces per code buffer of the static memory (16 MiB at the default code size).
+pub const CHUNK: usize = 256;
 
 impl Default for StaticMemory {
     fn default() -> Self {
@@ -371,11 +378,16 @@ impl StaticMemory {
         (0..self.heads.len()).map(|i| self.at(i))
     }
 
+    fn code_at(&self, i: usize) -> &[f32] {
+        let at = (i % CHUNK) * self.zdim;
+        &self.codes[i / CHUNK][at..at + self.zdim]
+    }
+
     fn at(&self, i: usize) -> TraceRef<'_> {
         let h = &self.heads[i];
         TraceRef {
             id: h.id,
-            z: &self.codes[i * self.zdim..(i + 1) * self.zdim],
+            z: self.code_at(i),
             p: h.p,
             reward: h.reward,
             replays: h.replays,
@@ -384,9 +396,9 @@ impl StaticMemory {
         }
     }
 
-    /// The codes of every trace, one after the other (`traces() × |z|`).
-    pub fn codes(&self) -> &[f32] {
-        &self.codes
+    /// The codes of every trace, one after the other (`traces() × |z|`), in pieces.
+    pub fn codes(&self) -> Vec<&[f32]> {
+        self.codes.iter().map(|c| &c[..]).collect()
     }
 
     /// The stored centroids, one row per cluster: (dim, rows); (0, empty) when implied.
@@ -410,7 +422,7 @@ impl StaticMemory {
     /// names (what the buffers hold, not their spare capacity).
     pub fn bytes(&self) -> u64 {
         let (_, cents) = self.stored_centroids();
-        (4 * self.codes.len()
+        (4 * self.heads.len() * self.zdim
             + std::mem::size_of::<Head>() * self.heads.len()
             + 4 * self.sizes.len()
             + 4 * cents.len()
@@ -419,7 +431,7 @@ impl StaticMemory {
 
     /// Bytes of the codes alone (4 · |z| per trace).
     pub fn code_bytes(&self) -> u64 {
-        4 * self.codes.len() as u64
+        4 * (self.heads.len() * self.zdim) as u64
     }
 
     fn intern(&mut self, name: &str) -> u32 {
@@ -438,7 +450,10 @@ impl StaticMemory {
             self.zdim = t.z.len();
         }
         assert_eq!(t.z.len(), self.zdim, "memory codes of different lengths ({} and {})", t.z.len(), self.zdim);
-        self.codes.extend_from_slice(&t.z);
+        if self.heads.len().is_multiple_of(CHUNK) {
+            self.codes.push(Vec::with_capacity(CHUNK * self.zdim));
+        }
+        self.codes.last_mut().expect("a buffer with room").extend_from_slice(&t.z);
         let (domain, trajectory) = (self.intern(&t.domain), self.intern(&t.trajectory));
         self.heads.push(Head { id: t.id, p: t.p, reward: t.reward, replays: t.replays, domain, trajectory });
     }
@@ -500,8 +515,8 @@ impl StaticMemory {
         }
     }
 
-    /// The memory a checkpoint describes: `parts`, the codes (`traces × zdim`, taken
-    /// without a copy), and the centroids (`clusters × parts.centroid_dim`; none with
+    /// The memory a checkpoint describes: `parts`, the codes (`traces × zdim`, cut into
+    /// buffers from its end, so that at most one buffer more is held), and the centroids (`clusters × parts.centroid_dim`; none with
     /// dim 0, which means implied by singleton clusters with `lambda`).
     pub fn from_parts(
         parts: StaticParts,
@@ -528,7 +543,14 @@ impl StaticMemory {
             }
             Centroids::Stored { dim: parts.centroid_dim, data: centroids }
         };
-        let mut m = StaticMemory { zdim, codes, centroids, ..Default::default() };
+        let mut codes = codes;
+        let mut chunks = Vec::with_capacity(n.div_ceil(CHUNK));
+        for k in (0..n.div_ceil(CHUNK)).rev() {
+            chunks.push(codes.split_off(k * CHUNK * zdim));
+            codes.shrink_to_fit();
+        }
+        chunks.reverse();
+        let mut m = StaticMemory { zdim, codes: chunks, centroids, ..Default::default() };
         m.sizes = parts.sizes.iter().map(|&s| s as u32).collect();
         for t in &parts.headers {
             let (domain, trajectory) = (m.intern(&t.domain), m.intern(&t.trajectory));
@@ -678,7 +700,9 @@ impl StaticMemory {
             let len = self.sizes[c] as usize;
             if keep {
                 if read != write {
-                    self.codes.copy_within(read * zd..(read + len) * zd, write * zd);
+                    for k in 0..len {
+                        self.move_code(read + k, write + k);
+                    }
                     self.heads.copy_within(read..read + len, write);
                 }
                 if let Centroids::Stored { dim, data } = &mut self.centroids {
@@ -690,11 +714,28 @@ impl StaticMemory {
             }
             read += len;
         }
-        self.codes.truncate(write * zd);
+        let chunks = write.div_ceil(CHUNK);
+        self.codes.truncate(chunks);
+        if let Some(last) = self.codes.last_mut() {
+            last.truncate((write - (chunks - 1) * CHUNK) * zd);
+        }
         self.heads.truncate(write);
         self.sizes.truncate(kept);
         if let Centroids::Stored { dim, data } = &mut self.centroids {
             data.truncate(kept * *dim);
+        }
+    }
+
+    /// Copies trace `from`'s code over trace `to`'s (`to < from`).
+    fn move_code(&mut self, from: usize, to: usize) {
+        let zd = self.zdim;
+        let (cf, of) = (from / CHUNK, (from % CHUNK) * zd);
+        let (ct, ot) = (to / CHUNK, (to % CHUNK) * zd);
+        if cf == ct {
+            self.codes[cf].copy_within(of..of + zd, ot);
+        } else {
+            let (head, tail) = self.codes.split_at_mut(cf);
+            head[ct][ot..ot + zd].copy_from_slice(&tail[0][of..of + zd]);
         }
     }
 
@@ -893,10 +934,16 @@ mod tests {
     fn forgetting_many_equals_removing_the_closest_pair_round_by_round() {
         let mut rng = ChaCha8Rng::seed_from_u64(12);
         for _ in 0..10 {
+            // 20 traces a cluster: 600 codes, over several buffers of CHUNK, compacted
+            // across their boundaries.
             let clusters: Vec<Cluster> = (0..30)
                 .map(|i| Cluster {
                     centroid: (0..5).map(|_| rng.random_range(-1.0f32..1.0)).collect(),
-                    traces: vec![trace(i, vec![0.0], [0.0; 3], rng.random_range(0.0..1.0))],
+                    traces: (0..20)
+                        .map(|k| {
+                            trace(i * 20 + k, vec![(i * 20 + k) as f32, 1.0], [0.0; 3], rng.random_range(0.0..1.0))
+                        })
+                        .collect(),
                 })
                 .collect();
             // Reference: Algorithm 2 literally, recomputing the closest pair every round.
@@ -909,6 +956,9 @@ mod tests {
             let mut m = StaticMemory::from_clusters(clusters);
             assert_eq!(m.forget(9), 21);
             assert_eq!(m.to_clusters(), reference);
+            let (_, cents) = m.stored_centroids();
+            let back = StaticMemory::from_parts(m.parts(), m.codes().concat(), 2, cents.to_vec(), 0.1).unwrap();
+            assert_eq!(back.to_clusters(), reference, "a checkpoint's codes cut into buffers");
         }
     }
 
@@ -1130,7 +1180,7 @@ mod tests {
             }
             m.mark_replayed(3);
             let (_, cents) = m.stored_centroids();
-            let back = StaticMemory::from_parts(m.parts(), m.codes().to_vec(), 6, cents.to_vec(), c.lambda).unwrap();
+            let back = StaticMemory::from_parts(m.parts(), m.codes().concat(), 6, cents.to_vec(), c.lambda).unwrap();
             assert_eq!(back, m, "no_cluster = {no_cluster}");
             assert_eq!(back.to_clusters(), m.to_clusters());
             // Stored singleton centroids (an earlier no-cluster checkpoint) load and can be
