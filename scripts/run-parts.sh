@@ -1,0 +1,88 @@
+#!/usr/bin/env bash
+# Runs a long recompute as a list of small parts on a workstation, in one or more lanes
+# (one process per lane), so that it can be stopped and continued across sessions, and
+# so that finished parts can be kept (committed) when the machine itself is not kept.
+#
+#   scripts/run-parts.sh <parts.txt> <work-dir> <lane> [store-dir]
+#   nohup nice scripts/run-parts.sh scripts/example-parts.txt /tmp/parts 1 reports/examples/recompute &
+#   nohup nice scripts/run-parts.sh scripts/example-parts.txt /tmp/parts 2 reports/examples/recompute &
+#
+# Each line of parts.txt is `<protocol.toml> <seeds> <methods> <name>` (seeds and methods
+# comma-separated, as `bench run --seeds/--methods` take them; `#` starts a comment). A
+# lane takes the next part that is neither finished in <work-dir> or [store-dir] nor
+# taken by another lane (a lock directory <work-dir>/.lock-<name>), and runs
+#   bench run <protocol> --seeds <seeds> --methods <methods> --out <work-dir>/<name> --jobs 1
+# with --resume when the part's directory holds an unfinished run (its checkpoints).
+# A finished part (its run.toml says `status = "complete"`) is copied to [store-dir]/<name> without its
+# checkpoints, CSVs over 512 KiB gzip-compressed (`bench aggregate` and `bench report`
+# read .csv.gz), and its similarity matrices left out unless the part holds seed 0 (the
+# report draws its qualitative views from the first seed only).
+# When every part is in: bench aggregate <store-dir>/<protocol name>-* --out <run>.
+#
+# Locks of lanes that died are stale: remove <work-dir>/.lock-* before starting lanes.
+# BENCH (default target/release/bench) is the binary; every part of one recompute must be
+# run by the same build (run.toml records it; `bench aggregate` lists the builds).
+set -euo pipefail
+
+PARTS=${1:?usage: run-parts.sh <parts.txt> <work-dir> <lane> [store-dir]}
+WORK=${2:?usage: run-parts.sh <parts.txt> <work-dir> <lane> [store-dir]}
+LANE=${3:?usage: run-parts.sh <parts.txt> <work-dir> <lane> [store-dir]}
+STORE=${4:-}
+BENCH=${BENCH:-target/release/bench}
+export RAYON_NUM_THREADS=${RAYON_NUM_THREADS:-1}
+[ -x "$BENCH" ] || { echo "run-parts: $BENCH is not an executable (set BENCH)" >&2; exit 1; }
+[ -f "$PARTS" ] || { echo "run-parts: $PARTS not found" >&2; exit 1; }
+mkdir -p "$WORK"
+
+# A part is finished when its run.toml says so (the runner writes `status = "complete"` last).
+finished() { grep -qs '^status = "complete"' "$1/run.toml"; }
+
+# store_part <run-dir> <dest> <seeds>: the finished part without checkpoints, large CSVs
+# compressed, similarity matrices only when the part holds seed 0.
+store_part() {
+    local run=$1 dest=$2 seeds=$3 tmp
+    mkdir -p "$(dirname "$dest")"
+    tmp=$(mktemp -d "$(dirname "$dest")/.part-XXXXXX")
+    (cd "$run" && find . -type f ! -path './checkpoints/*' ! -name '*.tmp' -print0) |
+        while IFS= read -r -d '' f; do
+            case "$f" in
+                ./similarity/*) case ",$seeds," in *,0,*) ;; *) continue ;; esac ;;
+            esac
+            mkdir -p "$tmp/$(dirname "$f")"
+            cp "$run/$f" "$tmp/$f"
+            case "$f" in
+                *.csv) if [ "$(stat -c %s "$tmp/$f")" -gt $((512 * 1024)) ]; then gzip -n -9 "$tmp/$f"; fi ;;
+            esac
+        done
+    rm -rf "$dest"
+    mv "$tmp" "$dest"
+}
+
+while true; do
+    took=""
+    while read -r protocol seeds methods name rest; do
+        [ -z "${protocol:-}" ] && continue
+        case "$protocol" in \#*) continue ;; esac
+        if finished "$WORK/$name" || { [ -n "$STORE" ] && finished "$STORE/$name"; }; then
+            if [ -n "$STORE" ] && finished "$WORK/$name" && ! finished "$STORE/$name"; then
+                store_part "$WORK/$name" "$STORE/$name" "$seeds"
+            fi
+            continue
+        fi
+        mkdir "$WORK/.lock-$name" 2>/dev/null || continue
+        took=$name
+        break
+    done < "$PARTS"
+    [ -z "$took" ] && { echo "$(date -u +%FT%TZ) lane $LANE: no part left"; exit 0; }
+    resume=()
+    [ -f "$WORK/$took/run.toml" ] && resume=(--resume)
+    echo "$(date -u +%FT%TZ) lane $LANE: $took ($protocol seeds $seeds, $methods) ${resume[*]}"
+    if "$BENCH" run "$protocol" --seeds "$seeds" --methods "$methods" --out "$WORK/$took" \
+        --jobs 1 --quiet "${resume[@]}"; then
+        echo "$(date -u +%FT%TZ) lane $LANE: $took finished"
+        [ -n "$STORE" ] && store_part "$WORK/$took" "$STORE/$took" "$seeds"
+    else
+        echo "$(date -u +%FT%TZ) lane $LANE: $took failed (rc $?), see above" >&2
+    fi
+    rmdir "$WORK/.lock-$took"
+done
