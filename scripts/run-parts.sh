@@ -7,10 +7,13 @@
 #   nohup nice scripts/run-parts.sh scripts/example-parts.txt /tmp/parts 1 reports/examples/recompute &
 #   nohup nice scripts/run-parts.sh scripts/example-parts.txt /tmp/parts 2 reports/examples/recompute &
 #
-# Each line of parts.txt is `<protocol.toml> <seeds> <methods> <name>` (seeds and methods
-# comma-separated, as `bench run --seeds/--methods` take them; `#` starts a comment). A
-# lane takes the next part that is neither finished in <work-dir> or [store-dir] nor
-# taken by another lane (a lock directory <work-dir>/.lock-<name>), and runs
+# Each line of parts.txt is `<protocol.toml> <seeds> <methods> <name> [minutes]` (seeds
+# and methods comma-separated, as `bench run --seeds/--methods` take them; minutes, the
+# part's expected wall time on one core; `#` starts a comment). A lane takes the next part
+# that is neither finished in <work-dir> or [store-dir] nor taken by another lane (a lock
+# directory <work-dir>/.lock-<name>) and, when DEADLINE is set (anything `date -d` reads,
+# e.g. DEADLINE=15:10), is expected to end before it (a part cut off by the machine's end
+# is lost with its checkpoints, so the last hour goes to short parts); it runs
 #   bench run <protocol> --seeds <seeds> --methods <methods> --out <work-dir>/<name> --jobs 1
 # with --resume when the part's directory holds an unfinished run (its checkpoints).
 # A finished part (its run.toml says `status = "complete"`) is copied to [store-dir]/<name> without its
@@ -33,6 +36,10 @@ export RAYON_NUM_THREADS=${RAYON_NUM_THREADS:-1}
 [ -x "$BENCH" ] || { echo "run-parts: $BENCH is not an executable (set BENCH)" >&2; exit 1; }
 [ -f "$PARTS" ] || { echo "run-parts: $PARTS not found" >&2; exit 1; }
 mkdir -p "$WORK"
+deadline=""
+if [ -n "${DEADLINE:-}" ]; then
+    deadline=$(date -d "$DEADLINE" +%s) || { echo "run-parts: DEADLINE=$DEADLINE is not a time" >&2; exit 1; }
+fi
 
 # A part is finished when its run.toml says so (the runner writes `status = "complete"` last).
 finished() { grep -qs '^status = "complete"' "$1/run.toml"; }
@@ -60,13 +67,17 @@ store_part() {
 
 while true; do
     took=""
-    while read -r protocol seeds methods name rest; do
+    while read -r protocol seeds methods name minutes rest; do
         [ -z "${protocol:-}" ] && continue
         case "$protocol" in \#*) continue ;; esac
         if finished "$WORK/$name" || { [ -n "$STORE" ] && finished "$STORE/$name"; }; then
             if [ -n "$STORE" ] && finished "$WORK/$name" && ! finished "$STORE/$name"; then
                 store_part "$WORK/$name" "$STORE/$name" "$seeds"
             fi
+            continue
+        fi
+        if [ -n "$deadline" ] && [ -n "${minutes:-}" ] && [ ! -f "$WORK/$name/run.toml" ] &&
+            [ $(($(date +%s) + minutes * 60)) -gt "$deadline" ]; then
             continue
         fi
         mkdir "$WORK/.lock-$name" 2>/dev/null || continue
