@@ -16,8 +16,9 @@
 # is lost with its checkpoints, so the last hour goes to short parts); it runs
 #   bench run <protocol> --seeds <seeds> --methods <methods> --out <work-dir>/<name> --jobs 1
 # with --resume when the part's directory holds an unfinished run (its checkpoints).
-# A finished part (its run.toml says `status = "complete"`) is copied to [store-dir]/<name> without its
-# checkpoints, CSVs over 512 KiB gzip-compressed (`bench aggregate` and `bench report`
+# A finished part (its run.toml says `status = "complete"`) is copied to [store-dir]/<name>:
+# run.toml and the CSVs only (no checkpoints, figures or report), CSVs over 512 KiB
+# gzip-compressed (`bench aggregate` and `bench report`
 # read .csv.gz), and its similarity matrices left out unless the part holds seed 0 (the
 # report draws its qualitative views from the first seed only).
 # When every part is in: bench aggregate <store-dir>/<protocol name>-* --out <run>.
@@ -44,16 +45,21 @@ fi
 # A part is finished when its run.toml says so (the runner writes `status = "complete"` last).
 finished() { grep -qs '^status = "complete"' "$1/run.toml"; }
 
-# store_part <run-dir> <dest> <seeds>: the finished part without checkpoints, large CSVs
-# compressed, similarity matrices only when the part holds seed 0.
+# store_part <run-dir> <dest> <seeds>: what `bench aggregate` reads of a finished part,
+# run.toml and its CSVs (large ones compressed; similarity matrices only when the part
+# holds seed 0), not its checkpoints, figures or report.
 store_part() {
     local run=$1 dest=$2 seeds=$3 tmp
     mkdir -p "$(dirname "$dest")"
     tmp=$(mktemp -d "$(dirname "$dest")/.part-XXXXXX")
-    (cd "$run" && find . -type f ! -path './checkpoints/*' ! -name '*.tmp' -print0) |
+    (cd "$run" && find . -type f -print0) |
         while IFS= read -r -d '' f; do
             case "$f" in
-                ./similarity/*) case ",$seeds," in *,0,*) ;; *) continue ;; esac ;;
+                ./run.toml) ;;
+                ./similarity/*.csv) case ",$seeds," in *,0,*) ;; *) continue ;; esac ;;
+                ./*/*) continue ;;
+                ./*.csv) ;;
+                *) continue ;;
             esac
             mkdir -p "$tmp/$(dirname "$f")"
             cp "$run/$f" "$tmp/$f"

@@ -16,4 +16,5 @@ mod invariance;
 mod metrics_props;
 mod report;
 mod runner;
+mod scripts;
 mod synthetic;

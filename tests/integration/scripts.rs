@@ -1,0 +1,93 @@
+//! `scripts/run-parts.sh` with the built `bench`: parts run once, stored without their
+//! checkpoints, skipped when they cannot end before DEADLINE, and the stored parts merge
+//! into the files of the whole run.
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+const PROTOCOL: &str = r#"name = "t"
+dataset = "toy-city-small"
+domains = ["area1", "area2"]
+epochs_per_segment = 1
+recall_k = 6
+seeds = [0, 1]
+[methods.raw]
+[methods.finetune]
+"#;
+
+fn lane(parts: &Path, work: &Path, store: &Path, deadline: &str) -> String {
+    let out = Command::new("bash")
+        .arg(repo().join("scripts/run-parts.sh"))
+        .arg(parts)
+        .arg(work)
+        .arg("1")
+        .arg(store)
+        .env("BENCH", env!("CARGO_BIN_EXE_bench"))
+        .env("DEADLINE", deadline)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    stdout
+}
+
+#[test]
+fn run_parts_stores_finished_parts_that_merge_into_the_whole_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("t.toml");
+    std::fs::write(&p, format!("datasets_file = \"{}\"\n{PROTOCOL}", repo().join("datasets.toml").display())).unwrap();
+    let parts = dir.path().join("parts.txt");
+    let pp = p.display();
+    std::fs::write(
+        &parts,
+        format!(
+            "# comment\n{pp} 0,1 raw t-free 1\n{pp} 0 finetune t-s0-finetune 1\n\n{pp} 1 finetune t-s1-finetune 1\n\
+             {pp} 1 finetune t-never 100000\n"
+        ),
+    )
+    .unwrap();
+    let (work, store) = (dir.path().join("work"), dir.path().join("store"));
+    let log = lane(&parts, &work, &store, "+30 minutes");
+    assert!(log.contains("no part left"), "{log}");
+    // The part expected to take 100 000 minutes is not started before a deadline 30 minutes away.
+    assert!(!work.join("t-never").exists() && !store.join("t-never").exists(), "{log}");
+    for name in ["t-free", "t-s0-finetune", "t-s1-finetune"] {
+        let toml = std::fs::read_to_string(store.join(name).join("run.toml")).unwrap();
+        assert!(toml.contains("status = \"complete\""), "{name}: {toml}");
+        // What `bench aggregate` reads, nothing else (no checkpoints, figures, tables or report).
+        for e in std::fs::read_dir(store.join(name)).unwrap().flatten() {
+            let f = e.file_name().to_string_lossy().into_owned();
+            assert!(f == "run.toml" || f == "similarity" || f.ends_with(".csv"), "{name}: {f} stored");
+        }
+        assert!(store.join(name).join("curves.csv").is_file() && store.join(name).join("queries.csv").is_file());
+    }
+    // Similarity matrices are kept for the parts that hold seed 0 only.
+    assert!(store.join("t-s0-finetune/similarity").is_dir());
+    assert!(!store.join("t-s1-finetune/similarity").exists());
+
+    // A second pass finds every part done and runs nothing.
+    let again = lane(&parts, &work, &store, "+30 minutes");
+    assert_eq!(again.lines().count(), 1, "{again}");
+
+    // The stored parts merge into the whole run's files.
+    let bench = env!("CARGO_BIN_EXE_bench");
+    let agg = dir.path().join("agg");
+    let a = Command::new(bench)
+        .arg("aggregate")
+        .args(["t-free", "t-s0-finetune", "t-s1-finetune"].map(|n| store.join(n)))
+        .arg("--out")
+        .arg(&agg)
+        .output()
+        .unwrap();
+    assert!(a.status.success(), "{}", String::from_utf8_lossy(&a.stderr));
+    let whole = dir.path().join("whole");
+    let w = Command::new(bench).args(["run", "--quiet", "--jobs", "1", "--out"]).arg(&whole).arg(&p).output().unwrap();
+    assert!(w.status.success(), "{}", String::from_utf8_lossy(&w.stderr));
+    for csv in ["curves.csv", "r_matrix.csv", "continual_metrics.csv", "recall_at_k.csv"] {
+        let (x, y) = (std::fs::read(agg.join(csv)).unwrap(), std::fs::read(whole.join(csv)).unwrap());
+        assert!(x == y, "{csv} of the merged parts differs from the whole run's");
+    }
+}
