@@ -16,11 +16,9 @@
 # is lost with its checkpoints, so the last hour goes to short parts); it runs
 #   bench run <protocol> --seeds <seeds> --methods <methods> --out <work-dir>/<name> --jobs 1
 # with --resume when the part's directory holds an unfinished run (its checkpoints).
-# A finished part (its run.toml says `status = "complete"`) is copied to [store-dir]/<name>:
-# run.toml and the CSVs only (no checkpoints, figures or report), CSVs over 512 KiB
-# gzip-compressed (`bench aggregate` and `bench report`
-# read .csv.gz), and its similarity matrices left out unless the part holds seed 0 (the
-# report draws its qualitative views from the first seed only).
+# A finished part (its run.toml says `status = "complete"`) is copied to [store-dir]/<name>
+# as `store_part` below says: what the aggregate and the example report read, seed 0's
+# per-query rows and similarity matrices only, large CSVs compressed (both read .csv.gz).
 # When every part is in: bench aggregate <store-dir>/<protocol name>-* --out <run>.
 #
 # Locks of lanes that died are stale: remove <work-dir>/.lock-* before starting lanes.
@@ -45,27 +43,28 @@ fi
 # A part is finished when its run.toml says so (the runner writes `status = "complete"` last).
 finished() { grep -qs '^status = "complete"' "$1/run.toml"; }
 
-# store_part <run-dir> <dest> <seeds>: what `bench aggregate` reads of a finished part,
-# run.toml and its CSVs (large ones compressed; similarity matrices only when the part
-# holds seed 0), not its checkpoints, figures or report.
+# store_part <run-dir> <dest>: what `bench aggregate` and the example report read of a
+# finished part: run.toml and its CSVs (over 512 KiB gzip-compressed), of the per-query
+# rows (queries.csv, pca.csv) and the similarity matrices (always compressed) seed 0's
+# only, as scripts/example-report.sh keeps them; not its checkpoints, figures or report.
 store_part() {
-    local run=$1 dest=$2 seeds=$3 tmp
+    local run=$1 dest=$2 tmp
     mkdir -p "$(dirname "$dest")"
     tmp=$(mktemp -d "$(dirname "$dest")/.part-XXXXXX")
     (cd "$run" && find . -type f -print0) |
         while IFS= read -r -d '' f; do
             case "$f" in
-                ./run.toml) ;;
-                ./similarity/*.csv) case ",$seeds," in *,0,*) ;; *) continue ;; esac ;;
+                ./run.toml) cp "$run/$f" "$tmp/$f"; continue ;;
+                ./similarity/*__seed0__*.csv)
+                    mkdir -p "$tmp/similarity"
+                    gzip -n -9 -c "$run/$f" > "$tmp/$f.gz"
+                    continue ;;
+                ./queries.csv | ./pca.csv) awk -F, 'NR == 1 || $3 == 0' "$run/$f" > "$tmp/$f" ;;
                 ./*/*) continue ;;
-                ./*.csv) ;;
+                ./*.csv) cp "$run/$f" "$tmp/$f" ;;
                 *) continue ;;
             esac
-            mkdir -p "$tmp/$(dirname "$f")"
-            cp "$run/$f" "$tmp/$f"
-            case "$f" in
-                *.csv) if [ "$(stat -c %s "$tmp/$f")" -gt $((512 * 1024)) ]; then gzip -n -9 "$tmp/$f"; fi ;;
-            esac
+            if [ "$(stat -c %s "$tmp/$f")" -gt $((512 * 1024)) ]; then gzip -n -9 "$tmp/$f"; fi
         done
     rm -rf "$dest"
     mv "$tmp" "$dest"
@@ -78,7 +77,7 @@ while true; do
         case "$protocol" in \#*) continue ;; esac
         if finished "$WORK/$name" || { [ -n "$STORE" ] && finished "$STORE/$name"; }; then
             if [ -n "$STORE" ] && finished "$WORK/$name" && ! finished "$STORE/$name"; then
-                store_part "$WORK/$name" "$STORE/$name" "$seeds"
+                store_part "$WORK/$name" "$STORE/$name"
             fi
             continue
         fi
@@ -97,7 +96,7 @@ while true; do
     if "$BENCH" run "$protocol" --seeds "$seeds" --methods "$methods" --out "$WORK/$took" \
         --jobs 1 --quiet "${resume[@]}"; then
         echo "$(date -u +%FT%TZ) lane $LANE: $took finished"
-        [ -n "$STORE" ] && store_part "$WORK/$took" "$STORE/$took" "$seeds"
+        [ -n "$STORE" ] && store_part "$WORK/$took" "$STORE/$took"
     else
         echo "$(date -u +%FT%TZ) lane $LANE: $took failed (rc $?), see above" >&2
     fi

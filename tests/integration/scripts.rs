@@ -1,6 +1,6 @@
 //! `scripts/run-parts.sh` with the built `bench`: parts run once, stored without their
 //! checkpoints, skipped when they cannot end before DEADLINE, and the stored parts merge
-//! into the files of the whole run.
+//! into the files of the whole run (seed 0's per-query rows and similarity matrices only).
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -64,9 +64,18 @@ fn run_parts_stores_finished_parts_that_merge_into_the_whole_run() {
         }
         assert!(store.join(name).join("curves.csv").is_file() && store.join(name).join("queries.csv").is_file());
     }
-    // Similarity matrices are kept for the parts that hold seed 0 only.
-    assert!(store.join("t-s0-finetune/similarity").is_dir());
+    // Similarity matrices (compressed) and per-query rows are kept for seed 0 only.
+    let sims: Vec<String> = std::fs::read_dir(store.join("t-s0-finetune/similarity"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(!sims.is_empty() && sims.iter().all(|f| f.contains("__seed0__") && f.ends_with(".csv.gz")), "{sims:?}");
     assert!(!store.join("t-s1-finetune/similarity").exists());
+    let queries = std::fs::read_to_string(store.join("t-s1-finetune/queries.csv")).unwrap();
+    assert_eq!(queries.lines().count(), 1, "seed 1's query rows stored");
+    let queries = std::fs::read_to_string(store.join("t-s0-finetune/queries.csv")).unwrap();
+    assert!(queries.lines().count() > 1 && queries.lines().skip(1).all(|l| l.split(',').nth(2) == Some("0")));
 
     // A second pass finds every part done and runs nothing.
     let again = lane(&parts, &work, &store, "+30 minutes");
@@ -86,6 +95,10 @@ fn run_parts_stores_finished_parts_that_merge_into_the_whole_run() {
     let whole = dir.path().join("whole");
     let w = Command::new(bench).args(["run", "--quiet", "--jobs", "1", "--out"]).arg(&whole).arg(&p).output().unwrap();
     assert!(w.status.success(), "{}", String::from_utf8_lossy(&w.stderr));
+    // The report draws from the merged parts (compressed similarity matrices included).
+    let r = Command::new(bench).arg("report").arg(&agg).output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(agg.join("figures/wr_test.png").is_file());
     for csv in ["curves.csv", "r_matrix.csv", "continual_metrics.csv", "recall_at_k.csv"] {
         let (x, y) = (std::fs::read(agg.join(csv)).unwrap(), std::fs::read(whole.join(csv)).unwrap());
         assert!(x == y, "{csv} of the merged parts differs from the whole run's");
