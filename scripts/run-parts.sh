@@ -44,7 +44,7 @@ fi
 finished() { grep -qs '^status = "complete"' "$1/run.toml"; }
 
 # store_part <run-dir> <dest>: what `bench aggregate` and the example report read of a
-# finished part: run.toml and its CSVs (over 512 KiB gzip-compressed), of the per-query
+# finished part: run.toml and its CSVs (over 64 KiB gzip-compressed), of the per-query
 # rows (queries.csv, pca.csv) and the similarity matrices (always compressed) seed 0's
 # only, as scripts/example-report.sh keeps them; not its checkpoints, figures or report.
 store_part() {
@@ -64,7 +64,7 @@ store_part() {
                 ./*.csv) cp "$run/$f" "$tmp/$f" ;;
                 *) continue ;;
             esac
-            if [ "$(stat -c %s "$tmp/$f")" -gt $((512 * 1024)) ]; then gzip -n -9 "$tmp/$f"; fi
+            if [ "$(stat -c %s "$tmp/$f")" -gt $((64 * 1024)) ]; then gzip -n -9 "$tmp/$f"; fi
         done
     rm -rf "$dest"
     mv "$tmp" "$dest"
