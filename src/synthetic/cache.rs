@@ -116,6 +116,22 @@ pub fn cache_dir(ds: &SyntheticDataset) -> PathBuf {
     root.join(format!("{}-{}", ds.name(), &ds.manifest_hash()[..16]))
 }
 
+/// The exclusive lock of a cache directory, held until the returned file is dropped;
+/// `None` when the file system cannot lock (the caller goes on without it).
+fn lock_cache(dir: &Path, name: &str, quiet: bool) -> Option<File> {
+    let file = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(dir.join(".lock")).ok()?;
+    match file.try_lock() {
+        Ok(()) => Some(file),
+        Err(std::fs::TryLockError::WouldBlock) => {
+            if !quiet {
+                eprintln!("{name}: waiting for another process preparing {}", dir.display());
+            }
+            file.lock().ok().map(|()| file)
+        }
+        Err(std::fs::TryLockError::Error(_)) => None,
+    }
+}
+
 fn sha_hex(bytes: &[u8]) -> String {
     Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
 }
@@ -126,6 +142,13 @@ fn read_manifest(dir: &Path) -> Option<Manifest> {
 
 /// Makes sure every file of the cache exists and is intact (rendering what is missing),
 /// then attaches the cache to the dataset.
+///
+/// Processes that prepare the same world at once (the lanes or shards of one protocol
+/// started together) take turns: each holds an exclusive lock on `<cache dir>/.lock`
+/// while it checks and renders, so the first renders and the others find its files
+/// intact. The lock is the operating system's (released when its holder exits, however
+/// it exits); where the file system cannot lock, every process checks and renders on its
+/// own, as before (the files are written atomically, and renderings are identical).
 pub fn ensure(ds: &mut SyntheticDataset, quiet: bool) -> Result<GenReport> {
     let dir = cache_dir(ds);
     let err = |m: String| Error::Dataset { dataset: ds.name().to_string(), message: m };
@@ -135,6 +158,7 @@ pub fn ensure(ds: &mut SyntheticDataset, quiet: bool) -> Result<GenReport> {
             dir.display()
         ))
     })?;
+    let _lock = lock_cache(&dir, ds.name(), quiet);
     let hash = ds.manifest_hash();
     let shape = ds.frame_shape();
     let plane = shape.height * shape.width;

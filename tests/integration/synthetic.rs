@@ -193,6 +193,29 @@ fn a_corrupt_truncated_or_stale_cache_is_rendered_again_never_read() {
 }
 
 #[test]
+fn processes_preparing_one_world_at_once_render_it_once() {
+    let dir = tempfile::tempdir().unwrap();
+    open(dir.path(), "tiny-city"); // writes datasets.toml before the threads read it
+    let start = std::sync::Barrier::new(2);
+    let reports: Vec<_> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..2)
+            .map(|_| {
+                s.spawn(|| {
+                    let mut ds = open(dir.path(), "tiny-city");
+                    start.wait();
+                    cache::ensure(&mut ds, true).unwrap()
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    // One of the two renders every file; the other waits for it and finds them intact.
+    let rendered: Vec<usize> = reports.iter().map(|r| r.files_rendered).collect();
+    assert_eq!(rendered.iter().sum::<usize>(), reports[0].files_total, "{rendered:?}");
+    assert!(rendered.contains(&0), "{rendered:?}");
+}
+
+#[test]
 fn unknown_or_non_generated_dataset_names_are_errors() {
     let dir = tempfile::tempdir().unwrap();
     open(dir.path(), "tiny-city");
