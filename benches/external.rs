@@ -4,7 +4,7 @@
 //! Run: `cargo bench --bench external` (needs python3); `EXT_CLIENT=<script.py>` times
 //! another client instead.
 use criterion::{criterion_group, criterion_main, Criterion};
-use lifelong_bench::data::{Frame, FrameId, FrameMeta, FrameShape};
+use lifelong_bench::data::{test_frame, Frame, FrameId, FrameShape};
 use lifelong_bench::method::BuildCtx;
 use lifelong_bench::registry::Registry;
 
@@ -24,19 +24,11 @@ fn bench(c: &mut Criterion) {
     );
     let learner = Registry::builtin().get("external").unwrap().build(&params, &BuildCtx { seed: 0, shape }).unwrap();
     let frames: Vec<Frame> = (0..200)
-        .map(|i| Frame {
-            meta: FrameMeta {
-                id: FrameId(i),
-                domain: "d".into(),
-                trajectory: "t".into(),
-                visit: 0,
-                index: i,
-                position: [0.0; 3],
-                yaw: 0.0,
-                timestamp: 0.0,
-            },
-            shape,
-            data: (0..shape.len()).map(|k| ((k * 31 + i as usize) % 97) as f32 / 97.0).collect(),
+        .map(|i| {
+            let mut f =
+                test_frame(shape, (0..shape.len()).map(|k| ((k * 31 + i as usize) % 97) as f32 / 97.0).collect());
+            (f.meta.id, f.meta.index) = (FrameId(i), i);
+            f
         })
         .collect();
     let mut g = c.benchmark_group("external");

@@ -178,7 +178,7 @@ fn a_failed_call_reaps_the_child_inside_the_harness() {
 /// the descriptors are the built-in `raw`'s, bit for bit, and no file is left behind.
 #[test]
 fn large_requests_through_shared_memory_give_the_same_descriptors() {
-    use lifelong_bench::data::{Frame, FrameId, FrameMeta, FrameShape};
+    use lifelong_bench::data::{test_frame, Frame, FrameId, FrameShape};
     use lifelong_bench::method::BuildCtx;
     use lifelong_bench::registry::Registry;
     if !Path::new("/dev/shm").is_dir() {
@@ -187,21 +187,15 @@ fn large_requests_through_shared_memory_give_the_same_descriptors() {
     }
     let shape = FrameShape { channels: 3, height: 64, width: 64 };
     let frames: Vec<Frame> = (0..24u32)
-        .map(|i| Frame {
-            meta: FrameMeta {
-                id: FrameId(i),
-                domain: "d".into(),
-                trajectory: "t".into(),
-                visit: 0,
-                index: i,
-                position: [0.0; 3],
-                yaw: 0.0,
-                timestamp: 0.0,
-            },
-            shape,
-            data: (0..shape.len())
-                .map(|k| ((k as u32).wrapping_mul(2654435761u32).wrapping_add(i * 97) % 1000) as f32 / 999.0)
-                .collect(),
+        .map(|i| {
+            let mut f = test_frame(
+                shape,
+                (0..shape.len())
+                    .map(|k| ((k as u32).wrapping_mul(2654435761u32).wrapping_add(i * 97) % 1000) as f32 / 999.0)
+                    .collect(),
+            );
+            (f.meta.id, f.meta.index) = (FrameId(i), i);
+            f
         })
         .collect();
     assert!(frames.len() * shape.len() * 4 >= 1 << 20);
