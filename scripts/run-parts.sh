@@ -6,6 +6,7 @@
 #   scripts/run-parts.sh <parts.txt> <work-dir> <lane> [store-dir]
 #   nohup nice scripts/run-parts.sh scripts/example-parts.txt /tmp/parts 1 reports/examples/recompute &
 #   nohup nice scripts/run-parts.sh scripts/example-parts.txt /tmp/parts 2 reports/examples/recompute &
+#   scripts/run-parts.sh scripts/example-parts.txt /tmp/parts status reports/examples/recompute
 #
 # Each line of parts.txt is `<protocol.toml> <seeds> <methods> <name> [minutes]` (seeds
 # and methods comma-separated, as `bench run --seeds/--methods` take them; minutes, the
@@ -32,7 +33,6 @@ LANE=${3:?usage: run-parts.sh <parts.txt> <work-dir> <lane> [store-dir]}
 STORE=${4:-}
 BENCH=${BENCH:-target/release/bench}
 export RAYON_NUM_THREADS=${RAYON_NUM_THREADS:-1}
-[ -x "$BENCH" ] || { echo "run-parts: $BENCH is not an executable (set BENCH)" >&2; exit 1; }
 [ -f "$PARTS" ] || { echo "run-parts: $PARTS not found" >&2; exit 1; }
 mkdir -p "$WORK"
 deadline=""
@@ -42,6 +42,28 @@ fi
 
 # A part is finished when its run.toml says so (the runner writes `status = "complete"` last).
 finished() { grep -qs '^status = "complete"' "$1/run.toml"; }
+
+# `status` in place of the lane: one line per part (stored, finished, started, taken by a
+# lane, or to do) and the expected minutes of what is not finished.
+if [ "$LANE" = status ]; then
+    done_n=0 todo_n=0 left=0
+    while read -r protocol seeds methods name minutes rest; do
+        [ -z "${protocol:-}" ] && continue
+        case "$protocol" in \#*) continue ;; esac
+        if [ -n "$STORE" ] && finished "$STORE/$name"; then state=stored
+        elif finished "$WORK/$name"; then state=finished
+        else
+            if [ -f "$WORK/$name/run.toml" ]; then state=started; else state="to do"; fi
+            [ -d "$WORK/.lock-$name" ] && state="$state, taken"
+            left=$((left + ${minutes:-0}))
+        fi
+        case "$state" in stored | finished) done_n=$((done_n + 1)) ;; *) todo_n=$((todo_n + 1)) ;; esac
+        printf '%-40s %s\n' "$name" "$state"
+    done < "$PARTS"
+    echo "$done_n parts finished, $todo_n not: ≈ $((left / 60)) h $((left % 60)) min of one core expected for them"
+    exit 0
+fi
+[ -x "$BENCH" ] || { echo "run-parts: $BENCH is not an executable (set BENCH)" >&2; exit 1; }
 
 # store_part <run-dir> <dest>: what `bench aggregate` and the example report read of a
 # finished part: run.toml and its CSVs (over 64 KiB gzip-compressed), of the per-query

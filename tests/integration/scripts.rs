@@ -77,6 +77,19 @@ fn run_parts_stores_finished_parts_that_merge_into_the_whole_run() {
     let queries = std::fs::read_to_string(store.join("t-s0-finetune/queries.csv")).unwrap();
     assert!(queries.lines().count() > 1 && queries.lines().skip(1).all(|l| l.split(',').nth(2) == Some("0")));
 
+    // `status` says where each part stands.
+    let st = Command::new("bash")
+        .arg(repo().join("scripts/run-parts.sh"))
+        .args([parts.as_path(), work.as_path()])
+        .arg("status")
+        .arg(&store)
+        .output()
+        .unwrap();
+    let st = String::from_utf8_lossy(&st.stdout);
+    assert!(st.lines().any(|l| l.starts_with("t-s1-finetune") && l.ends_with("stored")), "{st}");
+    assert!(st.lines().any(|l| l.starts_with("t-never") && l.ends_with("to do")), "{st}");
+    assert!(st.contains("3 parts finished, 1 not: ≈ 1666 h 40 min"), "{st}");
+
     // A second pass finds every part done and runs nothing.
     let again = lane(&parts, &work, &store, "+30 minutes");
     assert_eq!(again.lines().count(), 1, "{again}");
