@@ -40,6 +40,9 @@ if [ -n "${DEADLINE:-}" ]; then
     deadline=$(date -d "$DEADLINE" +%s) || { echo "run-parts: DEADLINE=$DEADLINE is not a time" >&2; exit 1; }
 fi
 
+# The lines of PARTS that name a part (no blank line, no comment).
+part_lines() { grep -v -e '^[[:space:]]*$' -e '^[[:space:]]*#' "$PARTS" || true; }
+
 # A part is finished when its run.toml says so (the runner writes `status = "complete"` last).
 finished() { grep -qs '^status = "complete"' "$1/run.toml"; }
 
@@ -48,8 +51,6 @@ finished() { grep -qs '^status = "complete"' "$1/run.toml"; }
 if [ "$LANE" = status ]; then
     done_n=0 todo_n=0 left=0
     while read -r protocol seeds methods name minutes rest; do
-        [ -z "${protocol:-}" ] && continue
-        case "$protocol" in \#*) continue ;; esac
         if [ -n "$STORE" ] && finished "$STORE/$name"; then state=stored
         elif finished "$WORK/$name"; then state=finished
         else
@@ -59,7 +60,7 @@ if [ "$LANE" = status ]; then
         fi
         case "$state" in stored | finished) done_n=$((done_n + 1)) ;; *) todo_n=$((todo_n + 1)) ;; esac
         printf '%-40s %s\n' "$name" "$state"
-    done < "$PARTS"
+    done < <(part_lines)
     echo "$done_n parts finished, $todo_n not: ≈ $((left / 60)) h $((left % 60)) min of one core expected for them"
     exit 0
 fi
@@ -95,8 +96,6 @@ store_part() {
 while true; do
     took=""
     while read -r protocol seeds methods name minutes rest; do
-        [ -z "${protocol:-}" ] && continue
-        case "$protocol" in \#*) continue ;; esac
         if finished "$WORK/$name" || { [ -n "$STORE" ] && finished "$STORE/$name"; }; then
             if [ -n "$STORE" ] && finished "$WORK/$name" && ! finished "$STORE/$name"; then
                 store_part "$WORK/$name" "$STORE/$name"
@@ -110,7 +109,7 @@ while true; do
         mkdir "$WORK/.lock-$name" 2>/dev/null || continue
         took=$name
         break
-    done < "$PARTS"
+    done < <(part_lines)
     [ -z "$took" ] && { echo "$(date -u +%FT%TZ) lane $LANE: no part left"; exit 0; }
     resume=()
     [ -f "$WORK/$took/run.toml" ] && resume=(--resume)

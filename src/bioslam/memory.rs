@@ -550,6 +550,10 @@ impl StaticMemory {
             codes.shrink_to_fit();
         }
         chunks.reverse();
+        // The last buffer gets its full capacity, as `push_trace` allocates them.
+        if let Some(last) = chunks.last_mut() {
+            last.reserve_exact(CHUNK * zdim - last.len());
+        }
         let mut m = StaticMemory { zdim, codes: chunks, centroids, ..Default::default() };
         m.sizes = parts.sizes.iter().map(|&s| s as u32).collect();
         for t in &parts.headers {
