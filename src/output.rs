@@ -1,8 +1,28 @@
 //! Writing run outputs atomically: every file goes to a temporary sibling first and is
-//! renamed into place, so a reader (or an interrupted run) never sees half a file.
+//! renamed into place, so a reader (or an interrupted run) never sees half a file; and
+//! the lock processes take turns with when they fill one cache directory.
 use crate::error::{Error, Result};
+use std::fs::File;
 use std::io::Write;
 use std::path::Path;
+
+/// The exclusive lock of directory `dir` (the operating system's lock on `dir/.lock`),
+/// held until the returned file is dropped, and released when its holder exits however
+/// it exits. Waits for another holder (saying so on stderr unless `quiet`, as `what:
+/// waiting ...`); `None` when the file system cannot lock: the caller goes on without it.
+pub fn lock_dir(dir: &Path, what: &str, quiet: bool) -> Option<File> {
+    let file = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(dir.join(".lock")).ok()?;
+    match file.try_lock() {
+        Ok(()) => Some(file),
+        Err(std::fs::TryLockError::WouldBlock) => {
+            if !quiet {
+                eprintln!("{what}: waiting for another process preparing {}", dir.display());
+            }
+            file.lock().ok().map(|()| file)
+        }
+        Err(std::fs::TryLockError::Error(_)) => None,
+    }
+}
 
 /// Writes `bytes` to `path` atomically (temp file in the same directory, fsync, rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {

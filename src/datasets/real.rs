@@ -10,8 +10,12 @@
 //! projection parameters and (for crops) the pose, so a second run reads 64×64 frames
 //! instead of re-projecting clouds. File hashes are kept in `<cache_dir>/<entry>/hashes.tsv`
 //! with the size and modification time they were computed at: while those are unchanged a
-//! second run does not even read the source file of a cached frame (nor load a global map). Bad files found by the scan stop the run with an error
-//! naming them, or with `skip_bad = true` are left out of the manifest and listed.
+//! second run does not even read the source file of a cached frame (nor load a global map).
+//! Processes that prepare one entry at once (the shards or lanes of a protocol started
+//! together) take turns on the lock `<cache_dir>/<entry>/.lock`, so the first projects
+//! every frame and the others read its cache. Bad files found by the scan stop the run
+//! with an error naming them, or with `skip_bad = true` are left out of the manifest and
+//! listed.
 use crate::data::{
     Dataset, DomainInfo, Frame, FrameId, FrameMeta, FrameShape, Split, TrajectoryInfo, VisitInfo, VisitRole,
 };
@@ -23,6 +27,7 @@ use rayon::prelude::*;
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 
 /// Version of the frame-making code: part of every cache key.
@@ -260,6 +265,8 @@ pub struct RealDataset {
     /// computed at (kept in `<cache>/<entry>/hashes.tsv`, so a second run need not read a
     /// file whose frame is cached).
     hashes: Mutex<HashMap<PathBuf, (u64, i128, String)>>,
+    /// Frames this value projected or decoded (not read from the cache).
+    frames_made: AtomicUsize,
 }
 
 fn sha_hex(bytes: &[u8]) -> String {
@@ -347,6 +354,7 @@ impl RealDataset {
             gt,
             problems,
             hashes: Mutex::new(HashMap::new()),
+            frames_made: AtomicUsize::new(0),
         }
         .with_hash_index())
     }
@@ -375,23 +383,31 @@ impl RealDataset {
             .then(|| self.common.cache_dir.join(&self.name).join("hashes.tsv"))
     }
 
-    /// Loads `hashes.tsv` (size, mtime in ns, SHA-256, path per line); a damaged line is ignored.
     fn with_hash_index(self) -> Self {
-        if let Some(text) = self.hash_index_path().and_then(|p| std::fs::read_to_string(p).ok()) {
-            let mut m = HashMap::new();
-            for l in text.lines() {
-                let f: Vec<&str> = l.splitn(4, '\t').collect();
-                if let [size, mtime, hash, path] = f[..] {
-                    if let (Ok(size), Ok(mtime)) = (size.parse::<u64>(), mtime.parse::<i128>()) {
-                        m.insert(PathBuf::from(path), (size, mtime, hash.to_string()));
-                    }
+        self.read_hash_index();
+        self
+    }
+
+    /// Reads `hashes.tsv` (size, mtime in ns, SHA-256, path per line) into the index,
+    /// over what it holds (the file may be newer: another process wrote it); a damaged
+    /// line is ignored.
+    fn read_hash_index(&self) {
+        let Some(text) = self.hash_index_path().and_then(|p| std::fs::read_to_string(p).ok()) else { return };
+        let Ok(mut m) = self.hashes.lock() else { return };
+        for l in text.lines() {
+            let f: Vec<&str> = l.splitn(4, '\t').collect();
+            if let [size, mtime, hash, path] = f[..] {
+                if let (Ok(size), Ok(mtime)) = (size.parse::<u64>(), mtime.parse::<i128>()) {
+                    m.insert(PathBuf::from(path), (size, mtime, hash.to_string()));
                 }
             }
-            if let Ok(mut h) = self.hashes.lock() {
-                *h = m;
-            }
         }
-        self
+    }
+
+    /// How many frames this dataset made (projected or decoded) rather than read from the
+    /// cache, since it was opened.
+    pub fn frames_made(&self) -> usize {
+        self.frames_made.load(Ordering::Relaxed)
     }
 
     fn save_hash_index(&self) {
@@ -545,6 +561,7 @@ impl RealDataset {
             }
         }
         let data = self.make(id, input)?;
+        self.frames_made.fetch_add(1, Ordering::Relaxed);
         if let Some(p) = &path {
             let bytes: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
             // A cache that cannot be written only costs time: the frame is still returned.
@@ -554,8 +571,15 @@ impl RealDataset {
     }
 
     /// Loads every frame once (in parallel, one global map at a time), filling the cache.
-    /// Returns, per frame, the error it gave (None when it loaded).
+    /// Returns, per frame, the error it gave (None when it loaded). Holds the cache's lock
+    /// throughout (see the module doc), and reads the hash index again once it has it.
     pub fn scan(&mut self, progress: bool) -> Vec<Option<FormatError>> {
+        let _lock = self.hash_index_path().and_then(|p| {
+            let dir = p.parent()?.to_path_buf();
+            std::fs::create_dir_all(&dir).ok()?;
+            crate::output::lock_dir(&dir, &self.name, !progress)
+        });
+        self.read_hash_index();
         let n = self.metas.len();
         let mut errors: Vec<Option<FormatError>> = vec![None; n];
         // Group frames by the map they crop from (usize::MAX: no map).
@@ -619,6 +643,7 @@ impl RealDataset {
 
     /// The same dataset with the frames `bad` left out (ids renumbered densely).
     fn rebuild_without(self, bad: &[usize], problems: Vec<String>) -> Result<RealDataset> {
+        let made = self.frames_made();
         let bad: std::collections::HashSet<usize> = bad.iter().copied().collect();
         let roles: HashMap<FrameId, VisitRole> = self
             .trajectories
@@ -663,7 +688,9 @@ impl RealDataset {
             problems,
             table_positives: self.gt.is_some(),
         };
-        RealDataset::new(&self.name, &self.kind, self.common, self.fingerprint, layout)
+        let ds = RealDataset::new(&self.name, &self.kind, self.common, self.fingerprint, layout)?;
+        ds.frames_made.store(made, Ordering::Relaxed);
+        Ok(ds)
     }
 }
 

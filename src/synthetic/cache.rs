@@ -116,22 +116,6 @@ pub fn cache_dir(ds: &SyntheticDataset) -> PathBuf {
     root.join(format!("{}-{}", ds.name(), &ds.manifest_hash()[..16]))
 }
 
-/// The exclusive lock of a cache directory, held until the returned file is dropped;
-/// `None` when the file system cannot lock (the caller goes on without it).
-fn lock_cache(dir: &Path, name: &str, quiet: bool) -> Option<File> {
-    let file = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(dir.join(".lock")).ok()?;
-    match file.try_lock() {
-        Ok(()) => Some(file),
-        Err(std::fs::TryLockError::WouldBlock) => {
-            if !quiet {
-                eprintln!("{name}: waiting for another process preparing {}", dir.display());
-            }
-            file.lock().ok().map(|()| file)
-        }
-        Err(std::fs::TryLockError::Error(_)) => None,
-    }
-}
-
 fn sha_hex(bytes: &[u8]) -> String {
     Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
 }
@@ -158,7 +142,7 @@ pub fn ensure(ds: &mut SyntheticDataset, quiet: bool) -> Result<GenReport> {
             dir.display()
         ))
     })?;
-    let _lock = lock_cache(&dir, ds.name(), quiet);
+    let _lock = crate::output::lock_dir(&dir, ds.name(), quiet);
     let hash = ds.manifest_hash();
     let shape = ds.frame_shape();
     let plane = shape.height * shape.width;

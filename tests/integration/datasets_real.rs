@@ -137,11 +137,11 @@ fn second_load_reads_the_cache() {
     let ds = open(&toml, "gpr").unwrap();
     let cache = d.path().join(".cache/frames/gpr");
     let files: Vec<_> = std::fs::read_dir(&cache).unwrap().collect();
-    assert_eq!(files.len(), ds.metas().len() + 1, "preparing cached every frame (+ hashes.tsv)");
+    assert_eq!(files.len(), ds.metas().len() + 2, "preparing cached every frame (+ hashes.tsv and .lock)");
     // Overwrite every cached frame with 0.5: a load that re-projected would not see it.
     for f in std::fs::read_dir(&cache).unwrap() {
         let p = f.unwrap().path();
-        if p.extension().unwrap() != "f32" {
+        if p.extension().is_none_or(|e| e != "f32") {
             continue;
         }
         let n = std::fs::metadata(&p).unwrap().len() as usize / 4;
@@ -170,6 +170,35 @@ fn second_load_reads_the_cache() {
         .unwrap();
     let e = ds.load_frame(FrameId(7)).unwrap_err().to_string();
     assert!(e.contains("000008.pcd"), "{e}");
+}
+
+#[test]
+fn processes_preparing_one_entry_at_once_project_it_once() {
+    let (_d, toml) = mini();
+    let file = DatasetsFile::load(&toml).unwrap();
+    let start = std::sync::Barrier::new(2);
+    let made: Vec<(usize, usize)> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..2)
+            .map(|_| {
+                s.spawn(|| {
+                    // A pool of its own, as another process would have (the global pool
+                    // would run the two scans one after the other).
+                    let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+                    let ds = file.open_real("gpr").unwrap();
+                    start.wait();
+                    let ds = pool.install(|| ds.prepare(false)).unwrap();
+                    (ds.frames_made(), ds.metas().len())
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    // One of the two projects every frame; the other waits for its lock and reads its cache.
+    let frames = made[0].1;
+    assert!(frames > 0);
+    let mut counts: Vec<usize> = made.iter().map(|m| m.0).collect();
+    counts.sort();
+    assert_eq!(counts, vec![0, frames], "frames made by each of the two: {made:?}");
 }
 
 #[test]
