@@ -378,9 +378,13 @@ impl RealDataset {
         Error::Dataset { dataset: self.name.clone(), message: e.to_string() }
     }
 
+    /// This entry's folder of the frame cache; `None` when the cache is off.
+    fn cache_entry_dir(&self) -> Option<PathBuf> {
+        (!self.common.cache_dir.as_os_str().is_empty()).then(|| self.common.cache_dir.join(&self.name))
+    }
+
     fn hash_index_path(&self) -> Option<PathBuf> {
-        (!self.common.cache_dir.as_os_str().is_empty())
-            .then(|| self.common.cache_dir.join(&self.name).join("hashes.tsv"))
+        self.cache_entry_dir().map(|d| d.join("hashes.tsv"))
     }
 
     fn with_hash_index(self) -> Self {
@@ -497,8 +501,7 @@ impl RealDataset {
     }
 
     fn cache_path(&self, key: &str) -> Option<PathBuf> {
-        (!self.common.cache_dir.as_os_str().is_empty())
-            .then(|| self.common.cache_dir.join(&self.name).join(format!("{key}.f32")))
+        self.cache_entry_dir().map(|d| d.join(format!("{key}.f32")))
     }
 
     /// Makes the pixels of one frame (no cache).
@@ -574,8 +577,7 @@ impl RealDataset {
     /// Returns, per frame, the error it gave (None when it loaded). Holds the cache's lock
     /// throughout (see the module doc), and reads the hash index again once it has it.
     pub fn scan(&mut self, progress: bool) -> Vec<Option<FormatError>> {
-        let _lock = self.hash_index_path().and_then(|p| {
-            let dir = p.parent()?.to_path_buf();
+        let _lock = self.cache_entry_dir().and_then(|dir| {
             std::fs::create_dir_all(&dir).ok()?;
             crate::output::lock_dir(&dir, &self.name, !progress)
         });
