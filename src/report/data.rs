@@ -9,27 +9,35 @@ use std::path::{Path, PathBuf};
 // A row's `label/variant` key: the one naming rule, `protocol::variant_key`.
 use crate::protocol::variant_key as key_of;
 
-/// Method variants in colour order: the palette's first colours go to these.
-pub(super) const KNOWN: &[&str] = &[
-    "bioslam",
-    "finetune",
-    "joint",
-    "si",
-    "ewc",
-    "gr",
-    "netvlad",
-    "regionvlad",
-    "bow",
-    "cohog",
-    "scan-context",
-    "raw",
-    "row-fft",
-    "sh-spectrum",
-    "bioslam/no-rex",
-    "bioslam/no-rin",
-    "bioslam/no-cluster",
-    "bioslam/no-decay",
+/// Method variants and the index of their [`Look::nth`] look, chosen so that the methods
+/// that share a panel differ in colour, not only in stroke and marker: the learned methods
+/// (one panel) take the palette's eight colours with solid lines, the training-free
+/// baselines (another) six colours with dashed lines, and the BioSLAM ablations, drawn
+/// next to `bioslam` (blue), four colours other than blue with dotted lines. Every look of
+/// the table is distinct.
+pub(super) const KNOWN: &[(&str, usize)] = &[
+    ("bioslam", 0),
+    ("finetune", 1),
+    ("joint", 2),
+    ("si", 3),
+    ("ewc", 4),
+    ("gr", 5),
+    ("netvlad", 6),
+    ("regionvlad", 7),
+    ("bow", 8),
+    ("cohog", 9),
+    ("scan-context", 10),
+    ("raw", 11),
+    ("row-fft", 12),
+    ("sh-spectrum", 13),
+    ("bioslam/no-rex", 17),
+    ("bioslam/no-rin", 18),
+    ("bioslam/no-cluster", 19),
+    ("bioslam/no-decay", 20),
 ];
+
+/// Looks from [`Look::nth`] past every index of [`KNOWN`]: where unknown keys' looks start.
+const FIRST_FREE_LOOK: usize = 21;
 
 /// Whether a run's numbers are synthetic: a built-in world (by the dataset entry's kind, or
 /// its name when the kind is unknown) or a miniature copy of a real layout.
@@ -39,15 +47,15 @@ pub(crate) fn synthetic_dataset(name: &str, kind: &str, miniature: bool) -> bool
 }
 
 /// Look (colour, stroke, marker) of a method variant key (`label` or `label/variant`):
-/// the position in [`KNOWN`], else a stable hash, picks one of [`Look::nth`]'s looks, so a
+/// its entry in [`KNOWN`], else a stable hash, picks one of [`Look::nth`]'s looks, so a
 /// method looks the same in every figure and the known ones pairwise differ.
 pub fn look_of(key: &str) -> Look {
-    match KNOWN.iter().position(|k| *k == key) {
-        Some(i) => Look::nth(i),
+    match KNOWN.iter().find(|(k, _)| *k == key) {
+        Some((_, i)) => Look::nth(*i),
         None => {
             // FNV-1a: stable across runs and platforms.
             let h = key.bytes().fold(0xcbf29ce484222325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100000001b3));
-            Look::nth(KNOWN.len() + (h % 24) as usize)
+            Look::nth(FIRST_FREE_LOOK + (h % 24) as usize)
         }
     }
 }
@@ -328,4 +336,33 @@ pub(super) fn final_means(data: &RunData) -> FinalMeans {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::BTreeSet;
+
+    fn rgb(k: &str) -> (u8, u8, u8) {
+        let c = look_of(k).color;
+        (c.0, c.1, c.2)
+    }
+
+    #[test]
+    fn methods_that_share_a_panel_differ_in_colour_and_every_known_look_is_its_own() {
+        // The panels of the report's curves: learned methods, training-free baselines, and
+        // the BioSLAM variants next to the full method.
+        let learned = ["bioslam", "finetune", "joint", "si", "ewc", "gr", "netvlad", "regionvlad"];
+        let free = ["bow", "cohog", "scan-context", "raw", "row-fft", "sh-spectrum"];
+        let variants = ["bioslam", "bioslam/no-rex", "bioslam/no-rin", "bioslam/no-cluster", "bioslam/no-decay"];
+        for group in [&learned[..], &free[..], &variants[..]] {
+            let colours: BTreeSet<_> = group.iter().map(|k| rgb(k)).collect();
+            assert_eq!(colours.len(), group.len(), "{group:?} share a colour");
+        }
+        let looks: BTreeSet<_> = KNOWN.iter().map(|(k, _)| format!("{:?}", look_of(k))).collect();
+        assert_eq!(looks.len(), KNOWN.len());
+        // An unknown key's look is stable and none of the known ones.
+        assert_eq!(look_of("my-method/v2"), look_of("my-method/v2"));
+        assert!(!looks.contains(&format!("{:?}", look_of("my-method/v2"))));
+    }
 }

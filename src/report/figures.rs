@@ -213,10 +213,9 @@ pub(super) fn ablation(data: &RunData, tag: &str) -> Option<Chart> {
     }
     let mut groups = data.domains.clone();
     groups.push("mean".into());
-    let bars = keys
+    let mut bars = keys
         .iter()
-        .enumerate()
-        .map(|(j, k)| {
+        .map(|k| {
             let per = &fin[k];
             let mut values: Vec<Option<(f64, Option<f64>)>> =
                 data.domains.iter().map(|d| per.get(d).filter(|v| !v.is_empty()).map(|v| mean_std(v))).collect();
@@ -229,10 +228,17 @@ pub(super) fn ablation(data: &RunData, tag: &str) -> Option<Chart> {
                 })
                 .collect();
             values.push(if means.is_empty() { None } else { Some(mean_std(&means)) });
-            // Bars tell apart by colour alone: the figure's own sequence of distinct colours.
-            BarSeries { label: k.clone(), color: OKABE_ITO[j % OKABE_ITO.len()], values }
+            BarSeries { label: k.clone(), color: look_of(k).color, values }
         })
         .collect::<Vec<_>>();
+    // Bars tell apart by colour alone: each variant's line colour, as in the curves, unless
+    // two of them share one; then the figure's own sequence of distinct colours.
+    let colours: std::collections::BTreeSet<_> = bars.iter().map(|b| (b.color.0, b.color.1, b.color.2)).collect();
+    if colours.len() < bars.len() {
+        for (j, b) in bars.iter_mut().enumerate() {
+            b.color = OKABE_ITO[j % OKABE_ITO.len()];
+        }
+    }
     Some(Chart {
         title: format!("{}: BioSLAM ablations, final WR, test split{tag}", data.name),
         columns: 1,

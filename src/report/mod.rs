@@ -5,8 +5,8 @@
 //!
 //! Statistics over seeds are computed here from the per-seed rows: a line is the mean over
 //! the seeds holding the point, the band mean ± sample std when there are two or more.
-//! Looks (colour, stroke, marker) are fixed per method variant (the order of [`KNOWN`],
-//! then a stable hash), so a method looks the same in every figure of every report.
+//! Looks (colour, stroke, marker) are fixed per method variant (the table [`KNOWN`], then
+//! a stable hash), so a method looks the same in every figure of every report.
 pub mod chart;
 pub mod claims;
 mod compare;
