@@ -571,11 +571,23 @@ fn point_chart<'a, DB: DrawingBackend>(
         .light_line_style(TRANSPARENT)
         .x_labels(5)
         .y_labels(5)
-        .x_label_formatter(&|x| format!("{x:.0}"))
-        .y_label_formatter(&|y| format!("{y:.0}"))
+        .x_label_formatter(&|x| tick_label(*x, xr.1 - xr.0))
+        .y_label_formatter(&|y| tick_label(*y, yr.1 - yr.0))
         .draw()
         .map_err(perr)?;
     Ok(ch)
+}
+
+/// A tick label on an axis spanning `span` with about five ticks: as many decimals as tell
+/// neighbouring ticks apart (none from a step of 1 up), and no "-0".
+pub(crate) fn tick_label(v: f64, span: f64) -> String {
+    let step = (span.abs() / 5.0).max(1e-12);
+    let decimals = if step >= 1.0 { 0 } else { (-step.log10() - 1e-9).ceil() as usize };
+    let s = format!("{v:.decimals$}");
+    match s.strip_prefix('-') {
+        Some(rest) if rest.chars().all(|c| c == '0' || c == '.') => rest.to_string(),
+        _ => s,
+    }
 }
 
 /// The name of category i at coordinate i (whole numbers only; empty elsewhere).
@@ -684,6 +696,21 @@ pub fn save(chart: &Chart, dir: &Path, name: &str) -> Result<Vec<PathBuf>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn tick_labels_tell_neighbouring_ticks_apart_and_never_read_minus_zero() {
+        // Metres on a map: whole numbers.
+        assert_eq!(tick_label(250.0, 300.0), "250");
+        assert_eq!(tick_label(5.0, 5.0), "5");
+        // PCA coordinates spanning 0.5: steps of 0.1, one decimal.
+        assert_eq!(tick_label(0.2, 0.5), "0.2");
+        assert_eq!(tick_label(-0.25, 0.5), "-0.2");
+        // Spanning 0.02: steps of 0.004, three decimals.
+        assert_eq!(tick_label(-0.004, 0.02), "-0.004");
+        // A tiny negative rounded away reads 0.
+        assert_eq!(tick_label(-0.0001, 0.5), "0.0");
+        assert_eq!(tick_label(-0.3, 300.0), "0");
+    }
 
     fn heatmap(rows: usize, cols: usize) -> (Chart, Vec<f64>) {
         let values: Vec<f64> = (0..rows * cols).map(|i| ((i * 37) % 101) as f64 / 100.0).collect();

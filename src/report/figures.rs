@@ -511,8 +511,7 @@ pub(super) fn confidence_figure(data: &RunData, key: &str, seed: i64, tag: &str)
     if values.is_empty() {
         return None;
     }
-    let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
-    let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let (lo, hi) = robust_range(values);
     let panels = maps
         .into_iter()
         .map(|(title, points)| Panel {
@@ -529,11 +528,31 @@ pub(super) fn confidence_figure(data: &RunData, key: &str, seed: i64, tag: &str)
         legend: (0..=4)
             .map(|i| {
                 let t = i as f64 / 4.0;
-                (format!("cosine {:.3}", lo + t * (hi - lo)), Look::plain(chart::heat(t)))
+                let bound = match i {
+                    0 => "≤ ",
+                    4 => "≥ ",
+                    _ => "",
+                };
+                (format!("cosine {bound}{:.3}", lo + t * (hi - lo)), Look::plain(chart::heat(t)))
             })
             .collect(),
         panels,
     })
+}
+
+/// The colour range of a value map: from the 2nd to the 98th percentile of the values (the
+/// values beyond take the end colours), so that a few outliers (a query matched at a low
+/// cosine) do not crowd every other value into one colour; the whole range when those
+/// percentiles coincide.
+pub(super) fn robust_range(mut values: Vec<f64>) -> (f64, f64) {
+    values.sort_by(f64::total_cmp);
+    let at = |q: f64| values[((values.len() - 1) as f64 * q).round() as usize];
+    let (lo, hi) = (at(0.02), at(0.98));
+    if hi - lo > 1e-9 {
+        (lo, hi)
+    } else {
+        (values[0], values[values.len() - 1])
+    }
 }
 
 /// Phases of the run-time breakdown: (name, how it is computed from timings.csv phases).

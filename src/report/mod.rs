@@ -308,6 +308,20 @@ mod tests {
     use std::collections::BTreeMap;
 
     #[test]
+    fn a_value_map_colours_from_the_2nd_to_the_98th_percentile() {
+        // One outlier far below 99 values from 0.900 to 0.998.
+        let mut v: Vec<f64> = (0..99).map(|i| 0.9 + 0.001 * i as f64).collect();
+        v.push(-1.0);
+        let (lo, hi) = robust_range(v);
+        // Sorted: -1.0, 0.900, 0.901, ...; indices round(99 · 0.02) = 2 and round(99 · 0.98) = 97.
+        assert!((lo - 0.901).abs() < 1e-12 && (hi - 0.996).abs() < 1e-12, "{lo} {hi}");
+        // Equal percentiles: the whole range.
+        let mut flat = vec![1.0; 50];
+        flat.push(0.5);
+        assert_eq!(robust_range(flat), (0.5, 1.0));
+    }
+
+    #[test]
     fn variants_get_a_figure_of_their_own_next_to_their_default() {
         let k = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
         let keys = k(&["raw", "bioslam", "finetune", "bioslam/no-rex", "gr/x", "bioslam/no-rin"]);
