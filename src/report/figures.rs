@@ -312,7 +312,7 @@ pub(super) fn memory_figure(data: &RunData, key: &str, tag: &str) -> Option<Char
         });
     }
     // Per trajectory: a heat map, trajectories (stream order) × evaluation points, the
-    // mean over seeds; white is 0, the darkest blue the panel's largest value.
+    // mean over seeds; white is 0.
     for (q, title) in
         [("share", "dynamic-memory share per trajectory"), ("reward_ratio", "reward ratio per trajectory")]
     {
@@ -333,9 +333,17 @@ pub(super) fn memory_figure(data: &RunData, key: &str, tag: &str) -> Option<Char
                 }
             }
         }
-        let hi = values.iter().copied().fold(0.0, f64::max).max(1e-9);
+        // The darkest blue at the 95th percentile of the non-zero cells, not at the largest:
+        // the first trajectory holds all of the memory at the start, which left every later
+        // share near white.
+        let max = values.iter().copied().fold(0.0, f64::max).max(1e-9);
+        let mut nonzero: Vec<f64> = values.iter().copied().filter(|v| *v > 0.0).collect();
+        nonzero.sort_by(f64::total_cmp);
+        let hi =
+            nonzero.get(((nonzero.len().max(1) - 1) as f64 * 0.95).round() as usize).copied().unwrap_or(max).max(1e-9);
+        let scale = if hi < max { format!("darkest ≥ {hi:.2}, max {max:.2}") } else { format!("max {max:.2}") };
         panels.push(Panel {
-            title: format!("{title} (max {hi:.2})"),
+            title: format!("{title} ({scale})"),
             x_label: format!("evaluation ({} points over {max_epoch:.0} epochs)", xs.len()),
             y_label: "trajectory, stream order".into(),
             kind: PanelKind::Heatmap { rows: names.len(), cols: xs.len(), values, range: (0.0, hi) },

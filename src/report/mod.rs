@@ -385,6 +385,22 @@ mod tests {
         assert!(heat.x_label.contains("over 4 epochs") || heat.x_label.contains("over 5 epochs"), "{}", heat.x_label);
     }
 
+    /// The heat map's darkest blue sits at the 95th percentile of its non-zero cells, not at
+    /// one early cell where a single trajectory holds the whole memory; the title says both.
+    #[test]
+    fn memory_heat_map_saturates_at_the_95th_percentile_of_its_cells() {
+        let rows: Vec<String> = (1..=21)
+            .map(|e| format!("bioslam,default,0,{e},0,epoch,share,trajectory,t1,{}", if e == 1 { 1.0 } else { 0.1 }))
+            .collect();
+        let data = run_with_memory(&rows.iter().map(String::as_str).collect::<Vec<_>>());
+        let chart = memory_figure(&data, "bioslam", "").unwrap();
+        let heat = chart.panels.iter().find(|p| p.title.starts_with("dynamic-memory share per trajectory")).unwrap();
+        let PanelKind::Heatmap { range, .. } = &heat.kind else { panic!("a heat map") };
+        // 21 cells: twenty at 0.1 and one at 1; index round(20 · 0.95) = 19 of the sorted cells.
+        assert!((range.1 - 0.1).abs() < 1e-12, "{range:?}");
+        assert!(heat.title.contains("darkest ≥ 0.10, max 1.00"), "{}", heat.title);
+    }
+
     /// The draw shares of BioSLAM's diagnostics get their own panel, next to the shares of
     /// M_D's traces, with their own values.
     #[test]
