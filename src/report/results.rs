@@ -65,6 +65,86 @@ fn read_table(dir: &Path, name: &str) -> Result<String> {
     Ok(text.trim_end().to_string())
 }
 
+/// One claim row of a run's `tables/claims.md`: the claim (its "(best other: X)" cut off into
+/// `other`), the mean difference, its interval and the verdict.
+struct ClaimRow {
+    claim: String,
+    other: Option<String>,
+    mean: String,
+    interval: String,
+    verdict: String,
+}
+
+fn claim_rows(dir: &Path) -> Result<Vec<ClaimRow>> {
+    let text = read_table(dir, "claims.md")?;
+    let path = dir.join("tables/claims.md");
+    let cells = |line: &str| -> Vec<String> {
+        line.trim().trim_start_matches('|').trim_end_matches('|').split('|').map(|c| c.trim().to_string()).collect()
+    };
+    let mut lines = text.lines().filter(|l| l.trim_start().starts_with('|'));
+    let header = cells(lines.next().unwrap_or(""));
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| h.starts_with(name))
+            .ok_or_else(|| Error::Invalid(format!("{}: no column `{name}` in the table's header", path.display())))
+    };
+    let (c_claim, c_mean, c_int, c_verdict) = (col("claim")?, col("mean")?, col("95 %")?, col("verdict")?);
+    let mut rows = Vec::new();
+    for line in lines.skip(1) {
+        let c = cells(line);
+        let get = |i: usize| c.get(i).cloned().unwrap_or_default();
+        let full = get(c_claim);
+        let (claim, other) = match full.split_once(" (best other: ") {
+            Some((a, b)) => (a.to_string(), Some(b.trim_end_matches(')').to_string())),
+            None => (full, None),
+        };
+        rows.push(ClaimRow { claim, other, mean: get(c_mean), interval: get(c_int), verdict: get(c_verdict) });
+    }
+    Ok(rows)
+}
+
+/// The paper's claims at a glance: one row per claim, one column per run directory (its
+/// protocol, whether synthetic, the builds that computed it), each cell the verdict with the mean difference and its 95 % interval, read
+/// from the runs' `tables/claims.md`. The README quotes this table as it stands
+/// (`tests/integration/docs.rs` checks it).
+pub fn claims_glance(runs: &[PathBuf]) -> Result<String> {
+    let mut columns = Vec::new();
+    let mut order: Vec<String> = Vec::new();
+    for run in runs {
+        let info = read_info(run)?;
+        let rows = claim_rows(run)?;
+        for r in &rows {
+            if !order.contains(&r.claim) {
+                order.push(r.claim.clone());
+            }
+        }
+        let synthetic = if info.synthetic { "synthetic, " } else { "" };
+        let builds = info.revisions.iter().map(|r| format!("`{r}`")).collect::<Vec<_>>().join(", ");
+        let builds = if builds.is_empty() { "build unknown".to_string() } else { format!("build {builds}") };
+        columns.push((format!("`{}` ({synthetic}{builds})", info.protocol), rows));
+    }
+    let mut md = format!(
+        "| claim | {} |\n|---|{}\n",
+        columns.iter().map(|c| c.0.as_str()).collect::<Vec<_>>().join(" | "),
+        "---|".repeat(columns.len())
+    );
+    for claim in &order {
+        let cells: Vec<String> = columns
+            .iter()
+            .map(|(_, rows)| match rows.iter().find(|r| &r.claim == claim) {
+                Some(r) => {
+                    let vs = r.other.as_ref().map(|o| format!(", vs {o}")).unwrap_or_default();
+                    format!("{}: {} {}{vs}", r.verdict, r.mean, r.interval)
+                }
+                None => "–".into(),
+            })
+            .collect();
+        md.push_str(&format!("| {claim} | {} |\n", cells.join(" | ")));
+    }
+    Ok(md.trim_end().to_string())
+}
+
 /// The results summary of the run directories `runs`, for a document to be written at
 /// `doc` (its links are relative to the document's folder, which must exist).
 pub fn results_doc(runs: &[PathBuf], doc: &Path) -> Result<String> {
@@ -83,6 +163,7 @@ pub fn results_doc(runs: &[PathBuf], doc: &Path) -> Result<String> {
          is above 0, *does not hold* when below, *inconclusive* when it spans 0 or there are\n\
          fewer than 3 seeds.\n",
     );
+    let glance_at = md.len();
     for run in runs {
         let dir = std::fs::canonicalize(run).map_err(|e| Error::io(run, e))?;
         let info = read_info(&dir)?;
@@ -115,6 +196,16 @@ pub fn results_doc(runs: &[PathBuf], doc: &Path) -> Result<String> {
         ));
         md.push_str(&format!("\n### The paper's claims (`tables/claims.md`)\n\n{}\n", read_table(&dir, "claims.md")?));
     }
+    // The glance table goes first, once every run's tables have been read.
+    md.insert_str(
+        glance_at,
+        &format!(
+            "\n## The claims at a glance\n\n\
+             Each cell: the verdict, the mean difference over seeds (> 0 is the claim) and its 95 %\n\
+             interval; the sections below give the per-seed values.\n\n{}\n",
+            claims_glance(runs)?
+        ),
+    );
     Ok(md)
 }
 
@@ -127,6 +218,55 @@ mod tests {
         assert_eq!(relative_to(Path::new("reports/examples/city"), Path::new("docs")), "../reports/examples/city");
         assert_eq!(relative_to(Path::new("docs/x"), Path::new("docs")), "x");
         assert_eq!(relative_to(Path::new("a/b"), Path::new("")), "a/b");
+    }
+
+    fn run_with_claims(root: &Path, name: &str, claims: &str) -> PathBuf {
+        let run = root.join(name);
+        std::fs::create_dir_all(run.join("tables")).unwrap();
+        std::fs::write(
+            run.join("run.toml"),
+            format!("[run]\nstatus = \"complete\"\ngit_revision = \"0123456789\"\n[protocol]\nname = \"{name}\"\ndataset = \"synthetic-x\"\nseeds = [0, 1, 2]\n"),
+        )
+        .unwrap();
+        std::fs::write(run.join("tables/claims.md"), claims).unwrap();
+        run
+    }
+
+    #[test]
+    fn the_glance_table_puts_each_claim_on_one_row_across_protocols() {
+        let tmp = tempfile::tempdir().unwrap();
+        let head = "| claim | quantity | seeds | per-seed values | per-seed difference | mean | 95 % t interval | verdict |\n|---|---|---|---|---|---|---|---|\n";
+        let a = run_with_claims(
+            tmp.path(),
+            "city",
+            &format!(
+                "{head}| A forgets less than B | f | 0, 1, 2 | x | d | 0.020 | [0.010, 0.030] | holds |\n\
+                 | A reaches the best final WR (best other: ewc) | acc | 0, 1, 2 | x | d | -0.200 | [-0.300, -0.100] | does not hold |\n"
+            ),
+        );
+        let b = run_with_claims(
+            tmp.path(),
+            "campus",
+            &format!(
+                "{head}| A reaches the best final WR (best other: joint) | acc | 0, 1, 2 | x | d | -0.050 | [-0.200, 0.100] | inconclusive |\n\
+                 | C holds only here | q | 0, 1, 2 | x | d | 0.500 | [0.400, 0.600] | holds |\n"
+            ),
+        );
+        let md = claims_glance(&[a, b]).unwrap();
+        let lines: Vec<&str> = md.lines().collect();
+        assert_eq!(lines[0], "| claim | `city` (synthetic, build `0123456`) | `campus` (synthetic, build `0123456`) |");
+        assert_eq!(lines[1], "|---|---|---|");
+        assert_eq!(lines[2], "| A forgets less than B | holds: 0.020 [0.010, 0.030] | – |");
+        assert_eq!(
+            lines[3],
+            "| A reaches the best final WR | does not hold: -0.200 [-0.300, -0.100], vs ewc | inconclusive: -0.050 [-0.200, 0.100], vs joint |"
+        );
+        assert_eq!(lines[4], "| C holds only here | – | holds: 0.500 [0.400, 0.600] |");
+        assert_eq!(lines.len(), 5);
+        // A table without a verdict column is an error naming the file.
+        let bad = run_with_claims(tmp.path(), "bad", "| claim | mean |\n|---|---|\n| x | 1 |\n");
+        let e = claims_glance(&[bad]).unwrap_err().to_string();
+        assert!(e.contains("claims.md") && e.contains("95 %"), "{e}");
     }
 
     #[test]
@@ -145,12 +285,17 @@ mod tests {
         assert!(e.contains("final_wr.md") && e.contains("bench report"), "{e}");
         std::fs::create_dir_all(run.join("tables")).unwrap();
         std::fs::write(run.join("tables/final_wr.md"), "| a |\n|---|\n| 1 |\n").unwrap();
-        std::fs::write(run.join("tables/claims.md"), "| c |\n|---|\n| holds |\n").unwrap();
+        std::fs::write(
+            run.join("tables/claims.md"),
+            "| claim | mean | 95 % t interval | verdict |\n|---|---|---|---|\n| x | 0.1 | [0.0, 0.2] | holds |\n",
+        )
+        .unwrap();
         let md = results_doc(&[run], &doc).unwrap();
         assert!(md.contains("build `abcdef0`"), "{md}");
         assert!(md.contains("seeds 0;"), "{md}");
         assert!(md.contains("| 1 |") && md.contains("| holds |"));
         assert!(md.contains("**All numbers of this section are synthetic**"));
         assert!(md.contains("](../r/report.md)"), "{md}");
+        assert!(md.contains("## The claims at a glance") && md.contains("| x | holds: 0.1 [0.0, 0.2] |"), "{md}");
     }
 }

@@ -188,6 +188,22 @@ fn the_results_summary_is_regenerated_from_the_example_reports() {
     );
 }
 
+/// The README's results section quotes the claims' glance table of the committed example
+/// reports as `bench results` writes it: its verdicts are the reports', not retyped.
+#[test]
+fn the_readme_quotes_the_claims_table_of_the_example_reports() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let runs: Vec<PathBuf> =
+        ["reports/examples/city", "reports/examples/campus"].iter().map(|r| root.join(r)).collect();
+    let glance = lifelong_bench::report::results::claims_glance(&runs).unwrap();
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    assert!(
+        readme.contains(&glance),
+        "README.md does not quote the claims table of the example reports: copy the table under \
+         \"The claims at a glance\" of docs/results.md (after `bench results ... --out docs/results.md`)"
+    );
+}
+
 /// The README stays a five-minute read: at most 15 KB, the two commands first.
 #[test]
 fn the_readme_is_short_and_starts_with_the_two_commands() {
