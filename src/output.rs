@@ -1,10 +1,17 @@
 //! Writing run outputs atomically: every file goes to a temporary sibling first and is
 //! renamed into place, so a reader (or an interrupted run) never sees half a file; and
-//! the lock processes take turns with when they fill one cache directory.
+//! the lock processes take turns with when they fill one cache directory; and the content
+//! hash the caches and the resume check name files and protocols by.
 use crate::error::{Error, Result};
+use sha2::{Digest, Sha256};
 use std::fs::File;
 use std::io::Write;
 use std::path::Path;
+
+/// The SHA-256 of `bytes` as 64 lowercase hex digits.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
 
 /// The exclusive lock of directory `dir` (the operating system's lock on `dir/.lock`),
 /// held until the returned file is dropped, and released when its holder exits however
@@ -112,6 +119,13 @@ pub fn fmt_f64(v: f64) -> String {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn sha256_hex_gives_the_standard_digests() {
+        // FIPS 180-2, appendix B.1, and the digest of no input.
+        assert_eq!(super::sha256_hex(b"abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+        assert_eq!(super::sha256_hex(b""), "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
+    }
+
     use super::*;
 
     #[test]

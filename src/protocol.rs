@@ -18,7 +18,6 @@ use crate::data::{Dataset, Split, DEFAULT_NEGATIVE_RADIUS_M, DEFAULT_POSITIVE_RA
 use crate::error::{Error, Result};
 use crate::registry::Registry;
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 
 /// Name of the base variant of every method.
@@ -360,7 +359,7 @@ impl Protocol {
 
     /// Hash of the resolved protocol (a resumed run must match it).
     pub fn hash(&self) -> String {
-        Sha256::digest(self.to_toml().as_bytes()).iter().map(|b| format!("{b:02x}")).collect()
+        crate::output::sha256_hex(self.to_toml().as_bytes())
     }
 }
 

@@ -22,6 +22,7 @@ use crate::data::{
 use crate::error::{Error, Result};
 use crate::formats::poses::Rigid;
 use crate::formats::{self, FormatError, NonFinite, PointCloud};
+use crate::output::sha256_hex;
 use crate::projection::{DepthNormalization, Projection};
 use rayon::prelude::*;
 use sha2::{Digest, Sha256};
@@ -269,10 +270,6 @@ pub struct RealDataset {
     frames_made: AtomicUsize,
 }
 
-fn sha_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
-}
-
 impl RealDataset {
     /// Builds the dataset from a layout: assigns dense ids in (domain, split, trajectory,
     /// visit, file) order, as the layout listed them.
@@ -441,7 +438,7 @@ impl RealDataset {
             }
         }
         let bytes = formats::read_file(path)?;
-        let h = sha_hex(&bytes);
+        let h = sha256_hex(&bytes);
         if let Ok(mut m) = self.hashes.lock() {
             m.insert(path.to_path_buf(), (bytes.len() as u64, mtime, h.clone()));
         }

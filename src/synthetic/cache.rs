@@ -14,11 +14,11 @@
 use super::dataset::{Sensor, StoredFrames, SyntheticDataset, GENERATOR_VERSION};
 use crate::data::{Dataset, FrameId, FrameShape};
 use crate::error::{Error, Result};
+use crate::output::sha256_hex;
 use crate::output::write_atomic;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 use std::fs::File;
 use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
@@ -116,10 +116,6 @@ pub fn cache_dir(ds: &SyntheticDataset) -> PathBuf {
     root.join(format!("{}-{}", ds.name(), &ds.manifest_hash()[..16]))
 }
 
-fn sha_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
-}
-
 fn read_manifest(dir: &Path) -> Option<Manifest> {
     serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).ok()?).ok()
 }
@@ -156,7 +152,7 @@ pub fn ensure(ds: &mut SyntheticDataset, quiet: bool) -> Result<GenReport> {
         let expected = ids.len() * stored * plane * 4;
         let known = old.as_ref().and_then(|m| m.files.iter().find(|f| &f.name == name)).cloned();
         let intact = known.as_ref().is_some_and(|k| {
-            std::fs::read(dir.join(name)).ok().is_some_and(|b| b.len() == expected && sha_hex(&b) == k.sha256)
+            std::fs::read(dir.join(name)).ok().is_some_and(|b| b.len() == expected && sha256_hex(&b) == k.sha256)
         });
         match (intact, known) {
             (true, Some(k)) => entries.push(k),
@@ -206,7 +202,7 @@ pub fn ensure(ds: &mut SyntheticDataset, quiet: bool) -> Result<GenReport> {
             }
             write_atomic(&dir.join(name), &bytes)?;
             if let Some(e) = entries.iter_mut().find(|e| &e.name == name) {
-                e.sha256 = sha_hex(&bytes);
+                e.sha256 = sha256_hex(&bytes);
             }
             report.files_rendered += 1;
             report.frames_rendered += ids.len();
