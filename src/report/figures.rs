@@ -1,7 +1,7 @@
 //! The report's figures: WR and recall curves per domain, ablation, memory activity,
 //! similarity matrices, PCA, confidence, run time.
 use super::chart;
-use super::chart::{BarSeries, Chart, Look, Panel, PanelKind, Series, OKABE_ITO, PALETTE};
+use super::chart::{BarSeries, Chart, Look, Panel, PanelKind, Series, OKABE_ITO};
 use super::data::{
     concurrency, final_wr, look_of, read_matrix, series_stats, timed_seeds, view_stages, RunData, Samples,
 };
@@ -618,7 +618,10 @@ pub(super) fn runtime(data: &RunData, tag: &str) -> Option<(Chart, Table)> {
     let any_shared = timed.iter().any(|t| t.1);
     let label = |k: &String, shared: bool| if shared { format!("{k} *") } else { k.clone() };
     let rows_labels: Vec<String> = keys.iter().zip(&timed).map(|(k, t)| label(k, t.1)).collect();
-    let colors = [0, 1, 2, 3, 4, 5, 9, 7, 8].map(|i| PALETTE[i]);
+    // Nine phases: the colour-blind-safe Okabe–Ito colours (the light sky blue for the
+    // large inference part, black for the thin consolidation one), then grey.
+    let colors: Vec<RGBColor> =
+        [0, 1, 2, 3, 6, 5, 4, 7].iter().map(|&i| OKABE_ITO[i]).chain([RGBColor(150, 150, 150)]).collect();
     let parts: Vec<(String, RGBColor, Vec<f64>)> = PHASES
         .iter()
         .enumerate()
