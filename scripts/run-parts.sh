@@ -20,7 +20,9 @@
 # A finished part (its run.toml says `status = "complete"`) is copied to [store-dir]/<name>
 # as `store_part` below says: what the aggregate and the example report read, seed 0's
 # per-query rows and similarity matrices only, large CSVs compressed (both read .csv.gz).
-# When every part is in: bench aggregate <store-dir>/<protocol name>-* --out <run>.
+# When every part is in: bench aggregate <store-dir>/<protocol name>-* --out <run>. Once
+# merged, remove the parts from [store-dir] and comment out their lines in parts.txt: a
+# lane stores every finished part of <work-dir> that the list names and [store-dir] lacks.
 #
 # Locks of lanes that died are stale: remove <work-dir>/.lock-* before starting lanes.
 # BENCH (default target/release/bench) is the binary; every part of one recompute must be
