@@ -443,7 +443,7 @@ impl Bioslam {
     /// the current segment's replay draws (`draw_share`, next to `share`, M_D's traces);
     /// the mean and max n of the decay over each zone's traces (`n_mean`, `n_max`, group
     /// `static` / `dynamic`); the effective sample size (Σw)²/Σw² of M_D's weights
-    /// (`ess`); and the spread (root mean squared distance to the mean) of the two halves
+    /// (`ess`); the share of M_D's traces its last refresh replaced (`turnover`); and the spread (root mean squared distance to the mean) of the two halves
     /// of the feature-spatial code c = [z/‖z‖, λ·p] over M_S (`code_spread`, group
     /// `feature` / `position`), which says whether λ lets one half dominate k-means.
     fn diagnostics(&self) -> Vec<MemoryQuantity> {
@@ -484,6 +484,9 @@ impl Bioslam {
         }
         if !dynamic.is_empty() {
             out.push(q("ess", "", "", self.dynamic.effective_sample_size(self.memcfg.gamma)));
+        }
+        if let Some(t) = self.dynamic.turnover {
+            out.push(q("turnover", "", "", t));
         }
         if let Some((feature, position)) =
             super::memory::code_spreads(self.statics.iter().map(|t| (t.z, t.p)), self.memcfg.lambda)
@@ -656,7 +659,9 @@ impl Learner for Bioslam {
         self.dynamic.end_segment(&cfg, &mut self.statics);
         // Steps 5–7: consolidation (with forgetting), refresh.
         ctx.time("consolidation", |c| self.statics.consolidate(traces, &cfg, &mut c.rng));
-        self.dynamic.traces = ctx.time("consolidation", |c| self.statics.refresh(&cfg, &mut c.rng));
+        let refreshed = ctx.time("consolidation", |c| self.statics.refresh(&cfg, &mut c.rng));
+        self.dynamic.turnover = super::memory::turnover(&self.dynamic.traces, &refreshed);
+        self.dynamic.traces = refreshed;
         Ok(())
     }
 
@@ -701,6 +706,7 @@ impl Learner for Bioslam {
             ("next_id", self.next_id.to_string()),
             ("replays", self.dynamic.replays.to_string()),
             ("drawn", json(serde_json::to_string(&self.dynamic.drawn))?),
+            ("turnover", self.dynamic.turnover.map(|t| t.to_string()).unwrap_or_default()),
             ("lambda", self.memcfg.lambda.to_string()),
             ("lambda_set", self.lambda_set.to_string()),
             ("static_traces", json(serde_json::to_string(&parts.headers))?),
@@ -785,7 +791,13 @@ impl Learner for Bioslam {
         if self.memcfg.no_cluster {
             self.statics.imply_centroids(self.memcfg.lambda);
         }
-        self.dynamic = DynamicMemory { traces: dynamic_traces, replays, drawn };
+        // M_D's last turnover (absent from checkpoints before it was logged, empty before the
+        // first refresh: none).
+        let turnover = match loaded.meta.get("turnover").filter(|v| !v.is_empty()) {
+            Some(v) => Some(v.parse().map_err(|e| self.err("load_state", format!("`turnover`: {e}")))?),
+            None => None,
+        };
+        self.dynamic = DynamicMemory { traces: dynamic_traces, replays, drawn, turnover };
         self.next_id = next_id;
         self.state = SegmentState { initialized, current: None };
         Ok(())

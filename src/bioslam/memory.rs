@@ -795,6 +795,20 @@ pub struct DynamicMemory {
     /// Draws per trace id in the current segment (cleared by [`DynamicMemory::end_segment`]).
     #[serde(default)]
     pub drawn: std::collections::BTreeMap<u64, u32>,
+    /// M_D's turnover at its last refresh ([`turnover`]); none before the first.
+    #[serde(default)]
+    pub turnover: Option<f64>,
+}
+
+/// The share of `new`'s traces whose ids are not among `old`'s: how much of M_D a refresh
+/// replaced (1 at the first refresh, 0 when it drew the same traces again); none when
+/// `new` is empty.
+pub fn turnover(old: &[Trace], new: &[Trace]) -> Option<f64> {
+    if new.is_empty() {
+        return None;
+    }
+    let before: std::collections::BTreeSet<u64> = old.iter().map(|t| t.id).collect();
+    Some(new.iter().filter(|t| !before.contains(&t.id)).count() as f64 / new.len() as f64)
 }
 
 impl DynamicMemory {

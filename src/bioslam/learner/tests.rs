@@ -247,3 +247,26 @@ fn balanced_lambda_equalizes_the_spreads_of_the_first_segment() {
     back.load_state(&l.save_state().unwrap().unwrap()).unwrap();
     assert_eq!((back.memcfg.lambda, back.lambda_set), (lambda, true));
 }
+
+/// M_D's turnover (`memory.csv`): 1 at the first refresh (M_D was empty), then the share
+/// of the refreshed traces whose ids were not in M_D before, counted here from the ids;
+/// kept through a checkpoint round-trip.
+#[test]
+fn turnover_is_the_share_of_new_traces_at_each_refresh() {
+    let seg = segment(16);
+    let p = small(0.0, GanFakes::Replay);
+    let mut l = primed(p.clone(), &seg);
+    let turnover = |l: &Bioslam| l.diagnostics().into_iter().find(|q| q.quantity == "turnover").map(|q| q.value);
+    assert_eq!(turnover(&l), Some(1.0));
+    let before: std::collections::BTreeSet<u64> = l.dynamic.traces.iter().map(|t| t.id).collect();
+    l.train_epoch(&seg, &mut TrainCtx::new(3, 1, 2, 1, 3.0, 10.0)).unwrap();
+    l.end_segment(&seg, &mut TrainCtx::new(3, 1, 2, 0, 3.0, 10.0)).unwrap();
+    let after = &l.dynamic.traces;
+    let new = after.iter().filter(|t| !before.contains(&t.id)).count();
+    let t = turnover(&l).unwrap();
+    assert_eq!(t, new as f64 / after.len() as f64);
+    assert!(t > 0.0 && t < 1.0, "a second segment keeps some traces and adds some: {t}");
+    let mut back = Bioslam::build(p, &BuildCtx { seed: 3, shape: seg.frames[0].shape }).unwrap();
+    back.load_state(&l.save_state().unwrap().unwrap()).unwrap();
+    assert_eq!(back.dynamic.turnover, Some(t));
+}

@@ -376,3 +376,16 @@ fn code_spreads_of_two_traces() {
     assert!((p - 0.5).abs() < 1e-6, "{p}");
     assert!(code_spreads(std::iter::empty(), 0.1).is_none());
 }
+
+#[test]
+fn turnover_counts_the_refreshed_traces_that_are_new() {
+    let t = |ids: &[u64]| ids.iter().map(|&i| trace(i, vec![0.0], [0.0; 3], 1.0)).collect::<Vec<_>>();
+    // Two of four new.
+    assert_eq!(turnover(&t(&[1, 2, 3, 4]), &t(&[3, 4, 5, 6])), Some(0.5));
+    // The first refresh: all new; the same traces again: none.
+    assert_eq!(turnover(&[], &t(&[1, 2])), Some(1.0));
+    assert_eq!(turnover(&t(&[1, 2]), &t(&[2, 1])), Some(0.0));
+    // A smaller M_D than before: one of three new.
+    assert_eq!(turnover(&t(&[1, 2, 3, 4, 5]), &t(&[5, 6, 1])), Some(1.0 / 3.0));
+    assert_eq!(turnover(&t(&[1]), &[]), None);
+}
