@@ -339,8 +339,7 @@ pub(super) fn memory_figure(data: &RunData, key: &str, tag: &str) -> Option<Char
         let max = values.iter().copied().fold(0.0, f64::max).max(1e-9);
         let mut nonzero: Vec<f64> = values.iter().copied().filter(|v| *v > 0.0).collect();
         nonzero.sort_by(f64::total_cmp);
-        let hi =
-            nonzero.get(((nonzero.len().max(1) - 1) as f64 * 0.95).round() as usize).copied().unwrap_or(max).max(1e-9);
+        let hi = quantile(&nonzero, 0.95).unwrap_or(max).max(1e-9);
         let scale = if hi < max { format!("darkest ≥ {hi:.2}, max {max:.2}") } else { format!("max {max:.2}") };
         panels.push(Panel {
             title: format!("{title} ({scale})"),
@@ -548,13 +547,18 @@ pub(super) fn confidence_figure(data: &RunData, key: &str, seed: i64, tag: &str)
     })
 }
 
+/// The q-quantile of `sorted` (ascending) by the nearest rank round((n − 1)·q); none when empty.
+fn quantile(sorted: &[f64], q: f64) -> Option<f64> {
+    sorted.get(((sorted.len().max(1) - 1) as f64 * q).round() as usize).copied()
+}
+
 /// The colour range of a value map: from the 2nd to the 98th percentile of the values (the
 /// values beyond take the end colours), so that a few outliers (a query matched at a low
 /// cosine) do not crowd every other value into one colour; the whole range when those
 /// percentiles coincide.
 pub(super) fn robust_range(mut values: Vec<f64>) -> (f64, f64) {
     values.sort_by(f64::total_cmp);
-    let at = |q: f64| values[((values.len() - 1) as f64 * q).round() as usize];
+    let at = |q: f64| quantile(&values, q).unwrap_or(0.0);
     let (lo, hi) = (at(0.02), at(0.98));
     if hi - lo > 1e-9 {
         (lo, hi)

@@ -109,12 +109,17 @@ fn claim_rows(dir: &Path) -> Result<Vec<ClaimRow>> {
 /// from the runs' `tables/claims.md`. The README quotes this table as it stands
 /// (`tests/integration/docs.rs` checks it).
 pub fn claims_glance(runs: &[PathBuf]) -> Result<String> {
+    let read: Vec<(RunInfo, Vec<ClaimRow>)> =
+        runs.iter().map(|r| Ok((read_info(r)?, claim_rows(r)?))).collect::<Result<_>>()?;
+    Ok(glance_table(&read))
+}
+
+/// [`claims_glance`] of runs already read.
+fn glance_table(runs: &[(RunInfo, Vec<ClaimRow>)]) -> String {
     let mut columns = Vec::new();
     let mut order: Vec<String> = Vec::new();
-    for run in runs {
-        let info = read_info(run)?;
-        let rows = claim_rows(run)?;
-        for r in &rows {
+    for (info, rows) in runs {
+        for r in rows {
             if !order.contains(&r.claim) {
                 order.push(r.claim.clone());
             }
@@ -142,7 +147,7 @@ pub fn claims_glance(runs: &[PathBuf]) -> Result<String> {
             .collect();
         md.push_str(&format!("| {claim} | {} |\n", cells.join(" | ")));
     }
-    Ok(md.trim_end().to_string())
+    md.trim_end().to_string()
 }
 
 /// The results summary of the run directories `runs`, for a document to be written at
@@ -164,6 +169,7 @@ pub fn results_doc(runs: &[PathBuf], doc: &Path) -> Result<String> {
          fewer than 3 seeds.\n",
     );
     let glance_at = md.len();
+    let mut read = Vec::new();
     for run in runs {
         let dir = std::fs::canonicalize(run).map_err(|e| Error::io(run, e))?;
         let info = read_info(&dir)?;
@@ -195,6 +201,7 @@ pub fn results_doc(runs: &[PathBuf], doc: &Path) -> Result<String> {
             read_table(&dir, "final_wr.md")?
         ));
         md.push_str(&format!("\n### The paper's claims (`tables/claims.md`)\n\n{}\n", read_table(&dir, "claims.md")?));
+        read.push((info, claim_rows(&dir)?));
     }
     // The glance table goes first, once every run's tables have been read.
     md.insert_str(
@@ -203,7 +210,7 @@ pub fn results_doc(runs: &[PathBuf], doc: &Path) -> Result<String> {
             "\n## The claims at a glance\n\n\
              Each cell: the verdict, the mean difference over seeds (> 0 is the claim) and its 95 %\n\
              interval; the sections below give the per-seed values.\n\n{}\n",
-            claims_glance(runs)?
+            glance_table(&read)
         ),
     );
     Ok(md)
