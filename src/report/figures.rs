@@ -9,7 +9,7 @@ use super::tables::Table;
 use crate::metrics::mean_std;
 use crate::protocol::variant_key as key_of;
 use plotters::style::RGBColor;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 /// Epochs after which the training domain changes (last epoch of every domain but the
 /// last), from train.csv (one row per epoch) or else the curves.
@@ -580,16 +580,56 @@ pub(super) const PHASES: &[(&str, &[&str], &[&str])] = &[
     ("loading", &["loading", "init"], &[]),
 ];
 
+/// A phase's seconds over the whole stream for one method: per segment, the median over
+/// `seeds` of the segment's seconds (`plus` phases minus `minus` phases, at least 0), summed
+/// over the segments. Every seed runs the same schedule, so a segment's times differ
+/// between seeds by noise, or by another process that slowed one seed's cell for a while
+/// (a build beside a long run): the median leaves such a seed's slow segments out where
+/// the other seeds have theirs, and equals the mean for one or two seeds.
+pub(super) fn robust_phase_seconds(
+    per_seed: &BTreeMap<String, BTreeMap<String, BTreeMap<String, f64>>>,
+    seeds: &[String],
+    plus: &[&str],
+    minus: &[&str],
+) -> f64 {
+    let segments: BTreeSet<&String> = seeds.iter().filter_map(|s| per_seed.get(s)).flat_map(|m| m.keys()).collect();
+    segments
+        .into_iter()
+        .map(|g| {
+            let mut v: Vec<f64> = seeds
+                .iter()
+                .map(|s| {
+                    let ph = per_seed.get(s).and_then(|m| m.get(g));
+                    let at = |n: &&str| ph.and_then(|p| p.get(*n)).copied().unwrap_or(0.0);
+                    (plus.iter().map(at).sum::<f64>() - minus.iter().map(at).sum::<f64>()).max(0.0)
+                })
+                .collect();
+            v.sort_by(f64::total_cmp);
+            let n = v.len();
+            if n == 0 {
+                0.0
+            } else if n % 2 == 1 {
+                v[n / 2]
+            } else {
+                (v[n / 2 - 1] + v[n / 2]) / 2.0
+            }
+        })
+        .sum()
+}
+
 pub(super) fn runtime(data: &RunData, tag: &str) -> Option<(Chart, Table)> {
     let t = data.table("timings.csv")?;
-    let (cp, cs) = (t.col("phase")?, t.col("seconds")?);
-    // key → seed → phase → seconds
-    let mut per: BTreeMap<String, BTreeMap<String, BTreeMap<String, f64>>> = BTreeMap::new();
+    let (cp, cs, cg) = (t.col("phase")?, t.col("seconds")?, t.col("segment")?);
+    // key → seed → segment → phase → seconds
+    type PerSegment = BTreeMap<String, BTreeMap<String, f64>>;
+    let mut per: BTreeMap<String, BTreeMap<String, PerSegment>> = BTreeMap::new();
     for r in &t.rows {
         if let Ok(v) = r[cs].parse::<f64>() {
             *per.entry(key_of(&r[0], &r[1]))
                 .or_default()
                 .entry(r[2].clone())
+                .or_default()
+                .entry(r[cg].clone())
                 .or_default()
                 .entry(r[cp].clone())
                 .or_default() += v;
@@ -603,20 +643,7 @@ pub(super) fn runtime(data: &RunData, tag: &str) -> Option<(Chart, Table)> {
         .iter()
         .zip(&timed)
         .map(|(k, (seeds, _))| {
-            PHASES
-                .iter()
-                .map(|(_, plus, minus)| {
-                    let v: Vec<f64> = seeds
-                        .iter()
-                        .map(|s| {
-                            let ph = &per[k][s];
-                            let g = |n: &&str| ph.get(*n).copied().unwrap_or(0.0);
-                            (plus.iter().map(g).sum::<f64>() - minus.iter().map(g).sum::<f64>()).max(0.0) / segs
-                        })
-                        .collect();
-                    mean_std(&v).0
-                })
-                .collect()
+            PHASES.iter().map(|(_, plus, minus)| robust_phase_seconds(&per[k], seeds, plus, minus) / segs).collect()
         })
         .collect();
     let any_shared = timed.iter().any(|t| t.1);
@@ -632,11 +659,11 @@ pub(super) fn runtime(data: &RunData, tag: &str) -> Option<(Chart, Table)> {
         .map(|(i, (name, _, _))| (name.to_string(), colors[i], values.iter().map(|v| v[i]).collect()))
         .collect();
     let basis = if conc.is_empty() {
-        "mean over seeds".to_string()
+        "per segment the median over seeds".to_string()
     } else if any_shared {
-        "mean over the seeds that ran alone; * ran with other cells at once".to_string()
+        "per segment the median over the seeds that ran alone; * ran with other cells at once".to_string()
     } else {
-        "mean over the seeds that ran alone".to_string()
+        "per segment the median over the seeds that ran alone".to_string()
     };
     let chart = Chart {
         title: format!("{}: wall time per training segment by phase{tag}", data.name),
@@ -673,10 +700,10 @@ pub(super) fn runtime(data: &RunData, tag: &str) -> Option<(Chart, Table)> {
         })
         .collect();
     let caption = if conc.is_empty() {
-        format!("{}: seconds per training segment by phase (mean over seeds; how many cells ran at once is not recorded in this run)", data.name)
+        format!("{}: seconds per training segment by phase (per segment the median over seeds, summed over segments; how many cells ran at once is not recorded in this run)", data.name)
     } else {
         format!(
-            "{}: seconds per training segment by phase, mean over the seeds whose cell ran alone in its process; a method marked * has no such seed, and its times include the contention of the cells that ran with it",
+            "{}: seconds per training segment by phase: per segment the median over the seeds whose cell ran alone in its process, summed over segments (robust to one seed slowed by another process on the machine); a method marked * has no such seed, and its times include the contention of the cells that ran with it",
             data.name
         )
     };

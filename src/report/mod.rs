@@ -336,6 +336,29 @@ mod tests {
         assert!(keys_for(&only_variants, Lines::Variants).is_empty());
     }
 
+    /// The run-time breakdown takes, per segment, the median over seeds: one seed slowed in
+    /// one segment (another process on the machine) does not move it; with two seeds it is
+    /// their mean; derived phases are computed per segment before the median.
+    #[test]
+    fn run_time_takes_the_median_over_seeds_per_segment() {
+        let mut per: BTreeMap<String, BTreeMap<String, BTreeMap<String, f64>>> = BTreeMap::new();
+        // seed → (segment 0 optimization, training), (segment 1 optimization, training)
+        for (seed, a, b) in [("0", (10.0, 12.0), (10.0, 11.0)), ("1", (11.0, 13.0), (40.0, 45.0)), ("2", (12.0, 15.0), (9.0, 10.0))] {
+            let e = per.entry(seed.to_string()).or_default();
+            e.insert("0".into(), BTreeMap::from([("optimization".to_string(), a.0), ("training".to_string(), a.1)]));
+            e.insert("1".into(), BTreeMap::from([("optimization".to_string(), b.0), ("training".to_string(), b.1)]));
+        }
+        let seeds: Vec<String> = ["0", "1", "2"].iter().map(|s| s.to_string()).collect();
+        // Optimization: median(10, 11, 12) + median(10, 40, 9) = 11 + 10.
+        assert!((robust_phase_seconds(&per, &seeds, &["optimization"], &[]) - 21.0).abs() < 1e-12);
+        // Other training (training − optimization): median(2, 2, 3) + median(1, 5, 1) = 2 + 1.
+        assert!((robust_phase_seconds(&per, &seeds, &["training"], &["optimization"]) - 3.0).abs() < 1e-12);
+        // Two seeds: the mean per segment, (10 + 11)/2 + (10 + 40)/2.
+        assert!((robust_phase_seconds(&per, &seeds[..2], &["optimization"], &[]) - 35.5).abs() < 1e-12);
+        // A phase no seed has: nothing.
+        assert_eq!(robust_phase_seconds(&per, &seeds, &["replay"], &[]), 0.0);
+    }
+
     fn run_with_memory(rows: &[&str]) -> RunData {
         let header = "method,variant,seed,epoch,segment,stage,quantity,group_kind,group,value";
         let csv = Csv {
