@@ -343,7 +343,9 @@ mod tests {
     fn run_time_takes_the_median_over_seeds_per_segment() {
         let mut per: BTreeMap<String, BTreeMap<String, BTreeMap<String, f64>>> = BTreeMap::new();
         // seed → (segment 0 optimization, training), (segment 1 optimization, training)
-        for (seed, a, b) in [("0", (10.0, 12.0), (10.0, 11.0)), ("1", (11.0, 13.0), (40.0, 45.0)), ("2", (12.0, 15.0), (9.0, 10.0))] {
+        for (seed, a, b) in
+            [("0", (10.0, 12.0), (10.0, 11.0)), ("1", (11.0, 13.0), (40.0, 45.0)), ("2", (12.0, 15.0), (9.0, 10.0))]
+        {
             let e = per.entry(seed.to_string()).or_default();
             e.insert("0".into(), BTreeMap::from([("optimization".to_string(), a.0), ("training".to_string(), a.1)]));
             e.insert("1".into(), BTreeMap::from([("optimization".to_string(), b.0), ("training".to_string(), b.1)]));
