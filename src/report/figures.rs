@@ -580,6 +580,9 @@ pub(super) const PHASES: &[(&str, &[&str], &[&str])] = &[
     ("loading", &["loading", "init"], &[]),
 ];
 
+/// One cell's timings: segment → phase → seconds.
+pub(super) type SegmentPhases = BTreeMap<String, BTreeMap<String, f64>>;
+
 /// A phase's seconds over the whole stream for one method: per segment, the median over
 /// `seeds` of the segment's seconds (`plus` phases minus `minus` phases, at least 0), summed
 /// over the segments. Every seed runs the same schedule, so a segment's times differ
@@ -587,7 +590,7 @@ pub(super) const PHASES: &[(&str, &[&str], &[&str])] = &[
 /// (a build beside a long run): the median leaves such a seed's slow segments out where
 /// the other seeds have theirs, and equals the mean for one or two seeds.
 pub(super) fn robust_phase_seconds(
-    per_seed: &BTreeMap<String, BTreeMap<String, BTreeMap<String, f64>>>,
+    per_seed: &BTreeMap<String, SegmentPhases>,
     seeds: &[String],
     plus: &[&str],
     minus: &[&str],
@@ -621,8 +624,7 @@ pub(super) fn runtime(data: &RunData, tag: &str) -> Option<(Chart, Table)> {
     let t = data.table("timings.csv")?;
     let (cp, cs, cg) = (t.col("phase")?, t.col("seconds")?, t.col("segment")?);
     // key → seed → segment → phase → seconds
-    type PerSegment = BTreeMap<String, BTreeMap<String, f64>>;
-    let mut per: BTreeMap<String, BTreeMap<String, PerSegment>> = BTreeMap::new();
+    let mut per: BTreeMap<String, BTreeMap<String, SegmentPhases>> = BTreeMap::new();
     for r in &t.rows {
         if let Ok(v) = r[cs].parse::<f64>() {
             *per.entry(key_of(&r[0], &r[1]))

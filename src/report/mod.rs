@@ -341,7 +341,7 @@ mod tests {
     /// their mean; derived phases are computed per segment before the median.
     #[test]
     fn run_time_takes_the_median_over_seeds_per_segment() {
-        let mut per: BTreeMap<String, BTreeMap<String, BTreeMap<String, f64>>> = BTreeMap::new();
+        let mut per: BTreeMap<String, SegmentPhases> = BTreeMap::new();
         // seed → (segment 0 optimization, training), (segment 1 optimization, training)
         for (seed, a, b) in
             [("0", (10.0, 12.0), (10.0, 11.0)), ("1", (11.0, 13.0), (40.0, 45.0)), ("2", (12.0, 15.0), (9.0, 10.0))]
