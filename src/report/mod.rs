@@ -10,6 +10,7 @@
 pub mod chart;
 pub mod claims;
 mod compare;
+mod controls;
 mod data;
 mod figures;
 pub mod results;
@@ -27,7 +28,7 @@ use figures::{
     wr_curves, Lines,
 };
 use std::path::{Path, PathBuf};
-use tables::{claims_table, final_table, resources_table, Table};
+use tables::{claims_table, controls_table, final_table, resources_table, Table};
 
 /// What [`report`] wrote.
 #[derive(Debug, Clone)]
@@ -164,7 +165,21 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
         w.table(
             &t,
             "claims",
-            "The paper's claims judged by this run: per claim, the per-seed values of the two cells compared,              their per-seed difference (positive: what the claim says), its mean and 95 % Student t interval              over the shared seeds (paired by seed); holds when the interval lies above 0, does not hold when              below, inconclusive when it contains 0 or fewer than 3 seeds are shared.",
+            "The paper's claims judged by this run: per claim, the per-seed values of the two cells compared, \
+             their per-seed difference (positive: what the claim says), its mean and 95 % Student t interval \
+             over the shared seeds (paired by seed); holds when the interval lies above 0, does not hold when \
+             below, inconclusive when it contains 0 or fewer than 3 seeds are shared.",
+        )?;
+    }
+    if let Some(t) = controls_table(&data, tag) {
+        w.table(
+            &t,
+            "controls",
+            "The controls of the comparison. `joint` is an upper bound: its ACC minus each other cell's, per \
+             seed, with the mean and 95 % Student t interval (paired by seed); met when the interval lies above 0 \
+             or contains it, not met when below, inconclusive with fewer than 3 seeds. Each cell that trains \
+             learns what it is shown: its test WR right after training on each domain against `raw`'s, per \
+             (seed, domain) pair (values: per domain the mean over seeds); met when no pair is below `raw`.",
         )?;
     }
     if let Some(c) = recall_curves(&data, Lines::Defaults, tag) {

@@ -1,6 +1,6 @@
 //! `bench results <run-dir>... --out docs/results.md`: the results summary, assembled from
 //! the tables `bench report` wrote into each run directory (`tables/final_wr.md`,
-//! `tables/claims.md`) and the run's `run.toml` (protocol, seeds, the builds that computed
+//! `tables/claims.md`, `tables/controls.md` when the run has one) and the run's `run.toml` (protocol, seeds, the builds that computed
 //! the cells), never retyped. `tests/integration/docs.rs` regenerates `docs/results.md` from the
 //! committed example reports and fails when the file differs, so the summary cannot drift
 //! from the reports it quotes.
@@ -201,6 +201,12 @@ pub fn results_doc(runs: &[PathBuf], doc: &Path) -> Result<String> {
             read_table(&dir, "final_wr.md")?
         ));
         md.push_str(&format!("\n### The paper's claims (`tables/claims.md`)\n\n{}\n", read_table(&dir, "claims.md")?));
+        if dir.join("tables/controls.md").is_file() {
+            md.push_str(&format!(
+                "\n### The controls (`tables/controls.md`): `joint` an upper bound, each training cell at least `raw`\n\n{}\n",
+                read_table(&dir, "controls.md")?
+            ));
+        }
         read.push((info, claim_rows(&dir)?));
     }
     // The glance table goes first, once every run's tables have been read.
@@ -297,12 +303,17 @@ mod tests {
             "| claim | mean | 95 % t interval | verdict |\n|---|---|---|---|\n| x | 0.1 | [0.0, 0.2] | holds |\n",
         )
         .unwrap();
-        let md = results_doc(&[run], &doc).unwrap();
+        let md = results_doc(std::slice::from_ref(&run), &doc).unwrap();
         assert!(md.contains("build `abcdef0`"), "{md}");
         assert!(md.contains("seeds 0;"), "{md}");
         assert!(md.contains("| 1 |") && md.contains("| holds |"));
         assert!(md.contains("**All numbers of this section are synthetic**"));
         assert!(md.contains("](../r/report.md)"), "{md}");
         assert!(md.contains("## The claims at a glance") && md.contains("| x | holds: 0.1 [0.0, 0.2] |"), "{md}");
+        assert!(!md.contains("### The controls"), "no controls table, no controls section");
+        std::fs::write(run.join("tables/controls.md"), "| control | verdict |\n|---|---|\n| c | met: above |\n")
+            .unwrap();
+        let md = results_doc(&[run], &doc).unwrap();
+        assert!(md.contains("### The controls (`tables/controls.md`)") && md.contains("| c | met: above |"), "{md}");
     }
 }

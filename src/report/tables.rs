@@ -1,5 +1,6 @@
 //! The report's tables (Markdown and LaTeX): final WR, claims, resources.
 use super::claims;
+use super::controls;
 use super::data::{final_wr, fmt_stat, RunData};
 use crate::protocol::variant_key as key_of;
 use std::collections::BTreeMap;
@@ -71,6 +72,47 @@ pub(super) fn claims_table(data: &RunData, tag: &str) -> Option<Table> {
     }
     let (header, rows) = claims::table_rows(&judged);
     Some(Table { caption: format!("{}: the paper's claims, judged{tag}", data.name), header, rows })
+}
+
+/// The controls table ([`controls`]): the run's `joint` cell (default variant) against
+/// every other cell's ACC, and every cell that reports a training loss against `raw` right
+/// after each domain; None when the run has neither `joint` nor `raw`.
+pub(super) fn controls_table(data: &RunData, tag: &str) -> Option<Table> {
+    let first_of = |kind: &str| data.methods.iter().find(|(k, kd)| kd == kind && !k.contains('/')).map(|m| m.0.clone());
+    let cells: Vec<String> = data.methods.iter().map(|(k, _)| k.clone()).collect();
+    let mut judged = Vec::new();
+    if let (Some(bound), Some(t)) = (first_of("joint"), data.table("continual_metrics.csv")) {
+        let acc = claims::metrics_of(t, "test", key_of)
+            .into_iter()
+            .map(|(k, seeds)| (k, seeds.into_iter().filter_map(|(s, m)| Some((s, *m.get("acc")?))).collect()))
+            .collect();
+        judged.extend(controls::upper_bound(&cells, &acc, &bound));
+    }
+    if let (Some(floor), Some(r), Some(train)) = (first_of("raw"), data.table("r_matrix.csv"), data.table("train.csv"))
+    {
+        let cl = train.col("loss")?;
+        let mut learned: Vec<String> = Vec::new();
+        for row in train.rows.iter().filter(|row| !row[cl].is_empty()) {
+            let k = key_of(&row[0], &row[1]);
+            if !learned.contains(&k) {
+                learned.push(k);
+            }
+        }
+        learned.sort_by_key(|k| cells.iter().position(|c| c == k).unwrap_or(usize::MAX));
+        let (cs, ca, ce, cw) = (r.col("split")?, r.col("after_domain")?, r.col("eval_domain")?, r.col("wr")?);
+        let mut diag = controls::Diagonal::new();
+        for row in r.rows.iter().filter(|row| row[cs] == "test" && row[ca] == row[ce]) {
+            if let (Ok(seed), Ok(v)) = (row[2].parse::<i64>(), row[cw].parse::<f64>()) {
+                diag.entry(key_of(&row[0], &row[1])).or_default().entry(seed).or_default().insert(row[ce].clone(), v);
+            }
+        }
+        judged.extend(controls::learns(&learned, &diag, &floor, &data.domains));
+    }
+    if judged.is_empty() {
+        return None;
+    }
+    let (header, rows) = controls::table_rows(&judged);
+    Some(Table { caption: format!("{}: the controls of the comparison{tag}", data.name), header, rows })
 }
 
 pub(super) fn final_table(data: &RunData, tag: &str) -> Option<Table> {

@@ -226,3 +226,67 @@ fn report_names_the_builds_that_computed_the_results() {
     assert!(md.contains("**Computed by 3 different builds** (git revisions `3b02ee7`, `0330fb3`, `ecc04ac`;"), "{md}");
     assert!(!md.contains("Computed by the build of"));
 }
+
+/// `tables/controls.md` on the fixture with a `joint` and a `raw` cell added by hand:
+/// joint's ACC 0.9 / 0.7 against every other cell (2 seeds: inconclusive; joint −
+/// finetune 0.30 and 0.05, mean 0.175), and right after each domain every training cell
+/// against raw's 0.70 (d1) and 0.80 (d2): equal counts as met, bioslam/no-rex's 0.75 on d2
+/// of seed 0 is the one pair below; raw itself reports no loss and is not judged.
+#[test]
+fn report_judges_the_controls_by_hand() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    copy_dir(&fixture(), &run);
+    report(&run).unwrap();
+    assert!(!run.join("tables/controls.md").exists(), "no joint and no raw: no controls table");
+
+    let append = |file: &str, text: &str| {
+        let old = std::fs::read_to_string(run.join(file)).unwrap();
+        std::fs::write(run.join(file), format!("{old}{text}")).unwrap();
+    };
+    for kind in ["joint", "raw"] {
+        append(
+            "run.toml",
+            &format!("\n[[protocol.methods]]\nlabel = \"{kind}\"\nkind = \"{kind}\"\nvariant = \"default\"\n"),
+        );
+    }
+    let mut r = String::new();
+    let mut cm = String::new();
+    let mut train = String::new();
+    for seed in [0, 1] {
+        for (m, d1, d2, acc) in [("joint", 0.9, 0.9, [0.9, 0.7][seed]), ("raw", 0.7, 0.8, 0.5)] {
+            r.push_str(&format!("{m},default,{seed},test,d1,d1,{d1}\n{m},default,{seed},test,d2,d2,{d2}\n"));
+            r.push_str(&format!("{m},default,{seed},test,d1,d2,0.1\n{m},default,{seed},test,d2,d1,0.2\n"));
+            cm.push_str(&format!("{m},default,{seed},test,acc,{acc}\n"));
+            let loss = if m == "joint" { "0.5" } else { "" };
+            train.push_str(&format!("{m},default,{seed},1,0,d1,{loss},30\n"));
+        }
+    }
+    append("r_matrix.csv", &r);
+    append("continual_metrics.csv", &cm);
+    append("train.csv", &train);
+    report(&run).unwrap();
+    let t = std::fs::read_to_string(run.join("tables/controls.md")).unwrap();
+    assert!(run.join("tables/controls.tex").exists());
+    let row = |control: &str, cell: &str| -> Vec<String> {
+        let l = t
+            .lines()
+            .find(|l| l.starts_with(&format!("| {control} | {cell} |")))
+            .unwrap_or_else(|| panic!("{control} / {cell}: {t}"));
+        l.trim_matches('|').split('|').map(|c| c.trim().to_string()).collect()
+    };
+    let ft = row("joint is an upper bound", "finetune");
+    assert_eq!(ft[3..6], ["0, 1", "0.900, 0.700 vs 0.600, 0.650", "0.175"], "{ft:?}");
+    assert_eq!(ft[7], "inconclusive (2 seeds)");
+    assert_eq!(row("joint is an upper bound", "raw")[5], "0.300");
+    assert!(!t.contains("| joint is an upper bound | joint |"));
+    let learns = |cell: &str| row("learns what it is shown", cell)[7].clone();
+    assert_eq!(learns("finetune"), "met: 4 of 4 pairs at or above raw");
+    assert_eq!(learns("bioslam"), "met: 4 of 4 pairs at or above raw");
+    assert_eq!(learns("joint"), "met: 4 of 4 pairs at or above raw");
+    assert_eq!(learns("bioslam/no-rex"), "not met: 3 of 4 pairs at or above raw (below: d2, seed 0: 0.750 vs 0.800)");
+    assert_eq!(row("learns what it is shown", "finetune")[4], "d1 0.705 vs 0.700; d2 0.800 vs 0.800");
+    assert!(!t.contains("| learns what it is shown | raw |"));
+    let md = std::fs::read_to_string(run.join("report.md")).unwrap();
+    assert!(md.contains("([Markdown](tables/controls.md)"), "{md}");
+}

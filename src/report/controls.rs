@@ -1,0 +1,255 @@
+//! The controls of a comparison judged from a run's CSVs (`tables/controls.md|tex`): what
+//! must hold before a ranking of lifelong methods means anything.
+//!
+//! - **The upper bound is one**: for every other cell k, the per-seed difference
+//!   ACC(`joint`) − ACC(k) (test split, paired by seed) with its 95 % Student t interval
+//!   ([`claims::verdict`]). The control is *met* when the interval lies above 0 ("above")
+//!   or contains it ("within the interval": not shown to be below), *not met* when it lies
+//!   below 0; with fewer than 3 shared seeds it is inconclusive.
+//! - **Every learned cell learns what it is shown**: for each cell that reports a training
+//!   loss (`train.csv`), each seed and each domain j, its test WR right after training on
+//!   j, R[j][j], against the training-free `raw` cell's R[j][j] of the same seed. The control
+//!   is met when every (seed, domain) pair is at or above raw, else it lists the pairs below.
+//!   This is a count over pairs, not an interval: a learned method that falls below the
+//!   untrained image on a domain it has just been trained on is a defect to explain.
+use super::claims::{self, Interval, Verdict};
+use std::collections::BTreeMap;
+
+/// Per cell key, seed and domain: test WR right after training on that domain, R[j][j].
+pub type Diagonal = BTreeMap<String, BTreeMap<i64, BTreeMap<String, f64>>>;
+
+/// One judged control.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Control {
+    pub control: String,
+    pub cell: String,
+    pub quantity: String,
+    pub seeds: Vec<i64>,
+    /// What the table shows per seed or per domain, already formatted.
+    pub values: String,
+    pub diffs: Vec<f64>,
+    pub interval: Option<Interval>,
+    pub met: Option<bool>,
+    pub verdict: String,
+}
+
+/// The upper-bound control of `bound` (the `joint` cell) against every other cell of
+/// `cells` (keys in protocol order) that has `acc` values; see the module documentation.
+pub fn upper_bound(cells: &[String], acc: &BTreeMap<String, BTreeMap<i64, f64>>, bound: &str) -> Vec<Control> {
+    let Some(b) = acc.get(bound) else { return Vec::new() };
+    let list = |v: &[f64]| v.iter().map(|x| format!("{x:.3}")).collect::<Vec<_>>().join(", ");
+    let mut out = Vec::new();
+    for k in cells.iter().filter(|k| *k != bound) {
+        let Some(o) = acc.get(k) else { continue };
+        let pairs: Vec<(i64, f64, f64)> = b.iter().filter_map(|(s, &x)| Some((*s, x, *o.get(s)?))).collect();
+        if pairs.is_empty() {
+            continue;
+        }
+        let diffs: Vec<f64> = pairs.iter().map(|p| p.1 - p.2).collect();
+        let (interval, v) = claims::verdict(&diffs);
+        let n = pairs.len();
+        let (met, verdict) = match v {
+            _ if n < 3 => (None, format!("inconclusive ({n} seed{})", if n == 1 { "" } else { "s" })),
+            Verdict::Holds => (Some(true), "met: above".to_string()),
+            Verdict::Inconclusive => (Some(true), "met: within the interval".to_string()),
+            Verdict::DoesNotHold => (Some(false), "not met: below".to_string()),
+        };
+        out.push(Control {
+            control: format!("{bound} is an upper bound"),
+            cell: k.clone(),
+            quantity: format!("ACC (test), {bound} − {k}"),
+            seeds: pairs.iter().map(|p| p.0).collect(),
+            values: format!(
+                "{} vs {}",
+                list(&pairs.iter().map(|p| p.1).collect::<Vec<_>>()),
+                list(&pairs.iter().map(|p| p.2).collect::<Vec<_>>())
+            ),
+            diffs,
+            interval,
+            met,
+            verdict,
+        });
+    }
+    out
+}
+
+/// The learning control of every cell of `learned` against `floor` (the `raw` cell), over
+/// `domains` in streaming order; see the module documentation.
+pub fn learns(learned: &[String], diag: &Diagonal, floor: &str, domains: &[String]) -> Vec<Control> {
+    let Some(f) = diag.get(floor) else { return Vec::new() };
+    let mut out = Vec::new();
+    for k in learned.iter().filter(|k| *k != floor) {
+        let Some(c) = diag.get(k) else { continue };
+        // (seed, domain, cell's WR, floor's WR) for every pair both cells have.
+        let mut pairs: Vec<(i64, &str, f64, f64)> = Vec::new();
+        for (s, per) in c {
+            for d in domains {
+                if let (Some(&x), Some(&y)) = (per.get(d), f.get(s).and_then(|p| p.get(d))) {
+                    pairs.push((*s, d, x, y));
+                }
+            }
+        }
+        if pairs.is_empty() {
+            continue;
+        }
+        let mean = |d: &str, pick: fn(&(i64, &str, f64, f64)) -> f64| {
+            let v: Vec<f64> = pairs.iter().filter(|p| p.1 == d).map(pick).collect();
+            v.iter().sum::<f64>() / v.len().max(1) as f64
+        };
+        let values = domains
+            .iter()
+            .filter(|d| pairs.iter().any(|p| p.1 == d.as_str()))
+            .map(|d| format!("{d} {:.3} vs {:.3}", mean(d, |p| p.2), mean(d, |p| p.3)))
+            .collect::<Vec<_>>()
+            .join("; ");
+        let below: Vec<&(i64, &str, f64, f64)> = pairs.iter().filter(|p| p.2 < p.3).collect();
+        let n = pairs.len();
+        let verdict = if below.is_empty() {
+            format!("met: {n} of {n} pairs at or above {floor}")
+        } else {
+            let list = below
+                .iter()
+                .map(|p| format!("{}, seed {}: {:.3} vs {:.3}", p.1, p.0, p.2, p.3))
+                .collect::<Vec<_>>()
+                .join("; ");
+            format!("not met: {} of {n} pairs at or above {floor} (below: {list})", n - below.len())
+        };
+        let mut seeds: Vec<i64> = pairs.iter().map(|p| p.0).collect();
+        seeds.dedup();
+        out.push(Control {
+            control: "learns what it is shown".into(),
+            cell: k.clone(),
+            quantity: format!("WR right after each domain (test), {k} vs {floor}"),
+            seeds,
+            values,
+            diffs: pairs.iter().map(|p| p.2 - p.3).collect(),
+            interval: None,
+            met: Some(below.is_empty()),
+            verdict,
+        });
+    }
+    out
+}
+
+/// Rows of the controls table: control, cell, quantity, seeds, values, mean difference,
+/// 95 % t interval (upper bound) or the smallest difference (learning), verdict.
+pub fn table_rows(controls: &[Control]) -> (Vec<String>, Vec<Vec<String>>) {
+    let header =
+        ["control", "cell", "quantity", "seeds", "values", "mean difference", "interval or minimum", "verdict"];
+    let rows = controls
+        .iter()
+        .map(|c| {
+            let mean = c.diffs.iter().sum::<f64>() / c.diffs.len().max(1) as f64;
+            let spread = match c.interval {
+                Some(i) if i.lo.is_finite() => format!("95 % t [{:.3}, {:.3}]", i.lo, i.hi),
+                Some(_) => "– (one seed)".into(),
+                None => format!("min {:.3}", c.diffs.iter().copied().fold(f64::INFINITY, f64::min)),
+            };
+            vec![
+                c.control.clone(),
+                c.cell.clone(),
+                c.quantity.clone(),
+                c.seeds.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(", "),
+                c.values.clone(),
+                format!("{mean:.3}"),
+                spread,
+                c.verdict.clone(),
+            ]
+        })
+        .collect();
+    (header.iter().map(|s| s.to_string()).collect(), rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn acc(cells: &[(&str, &[f64])]) -> BTreeMap<String, BTreeMap<i64, f64>> {
+        cells
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.iter().enumerate().map(|(s, &x)| (s as i64, x)).collect()))
+            .collect()
+    }
+
+    fn keys(k: &[&str]) -> Vec<String> {
+        k.iter().map(|s| s.to_string()).collect()
+    }
+
+    /// joint 0.9 / 0.8 / 0.85 against a cell clearly below (met: above), one that ties
+    /// within noise (differences 0.1, −0.1, 0: met, within), one clearly above (not met),
+    /// and one with two seeds (inconclusive).
+    #[test]
+    fn upper_bound_on_hand_built_acc() {
+        let a = acc(&[
+            ("joint", &[0.90, 0.80, 0.85]),
+            ("finetune", &[0.60, 0.50, 0.55]),
+            ("ewc", &[0.80, 0.90, 0.85]),
+            ("netvlad", &[0.95, 0.86, 0.92]),
+            ("gr", &[0.1, 0.1]),
+        ]);
+        let c = upper_bound(&keys(&["finetune", "joint", "ewc", "netvlad", "gr", "absent"]), &a, "joint");
+        let v: Vec<(&str, &str, Option<bool>)> =
+            c.iter().map(|c| (c.cell.as_str(), c.verdict.as_str(), c.met)).collect();
+        assert_eq!(
+            v,
+            [
+                ("finetune", "met: above", Some(true)),
+                ("ewc", "met: within the interval", Some(true)),
+                ("netvlad", "not met: below", Some(false)),
+                ("gr", "inconclusive (2 seeds)", None),
+            ]
+        );
+        // Differences 0.3 each: mean 0.3, a point interval.
+        assert!(c[0].diffs.iter().all(|d| (d - 0.3).abs() < 1e-12), "{:?}", c[0].diffs);
+        // netvlad: −0.05, −0.06, −0.07: mean −0.06, s = 0.01, half 4.303 · 0.01 / √3 = 0.02484.
+        let i = c[2].interval.unwrap();
+        assert!((i.mean + 0.06).abs() < 1e-12 && (i.hi - i.mean - 0.024844).abs() < 1e-5, "{i:?}");
+        let (_, rows) = table_rows(&c);
+        assert_eq!(rows[0][4], "0.900, 0.800, 0.850 vs 0.600, 0.500, 0.550");
+        assert_eq!(rows[2][5], "-0.060");
+        assert_eq!(rows[2][6], format!("95 % t [{:.3}, {:.3}]", i.lo, i.hi));
+    }
+
+    fn diag(cells: &[(&str, &[[f64; 2]])]) -> Diagonal {
+        cells
+            .iter()
+            .map(|(k, seeds)| {
+                let per = seeds
+                    .iter()
+                    .enumerate()
+                    .map(|(s, v)| (s as i64, BTreeMap::from([("a".to_string(), v[0]), ("b".to_string(), v[1])])))
+                    .collect();
+                (k.to_string(), per)
+            })
+            .collect()
+    }
+
+    /// raw 0.5 / 0.4 on domains a / b for both seeds; one cell above on all 4 pairs, one
+    /// below on b of seed 1 only, an equal cell (at raw counts as met), and a training-free
+    /// cell not in the learned list (left out).
+    #[test]
+    fn learning_control_counts_pairs_against_raw() {
+        let d = diag(&[
+            ("raw", &[[0.5, 0.4], [0.5, 0.4]]),
+            ("finetune", &[[0.9, 0.7], [0.8, 0.6]]),
+            ("gr", &[[0.9, 0.7], [0.8, 0.3]]),
+            ("si", &[[0.5, 0.4], [0.5, 0.4]]),
+            ("row-fft", &[[0.1, 0.1], [0.1, 0.1]]),
+        ]);
+        let domains = keys(&["a", "b"]);
+        let c = learns(&keys(&["finetune", "gr", "si"]), &d, "raw", &domains);
+        assert_eq!(c.len(), 3);
+        assert_eq!(c[0].verdict, "met: 4 of 4 pairs at or above raw");
+        assert_eq!(c[0].values, "a 0.850 vs 0.500; b 0.650 vs 0.400");
+        assert_eq!(c[1].met, Some(false));
+        assert_eq!(c[1].verdict, "not met: 3 of 4 pairs at or above raw (below: b, seed 1: 0.300 vs 0.400)");
+        assert_eq!(c[2].met, Some(true));
+        assert_eq!(c[0].seeds, [0, 1]);
+        let (_, rows) = table_rows(&c);
+        // finetune's differences 0.4, 0.3, 0.3, 0.2: mean 0.3, minimum 0.2.
+        assert_eq!(rows[0][5], "0.300");
+        assert_eq!(rows[0][6], "min 0.200");
+        // No floor cell in the run: no learning control.
+        assert!(learns(&keys(&["finetune"]), &d, "absent", &domains).is_empty());
+    }
+}
