@@ -10,7 +10,11 @@
 # - larger SVGs are left out (`bench report` on the copy draws them again): report.md's
 #   links to them are removed.
 # A closing section of report.md says what was compressed, pruned and left out. The copy
-# is built in a temporary directory next to DEST and renamed over it.
+# is built in a temporary directory next to DEST and renamed over it. RUN may itself be
+# such a copy (its .csv.gz files are read; its closing section is replaced): to redraw a
+# committed example with the current build, `bench report` a copy of it, then copy back.
+#
+#   cp -r reports/examples/campus /tmp/c && bench report /tmp/c && scripts/example-report.sh /tmp/c reports/examples/campus
 #
 #   scripts/example-report.sh reports/city-<time> reports/examples/city
 #   MAX_CSV_KB=1024 scripts/example-report.sh reports/campus-all reports/examples/campus
@@ -22,7 +26,7 @@ MAX_CSV_KB=${MAX_CSV_KB:-512}
 MAX_SVG_KB=${MAX_SVG_KB:-128}
 [ -f "$RUN/report.md" ] || { echo "example-report: $RUN/report.md not found (run \`bench report $RUN\` first)" >&2; exit 1; }
 [ -f "$RUN/run.toml" ] || { echo "example-report: $RUN/run.toml not found: not a run directory" >&2; exit 1; }
-[ -f "$RUN/curves.csv" ] || { echo "example-report: $RUN/curves.csv not found: not a finished run" >&2; exit 1; }
+[ -f "$RUN/curves.csv" ] || [ -f "$RUN/curves.csv.gz" ] || { echo "example-report: $RUN/curves.csv not found: not a finished run" >&2; exit 1; }
 
 mkdir -p "$(dirname "$DEST")"
 TMP=$(mktemp -d "$(dirname "$DEST")/.example-XXXXXX")
@@ -33,7 +37,8 @@ PACKED="$TMP/.packed"
 : > "$PACKED"
 
 # The first seed: that of the first data row of curves.csv (rows are in protocol order).
-SEED=$(awk -F, 'NR == 2 { print $3; exit }' "$RUN/curves.csv")
+# (A committed example holds some CSVs as .csv.gz: they are read, and stored again, alike.)
+SEED=$(for f in "$RUN/curves.csv" "$RUN/curves.csv.gz"; do [ -f "$f" ] && { zcat -f "$f" | awk -F, 'NR == 2 { print $3; exit }'; break; }; done)
 
 size_kb() { echo $(( ($(stat -c %s "$1") + 1023) / 1024 )); }
 # store <file in TMP>: compress it in place when larger than MAX_CSV_KB.
@@ -46,6 +51,9 @@ store() {
 }
 keep() { # keep <relative path>
     local rel=$1 src="$RUN/$1"
+    case "$rel" in # a compressed CSV: its content, under the plain name
+        *.csv.gz) [ -f "$RUN/${rel%.gz}" ] && return; rel=${rel%.gz}; src=$(mktemp); zcat "$RUN/$1" > "$src" ;;
+    esac
     case "$rel" in
         *.svg) if [ "$(size_kb "$src")" -gt "$MAX_SVG_KB" ]; then echo "$rel|$(size_kb "$src") KiB" >> "$LEFT"; return; fi ;;
     esac
@@ -57,20 +65,29 @@ keep() { # keep <relative path>
         *.csv) cp "$src" "$TMP/$rel"; store "$TMP/$rel" ;;
         *) cp "$src" "$TMP/$rel" ;;
     esac
+    case "$1" in *.csv.gz) rm -f "$src" ;; esac
 }
 
-(cd "$RUN" && find . -type f \( -name '*.csv' -o -name '*.png' -o -name '*.svg' -o -name '*.md' -o -name '*.tex' -o -name 'run.toml' \) \
+(cd "$RUN" && find . -type f \( -name '*.csv' -o -name '*.csv.gz' -o -name '*.png' -o -name '*.svg' -o -name '*.md' -o -name '*.tex' -o -name 'run.toml' \) \
     -not -path './.cells/*' -not -path './similarity/*' | sed 's|^\./||' | sort) | while read -r rel; do keep "$rel"; done
 N_SIM=0
 if [ -d "$RUN/similarity" ]; then
     mkdir -p "$TMP/similarity"
-    for f in "$RUN"/similarity/*__seed"$SEED"__*.csv; do
+    for f in "$RUN"/similarity/*__seed"$SEED"__*.csv "$RUN"/similarity/*__seed"$SEED"__*.csv.gz; do
         [ -e "$f" ] || continue
-        gzip -n -9 -c "$f" > "$TMP/similarity/$(basename "$f").gz"
+        case "$f" in
+            *.gz) [ -e "${f%.gz}" ] && continue; cp "$f" "$TMP/similarity/$(basename "$f")" ;;
+            *) gzip -n -9 -c "$f" > "$TMP/similarity/$(basename "$f").gz" ;;
+        esac
         N_SIM=$((N_SIM + 1))
     done
 fi
 
+# A report.md copied from an earlier copy ends with that copy's account: drop it.
+if grep -q '^## How this copy was made$' "$TMP/report.md"; then
+    sed -i -e '/^## How this copy was made$/,$d' "$TMP/report.md"
+    sed -i -e '$d' "$TMP/report.md" # the blank line written before it
+fi
 # Drop report.md's links to what was left out, then say what was done.
 while IFS='|' read -r rel _; do
     esc=$(printf '%s' "$rel" | sed 's/[.[\*^$/]/\\&/g')

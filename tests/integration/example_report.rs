@@ -78,4 +78,28 @@ fn an_example_copy_redraws_the_same_report() {
             assert!(x == y, "{sub}/{f} differs after the redraw");
         }
     }
+
+    // A copy of the (redrawn) copy: its compressed CSVs and similarity matrices are read
+    // and stored again alike, and report.md keeps one account of how it was made.
+    let again = dir.path().join("examples").join("t2");
+    let s = Command::new("bash")
+        .arg(repo().join("scripts/example-report.sh"))
+        .arg(&copy)
+        .arg(&again)
+        .env("MAX_CSV_KB", "4")
+        .output()
+        .unwrap();
+    assert!(s.status.success(), "{}", String::from_utf8_lossy(&s.stderr));
+    for sub in [".", "similarity"] {
+        let (a, b) = (files(&copy.join(sub)), files(&again.join(sub)));
+        let data: Vec<&String> = a.iter().filter(|f| f.contains(".csv")).collect();
+        assert!(!data.is_empty() && data.iter().all(|f| b.contains(f)), "{sub}: {a:?} vs {b:?}");
+        for f in data {
+            let (x, y) =
+                (std::fs::read(copy.join(sub).join(f)).unwrap(), std::fs::read(again.join(sub).join(f)).unwrap());
+            assert!(x == y, "{sub}/{f} differs in the copy of the copy");
+        }
+    }
+    let md = std::fs::read_to_string(again.join("report.md")).unwrap();
+    assert_eq!(md.matches("## How this copy was made").count(), 1, "{md}");
 }
