@@ -88,8 +88,9 @@ pub(super) fn controls_table(data: &RunData, tag: &str) -> Option<Table> {
             .collect();
         judged.extend(controls::upper_bound(&cells, &acc, &bound));
     }
-    if let (Some(floor), Some(r), Some(train)) = (first_of("raw"), data.table("r_matrix.csv"), data.table("train.csv"))
-    {
+    // A missing table or column leaves this control out, not the upper bound's.
+    let learning = || -> Option<Vec<controls::Control>> {
+        let (floor, r, train) = (first_of("raw")?, data.table("r_matrix.csv")?, data.table("train.csv")?);
         let cl = train.col("loss")?;
         let mut learned: Vec<String> = Vec::new();
         for row in train.rows.iter().filter(|row| !row[cl].is_empty()) {
@@ -106,8 +107,9 @@ pub(super) fn controls_table(data: &RunData, tag: &str) -> Option<Table> {
                 diag.entry(key_of(&row[0], &row[1])).or_default().entry(seed).or_default().insert(row[ce].clone(), v);
             }
         }
-        judged.extend(controls::learns(&learned, &diag, &floor, &data.domains));
-    }
+        Some(controls::learns(&learned, &diag, &floor, &data.domains))
+    };
+    judged.extend(learning().unwrap_or_default());
     if judged.is_empty() {
         return None;
     }
