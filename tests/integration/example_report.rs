@@ -20,6 +20,19 @@ fn files(dir: &Path) -> Vec<String> {
     v
 }
 
+/// `scripts/example-report.sh <from> <to>` with a 4 KiB limit, which compresses the bigger
+/// CSVs of a tiny run.
+fn example_copy(from: &Path, to: &Path) {
+    let s = Command::new("bash")
+        .arg(repo().join("scripts/example-report.sh"))
+        .arg(from)
+        .arg(to)
+        .env("MAX_CSV_KB", "4")
+        .output()
+        .unwrap();
+    assert!(s.status.success(), "{}", String::from_utf8_lossy(&s.stderr));
+}
+
 #[test]
 fn an_example_copy_redraws_the_same_report() {
     let dir = tempfile::tempdir().unwrap();
@@ -37,16 +50,8 @@ fn an_example_copy_redraws_the_same_report() {
     let r = bench().args(["run", "--quiet", "--out"]).arg(&run).arg(&p).output().unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
 
-    // A 4 KiB limit compresses the bigger CSVs of this tiny run.
     let copy = dir.path().join("examples").join("t");
-    let s = Command::new("bash")
-        .arg(repo().join("scripts/example-report.sh"))
-        .arg(&run)
-        .arg(&copy)
-        .env("MAX_CSV_KB", "4")
-        .output()
-        .unwrap();
-    assert!(s.status.success(), "{}", String::from_utf8_lossy(&s.stderr));
+    example_copy(&run, &copy);
     let top = files(&copy);
     assert!(top.contains(&"curves.csv.gz".to_string()) && !top.contains(&"curves.csv".to_string()), "{top:?}");
     assert!(top.contains(&"r_matrix.csv".to_string()), "small CSVs stay plain: {top:?}");
@@ -82,14 +87,7 @@ fn an_example_copy_redraws_the_same_report() {
     // A copy of the (redrawn) copy: its compressed CSVs and similarity matrices are read
     // and stored again alike, and report.md keeps one account of how it was made.
     let again = dir.path().join("examples").join("t2");
-    let s = Command::new("bash")
-        .arg(repo().join("scripts/example-report.sh"))
-        .arg(&copy)
-        .arg(&again)
-        .env("MAX_CSV_KB", "4")
-        .output()
-        .unwrap();
-    assert!(s.status.success(), "{}", String::from_utf8_lossy(&s.stderr));
+    example_copy(&copy, &again);
     for sub in [".", "similarity"] {
         let (a, b) = (files(&copy.join(sub)), files(&again.join(sub)));
         let data: Vec<&String> = a.iter().filter(|f| f.contains(".csv")).collect();
