@@ -14,7 +14,10 @@
 # that is neither finished in <work-dir> or [store-dir] nor taken by another lane (a lock
 # directory <work-dir>/.lock-<name>) and, when DEADLINE is set (anything `date -d` reads,
 # e.g. DEADLINE=15:10), is expected to end before it (a part cut off by the machine's end
-# is lost with its checkpoints, so the last hour goes to short parts); it runs
+# is lost with its checkpoints, so the last hour goes to short parts; where the machine
+# may be kept past a sitting, lanes started without DEADLINE at its end lose nothing that
+# would not have idled: a part cut off resumes from its checkpoints, and its lock, left
+# by the killed lane, is removed before lanes start again); it runs
 #   bench run <protocol> --seeds <seeds> --methods <methods> --out <work-dir>/<name> --jobs 1
 # with --resume when the part's directory holds an unfinished run (its checkpoints).
 # A finished part (its run.toml says `status = "complete"`) is copied to [store-dir]/<name>
