@@ -240,12 +240,17 @@ pub fn judge(cells: Cells, m: &Metrics, reference: &str, correlations: &BTreeMap
     out
 }
 
+/// Per-seed values as the claims and controls tables print them: `0.123, 0.456`.
+pub(crate) fn fmt_values(v: &[f64]) -> String {
+    v.iter().map(|x| format!("{x:.3}")).collect::<Vec<_>>().join(", ")
+}
+
 /// Rows of the claims table: claim, quantity, seeds, per-seed values, per-seed difference,
 /// mean difference, 95 % t interval, verdict.
 pub fn table_rows(claims: &[Claim]) -> (Vec<String>, Vec<Vec<String>>) {
     let header =
         ["claim", "quantity", "seeds", "per-seed values", "per-seed difference", "mean", "95 % t interval", "verdict"];
-    let list = |v: &[f64]| v.iter().map(|x| format!("{x:.3}")).collect::<Vec<_>>().join(", ");
+    let list = fmt_values;
     let rows = claims
         .iter()
         .map(|c| {

@@ -37,7 +37,7 @@ pub struct Control {
 /// `cells` (keys in protocol order) that has `acc` values; see the module documentation.
 pub fn upper_bound(cells: &[String], acc: &BTreeMap<String, BTreeMap<i64, f64>>, bound: &str) -> Vec<Control> {
     let Some(b) = acc.get(bound) else { return Vec::new() };
-    let list = |v: &[f64]| v.iter().map(|x| format!("{x:.3}")).collect::<Vec<_>>().join(", ");
+    let list = claims::fmt_values;
     let mut out = Vec::new();
     for k in cells.iter().filter(|k| *k != bound) {
         let Some(o) = acc.get(k) else { continue };
