@@ -7,7 +7,13 @@
 //!   image. It is trained as a GAN (non-saturating loss against D) on the current frames and,
 //!   from the second domain on, on the previous generator's replays (so that it keeps
 //!   generating the old domains), plus the L1 reconstruction ‖G(E(q)) − q‖₁ of the real rows
-//!   that teaches G (shared with the encoder's code space, as in `bioslam`) to draw frames.
+//!   that teaches G to decode the encoder's code space (as in `bioslam`) and so to draw
+//!   frames. By default that term trains G only, E(q) detached (`image_to_encoder = false`,
+//!   as `bioslam`'s default): the solver (E, spherical convolution, NetVLAD) is then trained
+//!   by the solver loss alone, as Shin et al.'s solver is a network of its own beside the
+//!   generator. `image_to_encoder = true` lets the reconstruction train E too (this
+//!   implementation's behaviour until 2026-12-21; docs/experiments/controls.md measures
+//!   both).
 //! - **The scholar of the previous domain**: a frozen copy of every parameter, taken when a
 //!   new domain begins. From domain t = 2 on, each step draws `replay_batch` samples
 //!   x̂ = G_prev(ε) uniformly from its prior (no rewards, no memory zones).
@@ -21,8 +27,8 @@
 use crate::data::{DomainInfo, Frame, FrameShape, Segment};
 use crate::error::{Error, Result};
 use crate::gpl::train::{
-    disc_mask, discriminator_grads, gaussian, keep_grads, make_batch, nonfinite_loss, plan_epoch, Batch, SegmentState,
-    TrainConfig,
+    disc_mask, discriminator_grads, gaussian, keep_grads, make_batch, nonfinite_loss, pixel_spread, plan_epoch, Batch,
+    SegmentState, TermMeans, TrainConfig,
 };
 use crate::gpl::Gpl;
 use crate::gpl::GplParams;
@@ -55,6 +61,8 @@ pub struct GrParams {
     pub w_distill: f32,
     pub w_image: f32,
     pub w_gan: f32,
+    /// The L1 image reconstruction trains E too (false: G only, E(q) detached).
+    pub image_to_encoder: bool,
 }
 
 impl Default for GrParams {
@@ -67,6 +75,7 @@ impl Default for GrParams {
             w_distill: GR_W_DISTILL,
             w_image: 1.0,
             w_gan: 1.0,
+            image_to_encoder: false,
         }
     }
 }
@@ -81,6 +90,7 @@ impl MethodParams for GrParams {
         ("w_distill", "weight of the feature distillation ‖F(x̂) − F_prev(x̂)‖² on the replays"),
         ("w_image", "weight of the L1 image reconstruction ‖G(E(q)) − q‖₁ of the real rows"),
         ("w_gan", "weight of the GAN losses"),
+        ("image_to_encoder", "the L1 image term trains E too (false: G only, E(q) detached)"),
     );
 
     fn check(&self) -> std::result::Result<(), String> {
@@ -91,6 +101,16 @@ impl MethodParams for GrParams {
         crate::method::nonnegative(&[("w_distill", self.w_distill), ("w_image", self.w_image), ("w_gan", self.w_gan)])
     }
 }
+
+/// Names of the values of one step written to `losses.csv` (epoch means): the unweighted
+/// terms of the loss (the localization loss of the real tuples and of the replays'
+/// pseudo-tuples, the distillation ‖F(x̂) − F_prev(x̂)‖² per replay, the L1 image
+/// reconstruction, the generator's and the discriminator's GAN losses), and two
+/// diagnostics of what the generator draws: the pixel spread (mean over pixels of the
+/// standard deviation across images, [`pixel_spread`]) of the replayed images and of the
+/// real batch's (a collapsed previous generator replays images of spread near 0).
+const TERMS: [&str; 8] =
+    ["loc_real", "loc_replay", "distill", "image", "gan_generator", "discriminator", "replay_spread", "real_spread"];
 
 /// Deep generative replay (see the module documentation).
 pub struct GenerativeReplay {
@@ -203,8 +223,19 @@ impl GenerativeReplay {
         Some((rows, targets))
     }
 
-    /// One Adam step; returns the total loss.
-    fn step(&mut self, real: Batch, replay: Option<(Vec<Vec<f32>>, Vec<f32>)>, rng: &mut ChaCha8Rng) -> f32 {
+    /// One Adam step; returns the total loss and the values of [`TERMS`].
+    fn step(
+        &mut self,
+        real: Batch,
+        replay: Option<(Vec<Vec<f32>>, Vec<f32>)>,
+        rng: &mut ChaCha8Rng,
+    ) -> (f32, [Option<f32>; 8]) {
+        let mut terms = [None; 8];
+        terms[7] = pixel_spread(&real.inputs.iter().map(|v| v.as_slice()).collect::<Vec<_>>());
+        if let Some((rows, _)) = &replay {
+            // The replayed images x̂ (even rows; odd rows are their augmented copies).
+            terms[6] = pixel_spread(&rows.iter().step_by(2).map(|v| v.as_slice()).collect::<Vec<_>>());
+        }
         let t = self.domains.max(1) as f32;
         let r = if replay.is_some() { 1.0 / t } else { 1.0 };
         let (m, sq) = (self.train.margin, self.train.squared);
@@ -232,6 +263,7 @@ impl GenerativeReplay {
         let f = self.net.describe_code(&mut g, z);
         let per = g.triplet(f, &tuples, m, sq);
         let l_real = g.mean(per);
+        terms[0] = Some(g.value(l_real).item());
         let mut total = g.scale(l_real, r);
         if let Some(tg) = targets {
             tuples = rep_tuples;
@@ -242,6 +274,9 @@ impl GenerativeReplay {
             let dim = self.net.descriptor_dim();
             let tgt = g.input(Tensor::new(&[anchors.len(), dim], tg));
             let l_dist = g.mse(fa, tgt);
+            terms[1] = Some(g.value(l_rep).item());
+            // Per replay (the mean over its descriptor's entries times their number).
+            terms[2] = Some(g.value(l_dist).item() * dim as f32);
             let l_dist = g.scale(l_dist, self.params.w_distill * dim as f32);
             let rep = g.add(l_rep, l_dist);
             let rep = g.scale(rep, 1.0 - r);
@@ -249,33 +284,40 @@ impl GenerativeReplay {
         }
         // Generator: L1 reconstruction of the real rows and the GAN loss of G(ε).
         let real_rows: Vec<usize> = (0..n_real).collect();
-        let (z_real, x_real) = (g.gather(z, &real_rows), g.gather(x, &real_rows));
+        let (mut z_real, x_real) = (g.gather(z, &real_rows), g.gather(x, &real_rows));
+        if !self.params.image_to_encoder {
+            let detached = g.value(z_real).clone();
+            z_real = g.input(detached);
+        }
         let q = self.net.decode(&mut g, z_real).expect("gr builds G");
         let l_img = g.l1(q, x_real);
+        terms[3] = Some(g.value(l_img).item());
         let l_img = g.scale(l_img, self.params.w_image);
         total = g.add(total, l_img);
         let eps = g.input(self.noise(n_real / 2 + 1, rng));
         let fake = Self::generate(&self.net, &self.prior, &mut g, eps);
         let df = self.net.discriminate(&mut g, fake).expect("gr builds D");
         let l_gen = g.bce_with_logits(df, 1.0);
+        terms[4] = Some(g.value(l_gen).item());
         let l_gen = g.scale(l_gen, self.params.w_gan);
         total = g.add(total, l_gen);
         let loss = g.value(total).item();
         if !loss.is_finite() {
-            return loss;
+            return (loss, terms);
         }
         let mut grads = g.backward(total, self.net.store.len());
         keep_grads(&mut grads, &self.is_disc, false);
         // D: the current frames and the replays are "real", G(ε) is "fake".
         let (real_t, fake_t) = (g.value(x).clone(), g.value(fake).clone());
         drop(g);
-        if let Some((dg, _)) =
+        if let Some((dg, l_disc)) =
             discriminator_grads(&self.net, &self.is_disc, real_t, fake_t, self.params.w_gan).expect("gr builds D")
         {
             add_grads(&mut grads, &dg, 1.0);
+            terms[5] = Some(l_disc);
         }
         self.adam.step(&mut self.net.store, &grads);
-        loss
+        (loss, terms)
     }
 }
 
@@ -308,20 +350,22 @@ impl Learner for GenerativeReplay {
         let frames: Vec<&Frame> = segment.frames.iter().collect();
         let plan = plan_epoch(self.state.lists(), self.train.batch, &mut ctx.rng);
         let (steps, mut total, mut done) = (plan.len(), 0.0f64, 0usize);
+        let mut terms = TermMeans::new(&TERMS);
         for rows in plan {
             let b = make_batch(&frames, &rows, &self.train, ctx.positive_radius_m, ctx.negative_radius_m, &mut ctx.rng);
             let replay = ctx.time("replay", |c| self.replays(&mut c.rng));
             done += rows.len() + replay.as_ref().map_or(0, |r| r.0.len());
-            let loss = ctx.time("optimization", |c| self.step(b, replay, &mut c.rng));
+            let (loss, step_terms) = ctx.time("optimization", |c| self.step(b, replay, &mut c.rng));
             if !loss.is_finite() {
                 return Err(nonfinite_loss(Self::NAME, loss, segment, ctx));
             }
             total += loss as f64;
+            terms.add(&step_terms);
         }
         Ok(EpochStats {
             loss: Some(if steps > 0 { total / steps as f64 } else { 0.0 }),
             samples: done,
-            ..Default::default()
+            terms: terms.means(),
         })
     }
 

@@ -75,7 +75,7 @@ use crate::data::{Frame, FrameId, FrameMeta, FrameShape, Segment};
 use crate::error::{Error, Result};
 use crate::gpl::train::{
     batch_tuples, disc_mask, discriminator_grads, keep_grads, make_batch, mined, nonfinite_loss, plan_epoch, Batch,
-    SegmentState, TrainConfig,
+    SegmentState, TermMeans, TrainConfig,
 };
 use crate::gpl::Gpl;
 use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, MemoryQuantity, MemoryShare, TrainCtx};
@@ -574,7 +574,7 @@ impl Learner for Bioslam {
         let frames: Vec<&Frame> = segment.frames.iter().collect();
         let plan = plan_epoch(self.state.lists(), self.train.batch, &mut ctx.rng);
         let (mut total, mut done) = (0.0f64, 0usize);
-        let mut sums = [(0.0f64, 0usize); TERMS.len()];
+        let mut terms = TermMeans::new(&TERMS);
         let steps = plan.len();
         for rows in plan {
             let b = make_batch(&frames, &rows, &self.train, ctx.positive_radius_m, ctx.negative_radius_m, &mut ctx.rng);
@@ -586,20 +586,11 @@ impl Learner for Bioslam {
                 return Err(nonfinite_loss(Self::NAME, losses.total, segment, ctx));
             }
             total += losses.total as f64;
-            for (s, t) in sums.iter_mut().zip(losses.terms) {
-                if let Some(t) = t {
-                    *s = (s.0 + t as f64, s.1 + 1);
-                }
-            }
+            terms.add(&losses.terms);
             done += rows.len() + replayed;
         }
-        let terms = TERMS
-            .iter()
-            .zip(sums)
-            .filter(|(_, (_, n))| *n > 0)
-            .map(|(name, (sum, n))| (name.to_string(), sum / n as f64))
-            .collect();
-        Ok(EpochStats { loss: Some(if steps > 0 { total / steps as f64 } else { 0.0 }), samples: done, terms })
+        let loss = Some(if steps > 0 { total / steps as f64 } else { 0.0 });
+        Ok(EpochStats { loss, samples: done, terms: terms.means() })
     }
 
     fn end_segment(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<()> {

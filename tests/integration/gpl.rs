@@ -225,6 +225,66 @@ fn learned_methods_train_checkpoint_and_resume_identically() {
     assert_eq!(m.store_bytes, (16 * SHAPE.len() * 4) as u64);
 }
 
+/// `gr` writes its loss terms to `losses.csv`: unweighted, so that the epoch's loss is
+/// their weighted sum (every step has every term; the mean is linear), with the mixing
+/// ratio r = 1/t of domain t, and the replays' terms from the second domain on.
+#[test]
+fn gr_epoch_terms_add_up_to_the_weighted_loss() {
+    let reg = Registry::builtin();
+    let params: toml::Table = "w_distill = 2.0\nw_image = 0.5\nw_gan = 0.7".parse().unwrap();
+    let mut l = reg.get("gr").unwrap().build(&params, &BuildCtx { seed: 2, shape: SHAPE }).unwrap();
+    let domain = |name: &str| DomainInfo { name: name.into(), modality: "lidar".into(), stream_index: 0 };
+    let (a, b) = (segment(frames(16, 8)), segment_at(frames(16, 9), 4, "b", "u", 100.0));
+    l.begin_domain(&domain("a")).unwrap();
+    let s = l.train_epoch(&a, &mut TrainCtx::new(2, 3, 1, 1, 3.0, 10.0)).unwrap();
+    let names: Vec<&str> = s.terms.keys().map(|k| k.as_str()).collect();
+    assert_eq!(names, ["discriminator", "gan_generator", "image", "loc_real", "real_spread"], "no replay in domain 1");
+    let t = |k: &str| s.terms[k];
+    let sum = t("loc_real") + 0.5 * t("image") + 0.7 * t("gan_generator");
+    let loss = s.loss.unwrap();
+    assert!((loss - sum).abs() < 1e-5 * loss.abs().max(1.0), "domain 1: loss {loss} vs terms {sum}");
+    assert!(t("real_spread") > 0.0 && t("discriminator") > 0.0);
+    l.end_segment(&a, &mut TrainCtx::new(2, 3, 1, 0, 3.0, 10.0)).unwrap();
+    l.begin_domain(&domain("b")).unwrap();
+    let s = l.train_epoch(&b, &mut TrainCtx::new(2, 4, 2, 1, 3.0, 10.0)).unwrap();
+    assert_eq!(s.terms.len(), 8, "{:?}", s.terms);
+    let t = |k: &str| s.terms[k];
+    // Domain 2: r = 1/2 on the real tuples, 1 − r on the replays' loss and distillation.
+    let sum = 0.5 * t("loc_real")
+        + 0.5 * (t("loc_replay") + 2.0 * t("distill"))
+        + 0.5 * t("image")
+        + 0.7 * t("gan_generator");
+    let loss = s.loss.unwrap();
+    assert!((loss - sum).abs() < 1e-5 * loss.abs().max(1.0), "domain 2: loss {loss} vs terms {sum}");
+    // The student starts as a copy of the scholar: on this one-step epoch (16 frames, a
+    // batch of 30) the distillation is 0; after the step the two differ.
+    assert_eq!(t("distill"), 0.0, "{:?}", s.terms);
+    assert!(t("replay_spread") > 0.0, "the young generator's replays are not all alike: {:?}", s.terms);
+    let s = l.train_epoch(&b, &mut TrainCtx::new(2, 4, 3, 2, 3.0, 10.0)).unwrap();
+    assert!(s.terms["distill"] > 0.0, "{:?}", s.terms);
+}
+
+/// `gr`'s image reconstruction trains the generator only by default: the descriptors after
+/// an epoch do not depend on its weight, and do with `image_to_encoder = true`.
+#[test]
+fn gr_image_term_reaches_the_encoder_only_when_asked() {
+    let reg = Registry::builtin();
+    let seg = segment(frames(16, 10));
+    let after_epoch = |extra: &str| {
+        let params: toml::Table = extra.parse().unwrap();
+        let mut l = reg.get("gr").unwrap().build(&params, &BuildCtx { seed: 4, shape: SHAPE }).unwrap();
+        l.begin_domain(&DomainInfo { name: "a".into(), modality: "lidar".into(), stream_index: 0 }).unwrap();
+        l.train_epoch(&seg, &mut TrainCtx::new(4, 3, 1, 1, 3.0, 10.0)).unwrap();
+        l.describe(&seg.frames).unwrap()
+    };
+    assert_eq!(after_epoch("w_image = 0.0"), after_epoch("w_image = 5.0"), "E(q) is detached by default");
+    assert_ne!(
+        after_epoch("w_image = 0.0\nimage_to_encoder = true"),
+        after_epoch("w_image = 5.0\nimage_to_encoder = true"),
+        "with image_to_encoder the L1 term trains E"
+    );
+}
+
 fn small(extra: &str) -> toml::Table {
     format!("clusters = 4\nbatch = 8\nmemory_clusters = 3\nper_cluster = 2\nmax_clusters = 4\ndynamic = 5\n{extra}")
         .parse()

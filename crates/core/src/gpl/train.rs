@@ -393,10 +393,86 @@ pub fn discriminator_grads(
     Ok(Some((grads, unweighted)))
 }
 
+/// Epoch means of a method's loss terms (for `EpochStats::terms`, written to `losses.csv`):
+/// each step adds the values it has (`None`: the step had no such term), and a term no
+/// step had is left out.
+#[derive(Debug, Clone)]
+pub struct TermMeans {
+    names: &'static [&'static str],
+    sums: Vec<(f64, usize)>,
+}
+
+impl TermMeans {
+    pub fn new(names: &'static [&'static str]) -> Self {
+        TermMeans { names, sums: vec![(0.0, 0); names.len()] }
+    }
+
+    /// Adds one step's terms, in the order of the names.
+    pub fn add(&mut self, terms: &[Option<f32>]) {
+        for (s, t) in self.sums.iter_mut().zip(terms) {
+            if let Some(t) = t {
+                *s = (s.0 + *t as f64, s.1 + 1);
+            }
+        }
+    }
+
+    pub fn means(&self) -> std::collections::BTreeMap<String, f64> {
+        self.names
+            .iter()
+            .zip(&self.sums)
+            .filter(|(_, (_, n))| *n > 0)
+            .map(|(name, (sum, n))| (name.to_string(), sum / *n as f64))
+            .collect()
+    }
+}
+
+/// Mean over the pixels of the standard deviation across `rows` (images of one length): how
+/// much a batch of images differs from image to image (0 for identical images, e.g. a
+/// collapsed generator's). `None` for fewer than two rows.
+pub fn pixel_spread(rows: &[&[f32]]) -> Option<f32> {
+    let n = rows.len();
+    if n < 2 {
+        return None;
+    }
+    let len = rows[0].len();
+    if len == 0 || rows.iter().any(|r| r.len() != len) {
+        return None;
+    }
+    let mut total = 0.0f64;
+    for p in 0..len {
+        let mean = rows.iter().map(|r| r[p] as f64).sum::<f64>() / n as f64;
+        let var = rows.iter().map(|r| (r[p] as f64 - mean).powi(2)).sum::<f64>() / n as f64;
+        total += var.sqrt();
+    }
+    Some((total / len as f64) as f32)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    #[test]
+    fn term_means_average_only_the_steps_that_had_a_term() {
+        let mut t = TermMeans::new(&["a", "b", "c"]);
+        t.add(&[Some(1.0), None, None]);
+        t.add(&[Some(3.0), Some(5.0), None]);
+        let m = t.means();
+        assert_eq!(m.len(), 2, "a term no step had is left out: {m:?}");
+        assert_eq!(m["a"], 2.0);
+        assert_eq!(m["b"], 5.0);
+    }
+
+    #[test]
+    fn pixel_spread_by_hand() {
+        // Pixel 0: values 0 and 2 (std 1); pixel 1: 0 and 4 (std 2); mean 1.5.
+        let (a, b) = ([0.0f32, 0.0], [2.0f32, 4.0]);
+        assert!((pixel_spread(&[&a, &b]).unwrap() - 1.5).abs() < 1e-6);
+        // Identical images (a collapsed generator) have no spread; one image has none defined.
+        assert_eq!(pixel_spread(&[&b, &b, &b]), Some(0.0));
+        assert_eq!(pixel_spread(&[&a]), None);
+        assert_eq!(pixel_spread(&[&a, &[1.0f32][..]]), None);
+    }
 
     fn meta(x: f64, visit: u32) -> FrameMeta {
         FrameMeta {
