@@ -229,8 +229,8 @@ impl GenerativeReplay {
         real: Batch,
         replay: Option<(Vec<Vec<f32>>, Vec<f32>)>,
         rng: &mut ChaCha8Rng,
-    ) -> (f32, [Option<f32>; 8]) {
-        let mut terms = [None; 8];
+    ) -> (f32, [Option<f32>; TERMS.len()]) {
+        let mut terms = [None; TERMS.len()];
         terms[7] = pixel_spread(&real.inputs.iter().map(|v| v.as_slice()).collect::<Vec<_>>());
         if let Some((rows, _)) = &replay {
             // The replayed images x̂ (even rows; odd rows are their augmented copies).
@@ -286,8 +286,7 @@ impl GenerativeReplay {
         let real_rows: Vec<usize> = (0..n_real).collect();
         let (mut z_real, x_real) = (g.gather(z, &real_rows), g.gather(x, &real_rows));
         if !self.params.image_to_encoder {
-            let detached = g.value(z_real).clone();
-            z_real = g.input(detached);
+            z_real = g.detach(z_real);
         }
         let q = self.net.decode(&mut g, z_real).expect("gr builds G");
         let l_img = g.l1(q, x_real);

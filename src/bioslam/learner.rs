@@ -280,12 +280,7 @@ impl Bioslam {
         let z_real = g.gather(z, &real_rows);
         let x_real = g.gather(x, &real_rows);
         // The L1 image term trains G; it reaches E only with `image_to_encoder`.
-        let z_img = if self.params.image_to_encoder {
-            z_real
-        } else {
-            let detached = g.value(z_real).clone();
-            g.input(detached)
-        };
+        let z_img = if self.params.image_to_encoder { z_real } else { g.detach(z_real) };
         let q_real = self.net.decode(&mut g, z_img).expect("bioslam builds G");
         let l_img = g.l1(q_real, x_real);
         // `all`: decodings of E(q) itself, whose generator gradient reaches E (q_real's
@@ -308,8 +303,7 @@ impl Bioslam {
             // frame with its own decoding, of the same domain.
             (GanFakes::Reconstruction, _) if !self.params.image_to_encoder => Some(q_real),
             (GanFakes::Reconstruction, _) => {
-                let detached = g.value(z_real).clone();
-                let zd = g.input(detached);
+                let zd = g.detach(z_real);
                 Some(self.net.decode(&mut g, zd).expect("bioslam builds G"))
             }
         };

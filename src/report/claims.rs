@@ -250,14 +250,13 @@ pub(crate) fn fmt_values(v: &[f64]) -> String {
 pub fn table_rows(claims: &[Claim]) -> (Vec<String>, Vec<Vec<String>>) {
     let header =
         ["claim", "quantity", "seeds", "per-seed values", "per-seed difference", "mean", "95 % t interval", "verdict"];
-    let list = fmt_values;
     let rows = claims
         .iter()
         .map(|c| {
             let values = if c.values.1.is_empty() {
-                list(&c.values.0)
+                fmt_values(&c.values.0)
             } else {
-                format!("{} vs {}", list(&c.values.0), list(&c.values.1))
+                format!("{} vs {}", fmt_values(&c.values.0), fmt_values(&c.values.1))
             };
             let (mean, iv) = match c.interval {
                 Some(i) if i.lo.is_finite() => (format!("{:.3}", i.mean), format!("[{:.3}, {:.3}]", i.lo, i.hi)),
@@ -275,7 +274,7 @@ pub fn table_rows(claims: &[Claim]) -> (Vec<String>, Vec<Vec<String>>) {
                 c.quantity.clone(),
                 c.seeds.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(", "),
                 values,
-                list(&c.diffs),
+                fmt_values(&c.diffs),
                 mean,
                 iv,
                 verdict,

@@ -37,7 +37,6 @@ pub struct Control {
 /// `cells` (keys in protocol order) that has `acc` values; see the module documentation.
 pub fn upper_bound(cells: &[String], acc: &BTreeMap<String, BTreeMap<i64, f64>>, bound: &str) -> Vec<Control> {
     let Some(b) = acc.get(bound) else { return Vec::new() };
-    let list = claims::fmt_values;
     let mut out = Vec::new();
     for k in cells.iter().filter(|k| *k != bound) {
         let Some(o) = acc.get(k) else { continue };
@@ -61,8 +60,8 @@ pub fn upper_bound(cells: &[String], acc: &BTreeMap<String, BTreeMap<i64, f64>>,
             seeds: pairs.iter().map(|p| p.0).collect(),
             values: format!(
                 "{} vs {}",
-                list(&pairs.iter().map(|p| p.1).collect::<Vec<_>>()),
-                list(&pairs.iter().map(|p| p.2).collect::<Vec<_>>())
+                claims::fmt_values(&pairs.iter().map(|p| p.1).collect::<Vec<_>>()),
+                claims::fmt_values(&pairs.iter().map(|p| p.2).collect::<Vec<_>>())
             ),
             diffs,
             interval,

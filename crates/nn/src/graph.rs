@@ -135,6 +135,12 @@ impl Graph {
         self.push(t, Op::Leaf, false)
     }
 
+    /// A constant copy of `x`'s value: the same forward value, no gradient back to `x`.
+    pub fn detach(&mut self, x: Var) -> Var {
+        let t = self.value(x).clone();
+        self.input(t)
+    }
+
     /// Parameter `id` of `store` (one node per parameter and graph).
     pub fn param(&mut self, store: &ParamStore, id: ParamId) -> Var {
         if let Some(&(_, v)) = self.params.iter().find(|(p, _)| *p == id) {
