@@ -108,9 +108,24 @@ impl MethodParams for GrParams {
 /// reconstruction, the generator's and the discriminator's GAN losses), and two
 /// diagnostics of what the generator draws: the pixel spread (mean over pixels of the
 /// standard deviation across images, [`pixel_spread`]) of the replayed images and of the
-/// real batch's (a collapsed previous generator replays images of spread near 0).
-const TERMS: [&str; 8] =
-    ["loc_real", "loc_replay", "distill", "image", "gan_generator", "discriminator", "replay_spread", "real_spread"];
+/// real batch's (a collapsed previous generator replays images of spread near 0); and
+/// three of the current generator's G(ε) of the step: their pixel spread, the share of the
+/// prior head's units that are active (> 0 before its ReLU; 0 would mean every unit died
+/// and G(ε) no longer depends on ε) and the share of their pixels the sigmoid saturated
+/// (< 0.01 or > 0.99).
+const TERMS: [&str; 11] = [
+    "loc_real",
+    "loc_replay",
+    "distill",
+    "image",
+    "gan_generator",
+    "discriminator",
+    "replay_spread",
+    "real_spread",
+    "fake_spread",
+    "prior_active",
+    "fake_saturated",
+];
 
 /// Deep generative replay (see the module documentation).
 pub struct GenerativeReplay {
@@ -185,15 +200,20 @@ impl GenerativeReplay {
 
     /// Images G(ε) of `net` (its prior head and decoder) for noise `eps` [n, noise_dim].
     fn generate(net: &Gpl, prior: &Linear, g: &mut Graph, eps: Var) -> Var {
+        Self::generate_with_prior(net, prior, g, eps).1
+    }
+
+    /// The prior head's pre-activations and the images G(ε).
+    fn generate_with_prior(net: &Gpl, prior: &Linear, g: &mut Graph, eps: Var) -> (Var, Var) {
         let n = g.value(eps).shape[0];
         let c = net.config.channels[2];
         let side = net.shape.height / 16;
-        let h = prior.forward(g, &net.store, eps);
-        let h = g.relu(h);
+        let pre = prior.forward(g, &net.store, eps);
+        let h = g.relu(pre);
         let h = g.reshape(h, &[n, c, side, side]);
         let h = g.upsample2(h);
         let h = g.upsample2(h);
-        net.decode(g, h).expect("gr builds G")
+        (pre, net.decode(g, h).expect("gr builds G"))
     }
 
     fn noise(&self, n: usize, rng: &mut ChaCha8Rng) -> Tensor {
@@ -294,7 +314,13 @@ impl GenerativeReplay {
         let l_img = g.scale(l_img, self.params.w_image);
         total = g.add(total, l_img);
         let eps = g.input(self.noise(n_real / 2 + 1, rng));
-        let fake = Self::generate(&self.net, &self.prior, &mut g, eps);
+        let (pre, fake) = Self::generate_with_prior(&self.net, &self.prior, &mut g, eps);
+        {
+            let (pre, fake) = (&g.value(pre).data, &g.value(fake).data);
+            terms[8] = pixel_spread(&fake.chunks(self.shape.len()).collect::<Vec<_>>());
+            terms[9] = Some(share(pre, |v| v > 0.0));
+            terms[10] = Some(share(fake, |v| !(0.01..=0.99).contains(&v)));
+        }
         let df = self.net.discriminate(&mut g, fake).expect("gr builds D");
         let l_gen = g.bce_with_logits(df, 1.0);
         terms[4] = Some(g.value(l_gen).item());
@@ -318,6 +344,14 @@ impl GenerativeReplay {
         self.adam.step(&mut self.net.store, &grads);
         (loss, terms)
     }
+}
+
+/// The share of `values` for which `test` holds (0 for none).
+fn share(values: &[f32], test: impl Fn(f32) -> bool) -> f32 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    values.iter().filter(|&&v| test(v)).count() as f32 / values.len() as f32
 }
 
 impl Learner for GenerativeReplay {
@@ -432,5 +466,17 @@ impl Learner for GenerativeReplay {
         };
         self.last_domain = loaded.meta.get("last_domain").cloned();
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn share_counts_by_hand() {
+        assert_eq!(share(&[0.0, 0.5, 1.0, 0.995], |v| !(0.01..=0.99).contains(&v)), 0.75);
+        assert_eq!(share(&[1.0, -1.0], |v| v > 0.0), 0.5);
+        assert_eq!(share(&[], |_| true), 0.0);
     }
 }

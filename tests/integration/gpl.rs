@@ -238,18 +238,29 @@ fn gr_epoch_terms_add_up_to_the_weighted_loss() {
     l.begin_domain(&domain("a")).unwrap();
     let s = l.train_epoch(&a, &mut TrainCtx::new(2, 3, 1, 1, 3.0, 10.0)).unwrap();
     let names: Vec<&str> = s.terms.keys().map(|k| k.as_str()).collect();
-    assert_eq!(names, ["discriminator", "gan_generator", "image", "loc_real", "real_spread"], "no replay in domain 1");
+    let expected = [
+        "discriminator",
+        "fake_saturated",
+        "fake_spread",
+        "gan_generator",
+        "image",
+        "loc_real",
+        "prior_active",
+        "real_spread",
+    ];
+    assert_eq!(names, expected, "no replay in domain 1");
     let t = |k: &str| s.terms[k];
     let sum = t("loc_real") + 0.5 * t("image") + 0.7 * t("gan_generator");
     let loss = s.loss.unwrap();
     assert!((loss - sum).abs() < 1e-5 * loss.abs().max(1.0), "domain 1: loss {loss} vs terms {sum}");
-    assert!(t("real_spread") > 0.0 && t("discriminator") > 0.0);
+    assert!(t("real_spread") > 0.0 && t("discriminator") > 0.0 && t("fake_spread") > 0.0);
+    assert!((0.0..=1.0).contains(&t("fake_saturated")));
     l.end_segment(&a, &mut TrainCtx::new(2, 3, 1, 0, 3.0, 10.0)).unwrap();
     l.begin_domain(&domain("b")).unwrap();
     let s = l.train_epoch(&b, &mut TrainCtx::new(2, 4, 2, 1, 3.0, 10.0)).unwrap();
-    assert_eq!(s.terms.len(), 8, "{:?}", s.terms);
+    assert_eq!(s.terms.len(), expected.len() + 3, "{:?}", s.terms);
     let t = |k: &str| s.terms[k];
-    // Domain 2: r = 1/2 on the real tuples, 1 − r on the replays' loss and distillation.
+    // Domain 2: r = 1/2 on the real tuples, 1 − r on the replays' loss and distillation
     let sum = 0.5 * t("loc_real")
         + 0.5 * (t("loc_replay") + 2.0 * t("distill"))
         + 0.5 * t("image")
@@ -260,8 +271,14 @@ fn gr_epoch_terms_add_up_to_the_weighted_loss() {
     // batch of 30) the distillation is 0; after the step the two differ.
     assert_eq!(t("distill"), 0.0, "{:?}", s.terms);
     assert!(t("replay_spread") > 0.0, "the young generator's replays are not all alike: {:?}", s.terms);
+    // A checkpoint taken in domain 2 (the frozen scholar in it) resumes to the same training.
+    let state = l.save_state().unwrap().unwrap();
+    let mut resumed = reg.get("gr").unwrap().build(&params, &BuildCtx { seed: 2, shape: SHAPE }).unwrap();
+    resumed.load_state(&state).unwrap();
     let s = l.train_epoch(&b, &mut TrainCtx::new(2, 4, 3, 2, 3.0, 10.0)).unwrap();
     assert!(s.terms["distill"] > 0.0, "{:?}", s.terms);
+    resumed.train_epoch(&b, &mut TrainCtx::new(2, 4, 3, 2, 3.0, 10.0)).unwrap();
+    assert_eq!(l.describe(&b.frames).unwrap(), resumed.describe(&b.frames).unwrap(), "resumed training differs");
 }
 
 /// `gr`'s image reconstruction trains the generator only by default: the descriptors after
