@@ -6,7 +6,7 @@
 //! from a random real code (the empirical marginals, drawn independently); draws of the
 //! diagonal Gaussian of the real codes' per-entry mean and variance; and the mean code.
 //! `cargo run --release --example decoder_probe -- protocols/dev/campus.toml [epochs]`
-//! (`LOSS=mse`: train G by the mean squared reconstruction instead).
+//! (`LOSS=mse`: train G by the mean squared reconstruction instead; `LR=x`: Adam's rate).
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
@@ -39,7 +39,9 @@ fn main() -> anyhow::Result<()> {
     let shape = frames[0].shape;
     let mut net = Gpl::new(&GplConfig { generative: true, ..GplConfig::default() }, shape, 0)?;
     let refs: Vec<&[f32]> = frames.iter().map(|f| f.data.as_slice()).collect();
-    let mut adam = Adam::new(AdamConfig { lr: 3e-4, ..AdamConfig::default() }, &net.store);
+    // LR=x: Adam's learning rate (default 3e-4, the learned methods').
+    let lr: f32 = std::env::var("LR").ok().and_then(|s| s.parse().ok()).unwrap_or(3e-4);
+    let mut adam = Adam::new(AdamConfig { lr, ..AdamConfig::default() }, &net.store);
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let len = shape.len();
     let code_shape = [net.config.channels[2], shape.height / 4, shape.width / 4];
