@@ -43,7 +43,9 @@
 //!    - Each term's epoch mean is reported (`losses.csv`): `loc`, `image`, `latent`,
 //!      `gan_generator`, `discriminator`, and L_loc's parts `loc_real`, `loc_replay` with
 //!      their tuple counts `tuples_real`, `tuples_replay` (unweighted values; `latent`, `gan_generator` and
-//!      `discriminator` over the steps that had them; no GAN term at all with w_gan = 0).
+//!      `discriminator` over the steps that had them; no GAN term at all with w_gan = 0),
+//!      and the pixel spreads `replay_spread` of the replayed decodings and `recon_spread`
+//!      of the real rows' decodings (diagnostics of a collapsed G).
 //! 3. One Adam step on all parameters.
 //!
 //! After the segment's epochs (`end_segment`, once):
@@ -74,8 +76,8 @@ use super::rewards;
 use crate::data::{Frame, FrameId, FrameMeta, FrameShape, Segment};
 use crate::error::{Error, Result};
 use crate::gpl::train::{
-    batch_tuples, disc_mask, discriminator_grads, keep_grads, make_batch, mined, nonfinite_loss, plan_epoch, Batch,
-    SegmentState, TermMeans, TrainConfig,
+    batch_tuples, disc_mask, discriminator_grads, keep_grads, make_batch, mined, nonfinite_loss, pixel_spread,
+    plan_epoch, Batch, SegmentState, TermMeans, TrainConfig,
 };
 use crate::gpl::Gpl;
 use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, MemoryQuantity, MemoryShare, TrainCtx};
@@ -117,14 +119,16 @@ struct Replay {
 /// the step had no such term).
 struct StepLosses {
     total: f32,
-    terms: [Option<f32>; 9],
+    terms: [Option<f32>; 11],
 }
 
 /// Names of [`StepLosses::terms`], as written to `losses.csv`: the terms of L_joint
 /// (unweighted), the two expectations of L_loc and the number of tuples of each (with
 /// `loc_tuples = "mixed"`, `loc_real` and `tuples_real` are the one pool's and the replay
-/// parts are absent).
-const TERMS: [&str; 9] = [
+/// parts are absent); and two diagnostics of what G draws: the pixel spread (mean over
+/// pixels of the standard deviation across images) of the replayed decodings G(z') and of
+/// the decodings G(E(q)) of the real rows (a collapsed G draws one image: spread near 0).
+const TERMS: [&str; 11] = [
     "loc",
     "image",
     "latent",
@@ -134,6 +138,8 @@ const TERMS: [&str; 9] = [
     "loc_replay",
     "tuples_real",
     "tuples_replay",
+    "replay_spread",
+    "recon_spread",
 ];
 
 impl Method for Bioslam {
@@ -250,6 +256,7 @@ impl Bioslam {
         let mut inputs = real.inputs;
         let mut l_lat = None;
         let mut q_rep = None;
+        let mut replay_spread = None;
         if let Some(r) = replay {
             let [c, h, w] = self.code_shape();
             let zc = g.input(Tensor::new(&[r.metas.len(), c, h, w], r.codes));
@@ -258,6 +265,7 @@ impl Bioslam {
             l_lat = Some(g.mse(z2, zc));
             let flen = self.shape.len();
             let values = g.value(q).data.clone();
+            replay_spread = pixel_spread(&values.chunks(flen).collect::<Vec<_>>());
             for (k, m) in r.metas.into_iter().enumerate() {
                 let img = &values[k * flen..(k + 1) * flen];
                 inputs.push(img.to_vec());
@@ -332,6 +340,8 @@ impl Bioslam {
             value(&g, l_replay),
             Some(real_tuples.len() as f32),
             (self.params.loc_tuples == LocTuples::Separate).then_some(replay_tuples.len() as f32),
+            replay_spread,
+            pixel_spread(&g.value(q_real).data.chunks(self.shape.len()).collect::<Vec<_>>()),
         ];
         if !loss.is_finite() {
             return (None, StepLosses { total: loss, terms });

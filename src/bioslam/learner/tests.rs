@@ -123,6 +123,8 @@ fn epoch_terms_add_up_to_the_weighted_loss() {
             "loc",
             "loc_real",
             "loc_replay",
+            "recon_spread",
+            "replay_spread",
             "tuples_real",
             "tuples_replay"
         ]
@@ -135,6 +137,8 @@ fn epoch_terms_add_up_to_the_weighted_loss() {
     // L_loc is its two expectations (w_replay = 1), each step having both.
     assert!((t("loc") - t("loc_real") - t("loc_replay")).abs() < 1e-5, "{:?}", s.terms);
     assert!(t("tuples_real") > 0.0 && t("tuples_replay") > 0.0);
+    // A young G's decodings differ from image to image.
+    assert!(t("recon_spread") > 0.0 && t("replay_spread") > 0.0, "{:?}", s.terms);
 }
 
 /// The paper's two expectations on hand-built 1-D descriptors (L2 distances, margin
