@@ -27,8 +27,8 @@
 use crate::data::{DomainInfo, Frame, FrameShape, Segment};
 use crate::error::{Error, Result};
 use crate::gpl::train::{
-    disc_mask, discriminator_grads, gaussian, keep_grads, make_batch, nonfinite_loss, pixel_spread, plan_epoch, Batch,
-    SegmentState, TermMeans, TrainConfig,
+    disc_mask, discriminator_grads, gaussian, keep_grads, make_batch, nonfinite_loss, pixel_spread, plan_epoch,
+    saturated, share, Batch, SegmentState, TermMeans, TrainConfig,
 };
 use crate::gpl::Gpl;
 use crate::gpl::GplParams;
@@ -319,7 +319,7 @@ impl GenerativeReplay {
             let (pre, fake) = (&g.value(pre).data, &g.value(fake).data);
             terms[8] = pixel_spread(&fake.chunks(self.shape.len()).collect::<Vec<_>>());
             terms[9] = Some(share(pre, |v| v > 0.0));
-            terms[10] = Some(share(fake, |v| !(0.01..=0.99).contains(&v)));
+            terms[10] = Some(share(fake, saturated));
         }
         let df = self.net.discriminate(&mut g, fake).expect("gr builds D");
         let l_gen = g.bce_with_logits(df, 1.0);
@@ -344,14 +344,6 @@ impl GenerativeReplay {
         self.adam.step(&mut self.net.store, &grads);
         (loss, terms)
     }
-}
-
-/// The share of `values` for which `test` holds (0 for none).
-fn share(values: &[f32], test: impl Fn(f32) -> bool) -> f32 {
-    if values.is_empty() {
-        return 0.0;
-    }
-    values.iter().filter(|&&v| test(v)).count() as f32 / values.len() as f32
 }
 
 impl Learner for GenerativeReplay {
@@ -466,17 +458,5 @@ impl Learner for GenerativeReplay {
         };
         self.last_domain = loaded.meta.get("last_domain").cloned();
         Ok(())
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn share_counts_by_hand() {
-        assert_eq!(share(&[0.0, 0.5, 1.0, 0.995], |v| !(0.01..=0.99).contains(&v)), 0.75);
-        assert_eq!(share(&[1.0, -1.0], |v| v > 0.0), 0.5);
-        assert_eq!(share(&[], |_| true), 0.0);
     }
 }

@@ -10,7 +10,7 @@
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-use lifelong_bench::gpl::train::{gaussian, pixel_spread};
+use lifelong_bench::gpl::train::{gaussian, pixel_spread, saturated, share};
 use lifelong_bench::gpl::{Gpl, GplConfig};
 use lifelong_bench::nn::optim::{Adam, AdamConfig};
 use lifelong_bench::nn::{Graph, Tensor};
@@ -23,10 +23,6 @@ use rand_chacha::ChaCha8Rng;
 /// A uniform index below `n` (the modulo bias is negligible for these sizes).
 fn below(rng: &mut ChaCha8Rng, n: usize) -> usize {
     rng.next_u32() as usize % n
-}
-
-fn saturated(values: &[f32]) -> f32 {
-    values.iter().filter(|v| !(0.01..=0.99).contains(*v)).count() as f32 / values.len().max(1) as f32
 }
 
 fn main() -> anyhow::Result<()> {
@@ -78,7 +74,7 @@ fn main() -> anyhow::Result<()> {
                 (m + (q - m * m).max(0.0).sqrt() * gaussian(rng)).max(0.0)
             })
             .collect();
-        let real_sat = saturated(&pick.concat());
+        let real_sat = share(&pick.concat(), saturated);
         println!(
             "epoch {epoch}: real frames saturated {real_sat:.3}, spread {:.4}",
             pixel_spread(&pick).unwrap_or(0.0)
@@ -102,7 +98,7 @@ fn main() -> anyhow::Result<()> {
             };
             println!(
                 "  {name:<11} saturated {:.3}, spread {:.4}{l1}",
-                saturated(&x),
+                share(&x, saturated),
                 pixel_spread(&rows).unwrap_or(0.0)
             );
         }

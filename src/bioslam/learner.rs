@@ -119,7 +119,7 @@ struct Replay {
 /// the step had no such term).
 struct StepLosses {
     total: f32,
-    terms: [Option<f32>; 11],
+    terms: [Option<f32>; TERMS.len()],
 }
 
 /// Names of [`StepLosses::terms`], as written to `losses.csv`: the terms of L_joint

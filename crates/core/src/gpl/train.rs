@@ -438,13 +438,31 @@ pub fn pixel_spread(rows: &[&[f32]]) -> Option<f32> {
     if len == 0 || rows.iter().any(|r| r.len() != len) {
         return None;
     }
-    let mut total = 0.0f64;
-    for p in 0..len {
-        let mean = rows.iter().map(|r| r[p] as f64).sum::<f64>() / n as f64;
-        let var = rows.iter().map(|r| (r[p] as f64 - mean).powi(2)).sum::<f64>() / n as f64;
-        total += var.sqrt();
+    // Row by row (contiguous reads), each pixel's sums in the rows' order.
+    let mut mean = vec![0.0f64; len];
+    for r in rows {
+        mean.iter_mut().zip(r.iter()).for_each(|(m, &v)| *m += v as f64);
     }
+    mean.iter_mut().for_each(|m| *m /= n as f64);
+    let mut var = vec![0.0f64; len];
+    for r in rows {
+        var.iter_mut().zip(r.iter()).zip(&mean).for_each(|((s, &v), m)| *s += (v as f64 - m).powi(2));
+    }
+    let total: f64 = var.iter().map(|s| (s / n as f64).sqrt()).sum();
     Some((total / len as f64) as f32)
+}
+
+/// The share of `values` for which `test` holds (0 for none).
+pub fn share(values: &[f32], test: impl Fn(f32) -> bool) -> f32 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    values.iter().filter(|&&v| test(v)).count() as f32 / values.len() as f32
+}
+
+/// A pixel value the output sigmoid has saturated (below 0.01 or above 0.99).
+pub fn saturated(v: f32) -> bool {
+    !(0.01..=0.99).contains(&v)
 }
 
 #[cfg(test)]
@@ -461,6 +479,13 @@ mod tests {
         assert_eq!(m.len(), 2, "a term no step had is left out: {m:?}");
         assert_eq!(m["a"], 2.0);
         assert_eq!(m["b"], 5.0);
+    }
+
+    #[test]
+    fn share_counts_by_hand() {
+        assert_eq!(share(&[0.0, 0.5, 1.0, 0.995], saturated), 0.75);
+        assert_eq!(share(&[1.0, -1.0], |v| v > 0.0), 0.5);
+        assert_eq!(share(&[], |_| true), 0.0);
     }
 
     #[test]
