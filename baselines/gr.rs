@@ -31,7 +31,7 @@ use crate::gpl::train::{
     saturated, share, Batch, SegmentState, TermMeans, TrainConfig,
 };
 use crate::gpl::Gpl;
-use crate::gpl::GplParams;
+use crate::gpl::{DecoderOutput, GplParams};
 use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, TrainCtx};
 use crate::method::{BuildCtx, Method, MethodParams};
 use crate::nn::checkpoint;
@@ -63,6 +63,8 @@ pub struct GrParams {
     pub w_gan: f32,
     /// The L1 image reconstruction trains E too (false: G only, E(q) detached).
     pub image_to_encoder: bool,
+    /// G's last layer.
+    pub decoder_output: DecoderOutput,
 }
 
 impl Default for GrParams {
@@ -76,6 +78,7 @@ impl Default for GrParams {
             w_image: 1.0,
             w_gan: 1.0,
             image_to_encoder: false,
+            decoder_output: DecoderOutput::Sigmoid,
         }
     }
 }
@@ -91,6 +94,7 @@ impl MethodParams for GrParams {
         ("w_image", "weight of the L1 image reconstruction ‖G(E(q)) − q‖₁ of the real rows"),
         ("w_gan", "weight of the GAN losses"),
         ("image_to_encoder", "the L1 image term trains E too (false: G only, E(q) detached)"),
+        ("decoder_output", "G's last layer: `sigmoid` (images in (0, 1); its gradient vanishes where a pixel saturates) or `linear` (no squashing)"),
     );
 
     fn check(&self) -> std::result::Result<(), String> {
@@ -162,6 +166,7 @@ impl Method for GenerativeReplay {
         }
         let (mut netcfg, train) = params.net.configs(true);
         netcfg.generative = true;
+        netcfg.decoder_output = params.decoder_output;
         let mut net = Gpl::new(&netcfg, ctx.shape, ctx.seed).map_err(|e| err(e.to_string()))?;
         let mut rng = ChaCha8Rng::seed_from_u64(ctx.seed ^ 0x6772_5f70_7269_6f72);
         let side = ctx.shape.height / 16;

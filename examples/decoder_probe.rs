@@ -11,7 +11,7 @@
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use lifelong_bench::gpl::train::{gaussian, pixel_spread, saturated, share};
-use lifelong_bench::gpl::{Gpl, GplConfig};
+use lifelong_bench::gpl::{DecoderOutput, Gpl, GplConfig};
 use lifelong_bench::nn::optim::{Adam, AdamConfig};
 use lifelong_bench::nn::{Graph, Tensor};
 use lifelong_bench::registry::Registry;
@@ -33,7 +33,10 @@ fn main() -> anyhow::Result<()> {
     let mse = std::env::var("LOSS").is_ok_and(|l| l == "mse");
     let frames = ctx.dataset.load_frames(&ctx.stream[0].frames)?;
     let shape = frames[0].shape;
-    let mut net = Gpl::new(&GplConfig { generative: true, ..GplConfig::default() }, shape, 0)?;
+    // OUT=linear: the decoder's last layer without the sigmoid.
+    let decoder_output =
+        if std::env::var("OUT").is_ok_and(|o| o == "linear") { DecoderOutput::Linear } else { DecoderOutput::Sigmoid };
+    let mut net = Gpl::new(&GplConfig { generative: true, decoder_output, ..GplConfig::default() }, shape, 0)?;
     let refs: Vec<&[f32]> = frames.iter().map(|f| f.data.as_slice()).collect();
     // LR=x: Adam's learning rate (default 3e-4, the learned methods').
     let lr: f32 = std::env::var("LR").ok().and_then(|s| s.parse().ok()).unwrap_or(3e-4);
@@ -74,6 +77,31 @@ fn main() -> anyhow::Result<()> {
                 (m + (q - m * m).max(0.0).sqrt() * gaussian(rng)).max(0.0)
             })
             .collect();
+        // The decoder's layers on the real codes: share of active ReLU units after its
+        // first two convolutions, and the mean |logit| before the sigmoid (a dead layer
+        // gives a code-independent image; large logits a saturated one).
+        {
+            let dec = net.decoder.as_ref().expect("built with a decoder");
+            let mut g = Graph::new(false);
+            let mut h = g.input(Tensor::new(&[n, code_shape[0], code_shape[1], code_shape[2]], z.clone()));
+            let mut layers = Vec::new();
+            for (i, c) in dec.convs.iter().enumerate() {
+                h = c.forward_act(&mut g, &net.store, h, i < 2);
+                let v = &g.value(h).data;
+                if i < 2 {
+                    layers.push(format!("layer {} active {:.3}", i + 1, share(v, |x| x > 0.0)));
+                    h = g.upsample2(h);
+                } else {
+                    let rows: Vec<&[f32]> = v.chunks(len).collect();
+                    layers.push(format!(
+                        "mean |logit| {:.2}, logit spread {:.4}",
+                        v.iter().map(|x| x.abs()).sum::<f32>() / v.len() as f32,
+                        pixel_spread(&rows).unwrap_or(0.0)
+                    ));
+                }
+            }
+            println!("  decoder: {}", layers.join(", "));
+        }
         let real_sat = share(&pick.concat(), saturated);
         println!(
             "epoch {epoch}: real frames saturated {real_sat:.3}, spread {:.4}",

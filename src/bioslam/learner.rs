@@ -169,6 +169,7 @@ impl Method for Bioslam {
     fn build(params: BioslamParams, ctx: &BuildCtx) -> Result<Self> {
         let (mut netcfg, train) = params.net.configs(true);
         netcfg.generative = true;
+        netcfg.decoder_output = params.decoder_output;
         let net = Gpl::new(&netcfg, ctx.shape, ctx.seed)
             .map_err(|e| Error::Method { method: Self::NAME.into(), message: e.to_string() })?;
         let rate = |r: f32| if r > 0.0 { r } else { train.lr };

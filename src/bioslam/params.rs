@@ -3,7 +3,7 @@
 //! the rewards, the loss weights and learning rates, and the readings of the paper's
 //! steps it leaves open (see the learner's documentation).
 use super::memory::{DecayCount, MemoryConfig};
-use crate::gpl::GplParams;
+use crate::gpl::{DecoderOutput, GplParams};
 use crate::method::MethodParams;
 use lifelong_core::gpl_docs;
 use serde::{Deserialize, Serialize};
@@ -74,6 +74,7 @@ pub struct BioslamParams {
     pub gan_fakes: GanFakes,
     pub lr_generator: f32,
     pub lr_discriminator: f32,
+    pub decoder_output: DecoderOutput,
 }
 
 impl Default for BioslamParams {
@@ -101,6 +102,7 @@ impl Default for BioslamParams {
             gan_fakes: GanFakes::Replay,
             lr_generator: 0.0,
             lr_discriminator: 0.0,
+            decoder_output: DecoderOutput::Sigmoid,
         }
     }
 }
@@ -143,6 +145,7 @@ impl MethodParams for BioslamParams {
         ("gan_fakes", "what D judges as fake: `replay` (the replayed G(z') only, the paper's eq.; the generator loss never reaches E), `all` (also the reconstructions G(E(q)) of the real rows, reaching E) or `reconstruction` (the real rows' decodings G(E(q)) only, E(q) detached: fakes of the current domain like the reals)"),
         ("lr_generator", "Adam learning rate of G (0: `lr`)"),
         ("lr_discriminator", "Adam learning rate of D (0: `lr`)"),
+        ("decoder_output", "G's last layer: `sigmoid` (images in (0, 1); its gradient vanishes where a pixel saturates) or `linear` (no squashing)"),
     );
 
     fn check(&self) -> std::result::Result<(), String> {

@@ -42,6 +42,19 @@ impl From<HeightPad> for PadMode {
     }
 }
 
+/// The last layer of the decoder G.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DecoderOutput {
+    /// A sigmoid of the last convolution: images in (0, 1), whose gradient vanishes where
+    /// a pixel saturates (on Campus, whose frames are 62 % saturated pixels, every
+    /// decoding saturates within five epochs of the L1 reconstruction).
+    Sigmoid,
+    /// The last convolution itself (no squashing): the L1 reconstruction's gradient never
+    /// vanishes; values may leave [0, 1] slightly.
+    Linear,
+}
+
 /// Architecture of the GPL network.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -65,6 +78,8 @@ pub struct GplConfig {
     /// ReLU after E's last convolution (false: NetVLAD aggregates the signed, pre-ReLU
     /// features, as the NetVLAD paper crops VGG at conv5 before its ReLU).
     pub output_relu: bool,
+    /// The decoder's last layer.
+    pub decoder_output: DecoderOutput,
 }
 
 impl Default for GplConfig {
@@ -78,6 +93,7 @@ impl Default for GplConfig {
             generative: false,
             context_convs: 0,
             output_relu: true,
+            decoder_output: DecoderOutput::Sigmoid,
         }
     }
 }
@@ -219,7 +235,10 @@ impl Gpl {
                 h = g.upsample2(h);
             }
         }
-        Ok(g.sigmoid(h))
+        Ok(match self.config.decoder_output {
+            DecoderOutput::Sigmoid => g.sigmoid(h),
+            DecoderOutput::Linear => h,
+        })
     }
 
     /// Discriminator logits D(x): [N, 1].

@@ -67,6 +67,7 @@ impl GplParams {
             generative: false,
             context_convs: self.context_convs,
             output_relu: self.output_relu,
+            ..GplConfig::default()
         };
         let train = TrainConfig {
             batch: self.batch,
