@@ -6,7 +6,8 @@
 //! from a random real code (the empirical marginals, drawn independently); draws of the
 //! diagonal Gaussian of the real codes' per-entry mean and variance; and the mean code.
 //! `cargo run --release --example decoder_probe -- protocols/dev/campus.toml [epochs]`
-//! (`LOSS=mse`: train G by the mean squared reconstruction instead; `LR=x`: Adam's rate).
+//! (`LOSS=mse`: train G by the mean squared reconstruction instead; `LR=x`: Adam's rate;
+//! `OUT=linear` or `OUT=clip`: the decoder's last layer, `decoder_output`).
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
@@ -33,7 +34,7 @@ fn main() -> anyhow::Result<()> {
     let mse = std::env::var("LOSS").is_ok_and(|l| l == "mse");
     let frames = ctx.dataset.load_frames(&ctx.stream[0].frames)?;
     let shape = frames[0].shape;
-    // OUT=linear: the decoder's last layer without the sigmoid.
+    // OUT=linear or OUT=clip: the decoder's last layer (default: the sigmoid).
     let decoder_output =
         if std::env::var("OUT").is_ok_and(|o| o == "linear") { DecoderOutput::Linear } else { DecoderOutput::Sigmoid };
     let mut net = Gpl::new(&GplConfig { generative: true, decoder_output, ..GplConfig::default() }, shape, 0)?;

@@ -1,7 +1,7 @@
 //! The GPL network's generative pair (G, D) and its losses, the learned methods' error
 //! paths, and checkpoint round-trips through the `Learner` trait.
 use lifelong_bench::data::{DomainInfo, Frame, FrameId, FrameMeta, FrameShape, Segment};
-use lifelong_bench::gpl::{Gpl, GplConfig};
+use lifelong_bench::gpl::{DecoderOutput, Gpl, GplConfig};
 use lifelong_bench::learner::TrainCtx;
 use lifelong_bench::method::BuildCtx;
 use lifelong_bench::nn::optim::{Adam, AdamConfig};
@@ -53,6 +53,56 @@ fn decoder_and_discriminator_shapes_and_ranges() {
     let x = plain.input(&mut g, &refs);
     let z = plain.encode(&mut g, x);
     assert!(plain.decode(&mut g, z).is_err());
+}
+
+/// `decoder_output = linear` drops only the squashing, `clip` clips to [0, 1]: for the same
+/// weights the sigmoid decoder's images are the sigmoid of the linear decoder's, the
+/// clipped decoder's its clip. Where the sigmoid saturates (the last bias at 30, every
+/// image ≈ 1), the L1 reconstruction's gradient on that bias vanishes through the sigmoid
+/// (σ'(30) ≈ 1e-13) and stays whole without it and through the clip (straight-through):
+/// every value lies above its frame (these frames are ≤ 0.95), so ∂ mean|q − x| / ∂b_c =
+/// (values of channel c) / (all values) = 1/3 for each of the 3 channels.
+#[test]
+fn linear_decoder_keeps_the_gradient_where_the_sigmoid_saturates() {
+    let build = |out: DecoderOutput| {
+        let cfg = GplConfig { generative: true, clusters: 4, decoder_output: out, ..GplConfig::default() };
+        Gpl::new(&cfg, SHAPE, 3).unwrap()
+    };
+    let (sig, lin, clip) = (build(DecoderOutput::Sigmoid), build(DecoderOutput::Linear), build(DecoderOutput::Clip));
+    let data = frames(2, 5);
+    let refs: Vec<&[f32]> = data.iter().map(|v| v.as_slice()).collect();
+    let decode = |net: &Gpl| {
+        let mut g = Graph::new(false);
+        let x = net.input(&mut g, &refs);
+        let z = net.encode(&mut g, x);
+        let q = net.decode(&mut g, z).unwrap();
+        g.value(q).data.clone()
+    };
+    let (qs, ql, qc) = (decode(&sig), decode(&lin), decode(&clip));
+    assert!(ql.iter().any(|v| *v < 0.0), "a linear output is not squashed");
+    for ((a, b), c) in qs.iter().zip(&ql).zip(&qc) {
+        assert!((a - 1.0 / (1.0 + (-b).exp())).abs() < 1e-6, "sigmoid {a} vs σ(linear) of {b}");
+        // b + (clip(b) − b) in f32: exact inside [0, 1] and below, within an ulp above.
+        assert!((c - b.clamp(0.0, 1.0)).abs() <= 1e-6, "clip {c} vs the linear {b} clipped");
+    }
+    let bias_grad = |mut net: Gpl| {
+        let last = net.decoder.as_ref().unwrap().convs[2].b;
+        net.store.value_mut(last).data.fill(30.0);
+        let mut g = Graph::new(true);
+        let x = net.input(&mut g, &refs);
+        let l = net.reconstruction_loss(&mut g, x).unwrap();
+        let grads = g.backward(l, net.store.len());
+        grads[last.0].clone().expect("the last bias gets a gradient").data
+    };
+    for v in bias_grad(sig) {
+        assert!(v.abs() < 1e-10, "through a saturated sigmoid: {v}");
+    }
+    for net in [lin, clip] {
+        let out = net.config.decoder_output;
+        for v in bias_grad(net) {
+            assert!((v - 1.0 / 3.0).abs() < 1e-5, "{out:?} output: {v}");
+        }
+    }
 }
 
 /// L1 reconstruction ‖G(E(q)) − q‖₁ + latent consistency ‖E(G(z)) − z‖ (as MSE) + the

@@ -20,7 +20,7 @@ pub use params::GplParams;
 use crate::data::FrameShape;
 use crate::error::{Error, Result};
 use crate::nn::layers::{batch_tensor, Conv, Linear, NetVlad, SphericalConv};
-use crate::nn::{Graph, PadMode, ParamStore, Var};
+use crate::nn::{Graph, PadMode, ParamStore, Tensor, Var};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -51,8 +51,12 @@ pub enum DecoderOutput {
     /// decoding saturates within five epochs of the L1 reconstruction).
     Sigmoid,
     /// The last convolution itself (no squashing): the L1 reconstruction's gradient never
-    /// vanishes; values may leave [0, 1] slightly.
+    /// vanishes, but nothing bounds the images (decodings of old codes leave [0, 1]).
     Linear,
+    /// The last convolution clipped to [0, 1] in the forward pass, with the identity as
+    /// its gradient (straight-through): images in [0, 1] like the sigmoid's, a gradient
+    /// that does not vanish like the linear output's.
+    Clip,
 }
 
 /// Architecture of the GPL network.
@@ -238,6 +242,14 @@ impl Gpl {
         Ok(match self.config.decoder_output {
             DecoderOutput::Sigmoid => g.sigmoid(h),
             DecoderOutput::Linear => h,
+            DecoderOutput::Clip => {
+                // h + (clip(h) − h) with the difference a constant of the graph: the value
+                // is clip(h), the gradient reaches h unchanged.
+                let t = g.value(h);
+                let delta = Tensor::new(&t.shape, t.data.iter().map(|v| v.clamp(0.0, 1.0) - v).collect());
+                let d = g.input(delta);
+                g.add(h, d)
+            }
         })
     }
 
