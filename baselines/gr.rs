@@ -14,6 +14,12 @@
 //!   generator. `image_to_encoder = true` lets the reconstruction train E too (this
 //!   implementation's behaviour until 2026-12-21; docs/experiments/controls.md measures
 //!   both).
+//! - **G's last layer clips to [0, 1] with a straight-through gradient**
+//!   (`decoder_output = "clip"`, the default since 2026-12-22). The sigmoid `bioslam` keeps
+//!   saturates on Campus within the first segment (every image of G one saturated image,
+//!   its gradient gone), so `gr`'s replay was one image; by the tuning rule
+//!   (docs/tuning.md) on the development protocol the clipped output ties the sigmoid and
+//!   the linear output in `seen` ACC and forgets least (docs/experiments/controls.md).
 //! - **The scholar of the previous domain**: a frozen copy of every parameter, taken when a
 //!   new domain begins. From domain t = 2 on, each step draws `replay_batch` samples
 //!   x̂ = G_prev(ε) uniformly from its prior (no rewards, no memory zones).
@@ -78,7 +84,9 @@ impl Default for GrParams {
             w_image: 1.0,
             w_gan: 1.0,
             image_to_encoder: false,
-            decoder_output: DecoderOutput::Sigmoid,
+            // Chosen on the development protocol (docs/experiments/controls.md): of
+            // sigmoid, linear and clip.
+            decoder_output: DecoderOutput::Clip,
         }
     }
 }
@@ -115,7 +123,7 @@ impl MethodParams for GrParams {
 /// real batch's (a collapsed previous generator replays images of spread near 0); and
 /// three of the current generator's G(ε) of the step: their pixel spread, the share of the
 /// prior head's units that are active (> 0 before its ReLU; 0 would mean every unit died
-/// and G(ε) no longer depends on ε) and the share of their pixels the sigmoid saturated
+/// and G(ε) no longer depends on ε) and the share of their pixels that are saturated
 /// (< 0.01 or > 0.99).
 const TERMS: [&str; 11] = [
     "loc_real",
