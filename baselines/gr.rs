@@ -102,7 +102,7 @@ impl MethodParams for GrParams {
         ("w_image", "weight of the L1 image reconstruction ‖G(E(q)) − q‖₁ of the real rows"),
         ("w_gan", "weight of the GAN losses"),
         ("image_to_encoder", "the L1 image term trains E too (false: G only, E(q) detached)"),
-        ("decoder_output", "G's last layer: `sigmoid` (images in (0, 1); its gradient vanishes where a pixel saturates), `linear` (no squashing, unbounded) or `clip` (clipped to [0, 1], straight-through gradient)"),
+        crate::gpl::params::DECODER_OUTPUT_DOC,
     );
 
     fn check(&self) -> std::result::Result<(), String> {

@@ -82,26 +82,18 @@ fn main() -> anyhow::Result<()> {
         // first two convolutions, and the mean |logit| before the sigmoid (a dead layer
         // gives a code-independent image; large logits a saturated one).
         {
-            let dec = net.decoder.as_ref().expect("built with a decoder");
             let mut g = Graph::new(false);
-            let mut h = g.input(Tensor::new(&[n, code_shape[0], code_shape[1], code_shape[2]], z.clone()));
-            let mut layers = Vec::new();
-            for (i, c) in dec.convs.iter().enumerate() {
-                h = c.forward_act(&mut g, &net.store, h, i < 2);
-                let v = &g.value(h).data;
-                if i < 2 {
-                    layers.push(format!("layer {} active {:.3}", i + 1, share(v, |x| x > 0.0)));
-                    h = g.upsample2(h);
-                } else {
-                    let rows: Vec<&[f32]> = v.chunks(len).collect();
-                    layers.push(format!(
-                        "mean |logit| {:.2}, logit spread {:.4}",
-                        v.iter().map(|x| x.abs()).sum::<f32>() / v.len() as f32,
-                        pixel_spread(&rows).unwrap_or(0.0)
-                    ));
-                }
-            }
-            println!("  decoder: {}", layers.join(", "));
+            let h = g.input(Tensor::new(&[n, code_shape[0], code_shape[1], code_shape[2]], z.clone()));
+            let [h1, h2, logits] = net.decoder_layers(&mut g, h).expect("built with a decoder");
+            let v = &g.value(logits).data;
+            let rows: Vec<&[f32]> = v.chunks(len).collect();
+            println!(
+                "  decoder: layer 1 active {:.3}, layer 2 active {:.3}, mean |logit| {:.2}, logit spread {:.4}",
+                share(&g.value(h1).data, |x| x > 0.0),
+                share(&g.value(h2).data, |x| x > 0.0),
+                v.iter().map(|x| x.abs()).sum::<f32>() / v.len() as f32,
+                pixel_spread(&rows).unwrap_or(0.0)
+            );
         }
         let real_sat = share(&pick.concat(), saturated);
         println!(

@@ -145,7 +145,7 @@ impl MethodParams for BioslamParams {
         ("gan_fakes", "what D judges as fake: `replay` (the replayed G(z') only, the paper's eq.; the generator loss never reaches E), `all` (also the reconstructions G(E(q)) of the real rows, reaching E) or `reconstruction` (the real rows' decodings G(E(q)) only, E(q) detached: fakes of the current domain like the reals)"),
         ("lr_generator", "Adam learning rate of G (0: `lr`)"),
         ("lr_discriminator", "Adam learning rate of D (0: `lr`)"),
-        ("decoder_output", "G's last layer: `sigmoid` (images in (0, 1); its gradient vanishes where a pixel saturates), `linear` (no squashing, unbounded) or `clip` (clipped to [0, 1], straight-through gradient)"),
+        crate::gpl::params::DECODER_OUTPUT_DOC,
     );
 
     fn check(&self) -> std::result::Result<(), String> {

@@ -227,18 +227,9 @@ impl Gpl {
         self.describe_code(g, z)
     }
 
-    /// Decoded frames G(z) ∈ [0,1]: [N, C, H, W].
+    /// Decoded frames G(z) ∈ [0,1]: [N, C, H, W] (`linear`: unbounded).
     pub fn decode(&self, g: &mut Graph, z: Var) -> Result<Var> {
-        let dec = self.decoder.as_ref().ok_or_else(|| Error::Invalid("network built without decoder".into()))?;
-        // The mirror of E: each convolution at the resolution of the encoder's matching
-        // one, then ×2 upsampling (convolving after upsampling would cost 3.6× more).
-        let mut h = z;
-        for (i, c) in dec.convs.iter().enumerate() {
-            h = c.forward_act(g, &self.store, h, i < 2);
-            if i < 2 {
-                h = g.upsample2(h);
-            }
-        }
+        let [_, _, h] = self.decoder_layers(g, z)?;
         Ok(match self.config.decoder_output {
             DecoderOutput::Sigmoid => g.sigmoid(h),
             DecoderOutput::Linear => h,
@@ -251,6 +242,24 @@ impl Gpl {
                 g.add(h, d)
             }
         })
+    }
+
+    /// G's layers before its output: the two hidden ReLU maps (before their upsampling)
+    /// and the last convolution's values, [N, C, H, W], which the output layer squashes.
+    pub fn decoder_layers(&self, g: &mut Graph, z: Var) -> Result<[Var; 3]> {
+        let dec = self.decoder.as_ref().ok_or_else(|| Error::Invalid("network built without decoder".into()))?;
+        // The mirror of E: each convolution at the resolution of the encoder's matching
+        // one, then ×2 upsampling (convolving after upsampling would cost 3.6× more).
+        let mut layers = [z; 3];
+        let mut h = z;
+        for (i, c) in dec.convs.iter().enumerate() {
+            h = c.forward_act(g, &self.store, h, i < 2);
+            layers[i] = h;
+            if i < 2 {
+                h = g.upsample2(h);
+            }
+        }
+        Ok(layers)
     }
 
     /// Discriminator logits D(x): [N, 1].

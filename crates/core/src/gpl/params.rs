@@ -82,6 +82,13 @@ impl GplParams {
     }
 }
 
+/// The documentation of `decoder_output`, the decoder's last layer, of the methods that
+/// build G (`bioslam`, `gr`).
+pub const DECODER_OUTPUT_DOC: (&str, &str) = (
+    "decoder_output",
+    "G's last layer: `sigmoid` (images in (0, 1); its gradient vanishes where a pixel saturates), `linear` (no squashing, unbounded) or `clip` (clipped to [0, 1], straight-through gradient)",
+);
+
 /// The documentation of [`GplParams`]' fields, followed by those of a method's own
 /// (`gpl_docs!(("gamma", "..."), ...)`): the `DOCS` of every method on the GPL network.
 #[macro_export]

@@ -460,7 +460,8 @@ pub fn share(values: &[f32], test: impl Fn(f32) -> bool) -> f32 {
     values.iter().filter(|&&v| test(v)).count() as f32 / values.len() as f32
 }
 
-/// A pixel value the output sigmoid has saturated (below 0.01 or above 0.99).
+/// A saturated pixel value (below 0.01 or above 0.99): where the decoder's sigmoid has
+/// no gradient left.
 pub fn saturated(v: f32) -> bool {
     !(0.01..=0.99).contains(&v)
 }
