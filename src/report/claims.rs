@@ -100,6 +100,9 @@ pub struct Claim {
     pub seeds: Vec<i64>,
     /// Per-seed values of the two sides (the second empty for one-sided quantities).
     pub values: (Vec<f64>, Vec<f64>),
+    /// The cells the two sides of `values` belong to (empty for one-sided quantities): the
+    /// table names them, since the quantity's orientation may put the second side first.
+    pub sides: (String, String),
     pub diffs: Vec<f64>,
     pub interval: Option<Interval>,
     pub verdict: Verdict,
@@ -185,6 +188,7 @@ fn paired(m: &Metrics, claim: String, metric: &str, a: &str, b: &str, lower_is_b
         quantity: format!("{metric} (test), {sign}"),
         seeds: pairs.iter().map(|p| p.0).collect(),
         values: (pairs.iter().map(|p| p.1).collect(), pairs.iter().map(|p| p.2).collect()),
+        sides: (a.to_string(), b.to_string()),
         diffs,
         interval,
         verdict,
@@ -232,6 +236,7 @@ pub fn judge(cells: Cells, m: &Metrics, reference: &str, correlations: &BTreeMap
             quantity: "Pearson r over trajectories, share vs reward ratio, after the last consolidation".into(),
             seeds: correlations.keys().copied().collect(),
             values: (diffs.clone(), Vec::new()),
+            sides: (String::new(), String::new()),
             diffs,
             interval,
             verdict,
@@ -256,7 +261,7 @@ pub fn table_rows(claims: &[Claim]) -> (Vec<String>, Vec<Vec<String>>) {
             let values = if c.values.1.is_empty() {
                 fmt_values(&c.values.0)
             } else {
-                format!("{} vs {}", fmt_values(&c.values.0), fmt_values(&c.values.1))
+                format!("{} {} vs {} {}", c.sides.0, fmt_values(&c.values.0), c.sides.1, fmt_values(&c.values.1))
             };
             let (mean, iv) = match c.interval {
                 Some(i) if i.lo.is_finite() => (format!("{:.3}", i.mean), format!("[{:.3}, {:.3}]", i.lo, i.hi)),
@@ -374,6 +379,11 @@ mod tests {
         let (_, rows) = table_rows(&claims);
         assert_eq!(rows.last().unwrap()[7], "inconclusive (2 seeds)");
         assert_eq!(rows[0][4], "0.300, 0.290, 0.310");
+        // The quantity reads finetune − bioslam; the values name their cells.
+        assert_eq!(rows[0][1], "forgetting (test), finetune − bioslam");
+        assert_eq!(rows[0][3], "bioslam 0.100, 0.120, 0.110 vs finetune 0.400, 0.410, 0.420");
+        let corr_row = rows.last().unwrap();
+        assert_eq!(corr_row[3], "0.900, 0.800", "a one-sided quantity names no cell");
     }
 
     /// Seeds pair up: a cell missing a seed compares on the shared ones only.
