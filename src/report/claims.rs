@@ -98,11 +98,10 @@ pub struct Claim {
     /// What is compared and how the difference is oriented.
     pub quantity: String,
     pub seeds: Vec<i64>,
-    /// Per-seed values of the two sides (the second empty for one-sided quantities).
-    pub values: (Vec<f64>, Vec<f64>),
-    /// The cells the two sides of `values` belong to (empty for one-sided quantities): the
-    /// table names them, since the quantity's orientation may put the second side first.
-    pub sides: (String, String),
+    /// Per-seed values of each side with the cell it belongs to: two named sides for a
+    /// paired comparison (the table names them, since the quantity's orientation may put
+    /// the second side first), one side with an empty name for a one-sided quantity.
+    pub values: Vec<(String, Vec<f64>)>,
     pub diffs: Vec<f64>,
     pub interval: Option<Interval>,
     pub verdict: Verdict,
@@ -187,8 +186,10 @@ fn paired(m: &Metrics, claim: String, metric: &str, a: &str, b: &str, lower_is_b
         claim,
         quantity: format!("{metric} (test), {sign}"),
         seeds: pairs.iter().map(|p| p.0).collect(),
-        values: (pairs.iter().map(|p| p.1).collect(), pairs.iter().map(|p| p.2).collect()),
-        sides: (a.to_string(), b.to_string()),
+        values: vec![
+            (a.to_string(), pairs.iter().map(|p| p.1).collect()),
+            (b.to_string(), pairs.iter().map(|p| p.2).collect()),
+        ],
         diffs,
         interval,
         verdict,
@@ -235,8 +236,7 @@ pub fn judge(cells: Cells, m: &Metrics, reference: &str, correlations: &BTreeMap
             claim: format!("{reference}'s dynamic-memory shares follow the reward ratios"),
             quantity: "Pearson r over trajectories, share vs reward ratio, after the last consolidation".into(),
             seeds: correlations.keys().copied().collect(),
-            values: (diffs.clone(), Vec::new()),
-            sides: (String::new(), String::new()),
+            values: vec![(String::new(), diffs.clone())],
             diffs,
             interval,
             verdict,
@@ -258,11 +258,12 @@ pub fn table_rows(claims: &[Claim]) -> (Vec<String>, Vec<Vec<String>>) {
     let rows = claims
         .iter()
         .map(|c| {
-            let values = if c.values.1.is_empty() {
-                fmt_values(&c.values.0)
-            } else {
-                format!("{} {} vs {} {}", c.sides.0, fmt_values(&c.values.0), c.sides.1, fmt_values(&c.values.1))
-            };
+            let values = c
+                .values
+                .iter()
+                .map(|(cell, v)| if cell.is_empty() { fmt_values(v) } else { format!("{cell} {}", fmt_values(v)) })
+                .collect::<Vec<_>>()
+                .join(" vs ");
             let (mean, iv) = match c.interval {
                 Some(i) if i.lo.is_finite() => (format!("{:.3}", i.mean), format!("[{:.3}, {:.3}]", i.lo, i.hi)),
                 Some(i) => (format!("{:.3}", i.mean), "– (one seed)".into()),
