@@ -51,10 +51,11 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-/// `gr`'s distillation weight chosen by the tuning procedure: its strengths tie on the
-/// development protocol's `seen` ACC, and this one forgets least
-/// (docs/experiments/tuning.md).
-pub const GR_W_DISTILL: f32 = 3.0;
+/// `gr`'s distillation weight chosen by the tuning procedure with the clipped decoder
+/// (0.3 / 1 / 3 / 9 / 27 on the development protocol, 3 seeds): 9 ties with the best on
+/// the `seen` ACC and forgets least of those that tie (docs/experiments/tuning.md; it was
+/// 3, chosen likewise with the sigmoid decoder, until 2026-12-22).
+pub const GR_W_DISTILL: f32 = 9.0;
 
 /// Parameters of `gr`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

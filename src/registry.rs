@@ -260,7 +260,7 @@ mod tests {
         }
         assert_eq!(float("si", "c"), 1.0);
         assert_eq!(float("ewc", "lambda"), 5000.0);
-        assert_eq!(float("gr", "w_distill"), 3.0);
+        assert_eq!(float("gr", "w_distill"), 9.0);
     }
 
     #[test]
