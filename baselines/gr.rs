@@ -23,9 +23,10 @@
 //! - **The scholar of the previous domain**: a frozen copy of every parameter, taken when a
 //!   new domain begins. From domain t = 2 on, each step draws `replay_batch` samples
 //!   x̂ = G_prev(ε) uniformly from its prior (no rewards, no memory zones).
-//! - **Solver loss**: r · L_loc(real batch) + (1 − r) · (L_loc(replay pseudo-tuples) +
-//!   ‖F(x̂) − F_prev(x̂)‖² (feature distillation, mean squared)), mixing ratio r = 1/t for
-//!   domain t (Shin et al.'s importance of the new task). Pseudo-tuples: each replayed x̂
+//! - **Solver loss**: r · L_loc(real batch) + (1 − r) · (`w_pseudo` · L_loc(replay
+//!   pseudo-tuples) + `w_distill` · ‖F(x̂) − F_prev(x̂)‖² (feature distillation, mean
+//!   squared)), mixing ratio r = 1/t for domain t (Shin et al.'s importance of the new task;
+//!   `new_share` fixes r instead, 1 taking the replay out of the solver). Pseudo-tuples: each replayed x̂
 //!   with its augmented copy A(x̂) as positive and the other replays as negatives (their
 //!   places are unknown).
 //! - D is trained in the same step on the real rows and the replays (as "real") against
@@ -72,6 +73,12 @@ pub struct GrParams {
     pub image_to_encoder: bool,
     /// G's last layer.
     pub decoder_output: DecoderOutput,
+    /// Weight of the replays' pseudo-tuple localization loss (0: distillation only).
+    pub w_pseudo: f32,
+    /// The current domain's share r of the solver loss from the second domain on
+    /// (0: r = 1/t, Shin et al.'s importance of the new task; 1: the replay leaves the
+    /// solver, the generator still learns).
+    pub new_share: f32,
 }
 
 impl Default for GrParams {
@@ -88,6 +95,8 @@ impl Default for GrParams {
             // Chosen on the development protocol (docs/experiments/controls.md): of
             // sigmoid, linear and clip.
             decoder_output: DecoderOutput::Clip,
+            w_pseudo: 1.0,
+            new_share: 0.0,
         }
     }
 }
@@ -104,6 +113,11 @@ impl MethodParams for GrParams {
         ("w_gan", "weight of the GAN losses"),
         ("image_to_encoder", "the L1 image term trains E too (false: G only, E(q) detached)"),
         crate::gpl::params::DECODER_OUTPUT_DOC,
+        ("w_pseudo", "weight of the replays' pseudo-tuple localization loss (0: distillation only)"),
+        (
+            "new_share",
+            "the current domain's share r of the solver loss from the second domain on, in [0, 1] (0: r = 1/t; 1: no replay in the solver)"
+        ),
     );
 
     fn check(&self) -> std::result::Result<(), String> {
@@ -111,7 +125,25 @@ impl MethodParams for GrParams {
         if self.noise_dim == 0 {
             return Err("noise_dim must be at least 1".into());
         }
-        crate::method::nonnegative(&[("w_distill", self.w_distill), ("w_image", self.w_image), ("w_gan", self.w_gan)])
+        if !(0.0..=1.0).contains(&self.new_share) {
+            return Err(format!("new_share must be in [0, 1], got {}", self.new_share));
+        }
+        crate::method::nonnegative(&[
+            ("w_distill", self.w_distill),
+            ("w_image", self.w_image),
+            ("w_gan", self.w_gan),
+            ("w_pseudo", self.w_pseudo),
+        ])
+    }
+}
+
+/// The current domain's share r of the solver loss in domain `t` (1-based): 1 without a
+/// replay; `new_share`, or 1/t where it is 0.
+fn mixing_ratio(new_share: f32, t: u32, replay: bool) -> f32 {
+    match (replay, new_share) {
+        (false, _) => 1.0,
+        (true, s) if s > 0.0 => s,
+        (true, _) => 1.0 / t.max(1) as f32,
     }
 }
 
@@ -270,8 +302,7 @@ impl GenerativeReplay {
             // The replayed images x̂ (even rows; odd rows are their augmented copies).
             terms[6] = pixel_spread(&rows.iter().step_by(2).map(|v| v.as_slice()).collect::<Vec<_>>());
         }
-        let t = self.domains.max(1) as f32;
-        let r = if replay.is_some() { 1.0 / t } else { 1.0 };
+        let r = mixing_ratio(self.params.new_share, self.domains, replay.is_some());
         let (m, sq) = (self.train.margin, self.train.squared);
         let n_real = real.inputs.len();
         let mut inputs = real.inputs;
@@ -312,6 +343,7 @@ impl GenerativeReplay {
             // Per replay (the mean over its descriptor's entries times their number).
             terms[2] = Some(g.value(l_dist).item() * dim as f32);
             let l_dist = g.scale(l_dist, self.params.w_distill * dim as f32);
+            let l_rep = g.scale(l_rep, self.params.w_pseudo);
             let rep = g.add(l_rep, l_dist);
             let rep = g.scale(rep, 1.0 - r);
             total = g.add(total, rep);
@@ -472,5 +504,33 @@ impl Learner for GenerativeReplay {
         };
         self.last_domain = loaded.meta.get("last_domain").cloned();
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mixing_ratio_is_one_over_t_unless_set() {
+        assert_eq!(mixing_ratio(0.0, 1, false), 1.0);
+        assert_eq!(mixing_ratio(0.0, 2, true), 0.5);
+        assert!((mixing_ratio(0.0, 3, true) - 1.0 / 3.0).abs() < 1e-7);
+        assert_eq!(mixing_ratio(0.8, 3, true), 0.8);
+        assert_eq!(mixing_ratio(1.0, 2, true), 1.0);
+        // Without a replay the current domain is the whole loss, whatever new_share says.
+        assert_eq!(mixing_ratio(0.3, 2, false), 1.0);
+    }
+
+    #[test]
+    fn check_rejects_a_share_outside_the_unit_interval_and_negative_weights() {
+        let ok = GrParams::default();
+        assert!(ok.check().is_ok());
+        for bad in [-0.1, 1.5, f32::NAN] {
+            let e = GrParams { new_share: bad, ..ok.clone() }.check().unwrap_err();
+            assert!(e.contains("new_share"), "{e}");
+        }
+        let e = GrParams { w_pseudo: -1.0, ..ok.clone() }.check().unwrap_err();
+        assert!(e.contains("w_pseudo"), "{e}");
     }
 }
