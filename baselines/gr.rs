@@ -196,7 +196,9 @@ impl Method for GenerativeReplay {
     const SUMMARY: &'static str =
         "deep generative replay on the GPL network: GAN generator with a noise prior, uniform replay, distillation";
 
-    /// the solver, a GAN and the replayed batches (its measured ratio to `finetune`'s cost, rounded).
+    /// the solver, a GAN and the replayed batches (the example reports' training time per cell
+    /// relative to `finetune`'s, medians over seeds: City 2.7, Campus 7.0; the prior stays
+    /// between them).
     fn cost_prior(_params: &Self::Params) -> crate::method::CostPrior {
         crate::method::CostPrior::times(3.5)
     }

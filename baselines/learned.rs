@@ -505,6 +505,10 @@ impl Sequential {
     }
 }
 
+/// `$cost`: the method's epoch cost relative to `finetune`'s, the progress display's prior
+/// (the example reports' training time per cell relative to `finetune`'s, medians over
+/// seeds: netvlad City 1.72, Campus 1.91; si 0.94, 1.02; ewc 0.78, 1.00; `joint`'s
+/// cumulative schedule is priced by the segments it passes over, not by this factor).
 macro_rules! sequential_method {
     ($ty:ident, $name:literal, $scheme:expr, $params:ty, $cost:literal, $summary:literal) => {
         #[doc = $summary]
@@ -588,7 +592,7 @@ sequential_method!(
     "netvlad",
     Scheme::NetVlad,
     NetVladParams,
-    1.1,
+    1.8,
     "E (with three context convolutions) + NetVLAD, triplet loss, naive sequential fine-tuning"
 );
 sequential_method!(
@@ -620,7 +624,7 @@ sequential_method!(
     "ewc",
     Scheme::Regularized,
     EwcParams,
-    1.2,
+    1.0,
     "GPL network fine-tuned with online Elastic Weight Consolidation (diagonal Fisher penalty)"
 );
 

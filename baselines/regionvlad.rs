@@ -178,9 +178,10 @@ impl Method for RegionVlad {
     const SUMMARY: &'static str =
         "RegionVLAD (Khaliq et al. 2019): CNN trained like netvlad, top-N feature-map regions, hard-assignment VLAD";
 
-    /// netvlad's training and the region pooling (the example runs' measured ratio to `finetune`).
+    /// netvlad's training and the region pooling (the example reports' training time per
+    /// cell relative to `finetune`'s, medians over seeds: City 1.56, Campus 1.90).
     fn cost_prior(_params: &Self::Params) -> crate::method::CostPrior {
-        crate::method::CostPrior::times(1.2)
+        crate::method::CostPrior::times(1.7)
     }
     fn build(params: RegionVladParams, ctx: &BuildCtx) -> Result<Self> {
         let inner = Sequential::build(Self::NAME, Scheme::NetVlad, params.net.clone(), Reg::None, ctx)?;

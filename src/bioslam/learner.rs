@@ -148,9 +148,12 @@ impl Method for Bioslam {
     const SUMMARY: &'static str =
         "BioSLAM: GPL network + generative replay from the BiLM dual memory (rewards, consolidation, forgetting)";
 
-    /// the GPL network with G, D and the replayed expectations (its measured ratio to `finetune`'s cost, rounded).
+    /// the GPL network with G, D and the replayed expectations: 4.2 × `finetune`'s epoch,
+    /// the median over its five variants of the example reports' training time per cell
+    /// relative to `finetune`'s (medians over seeds; City 3.2–5.0, Campus 3.9–5.2,
+    /// docs/performance.md).
     fn cost_prior(_params: &Self::Params) -> crate::method::CostPrior {
-        crate::method::CostPrior::times(3.5)
+        crate::method::CostPrior::times(4.2)
     }
     /// 2.5 × the GPL network's (G, D, their optimizers, the rewards' batches, a full static
     /// memory: measured 0.54 GiB beyond the shared part on Campus, against 0.22 for
