@@ -125,9 +125,7 @@ impl MethodParams for GrParams {
         if self.noise_dim == 0 {
             return Err("noise_dim must be at least 1".into());
         }
-        if !(0.0..=1.0).contains(&self.new_share) {
-            return Err(format!("new_share must be in [0, 1], got {}", self.new_share));
-        }
+        crate::method::unit_interval(&[("new_share", self.new_share)])?;
         crate::method::nonnegative(&[
             ("w_distill", self.w_distill),
             ("w_image", self.w_image),

@@ -153,9 +153,7 @@ impl MethodParams for BioslamParams {
         if self.memory_clusters == 0 || self.per_cluster == 0 || self.max_clusters == 0 {
             return Err("memory_clusters, per_cluster and max_clusters must be at least 1".into());
         }
-        if !(0.0..=1.0).contains(&self.gamma) {
-            return Err(format!("gamma must be in [0, 1], got {}", self.gamma));
-        }
+        crate::method::unit_interval(&[("gamma", self.gamma)])?;
         crate::method::nonnegative(&[
             ("lambda", self.lambda),
             ("w_replay", self.w_replay),

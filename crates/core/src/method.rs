@@ -126,6 +126,14 @@ impl CostPrior {
     }
 }
 
+/// The first of `values` outside [0, 1] (or not a number), as a message naming it.
+pub fn unit_interval(values: &[(&str, f32)]) -> std::result::Result<(), String> {
+    match values.iter().find(|(_, v)| !(0.0..=1.0).contains(v)) {
+        Some((name, v)) => Err(format!("{name} must be in [0, 1], got {v}")),
+        None => Ok(()),
+    }
+}
+
 /// The first of `values` that is negative or not finite, as a message naming it.
 pub fn nonnegative(values: &[(&str, f32)]) -> std::result::Result<(), String> {
     match values.iter().find(|(_, v)| !(*v >= 0.0 && v.is_finite())) {
