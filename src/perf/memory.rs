@@ -168,7 +168,7 @@ pub fn run(
                 let done = st.cells.first().map_or(0, |c| match c.state {
                     CellState::InProgress { segments_done } => segments_done,
                     CellState::Done => st.segments,
-                    CellState::NotStarted => 0,
+                    CellState::NotStarted | CellState::CopyOf { .. } => 0,
                 });
                 while after.len() < done.min(segments) {
                     after.push(hwm);

@@ -18,6 +18,9 @@ pub enum CellState {
     InProgress { segments_done: usize },
     /// No checkpoint yet.
     NotStarted,
+    /// A seed-independent method's cell for another seed than the protocol's first: it
+    /// never runs; the run writes it as a copy of that seed's cell when it ends.
+    CopyOf { seed: u64 },
 }
 
 /// One cell's state and when its checkpoint was last written.
@@ -68,9 +71,25 @@ pub fn status(dir: &Path) -> Result<RunStatus> {
     let methods: Vec<(String, String)> = rec.methods().into_iter().map(|(key, _)| key).collect();
     let seeds: Vec<u64> = rec.seeds().into_iter().filter_map(|s| u64::try_from(s).ok()).collect();
     let status = rec.str("status").to_string();
+    // Seed-independent method variants (`label` or `label/variant`) and the seed they run for.
+    let independent: Vec<&str> = rec
+        .run
+        .get("seed_independent")
+        .and_then(|v| v.as_array())
+        .map(|a| a.iter().filter_map(|v| v.as_str()).collect())
+        .unwrap_or_default();
+    let source =
+        rec.run.get("seed_independent_source").and_then(|v| v.as_integer()).and_then(|s| u64::try_from(s).ok());
     let mut cells = Vec::new();
     if aggregate_of == 0 {
-        for id in cells_of(&methods, &seeds, shard) {
+        let ids = cells_of(&methods, &seeds, shard);
+        // As the runner decides: a copy when this run (shard) holds the source seed's cell.
+        let copy_of = |id: &CellId| {
+            let key = if id.variant == "default" { id.label.clone() } else { format!("{}/{}", id.label, id.variant) };
+            let src = source.filter(|&s| s != id.seed && independent.contains(&key.as_str()))?;
+            ids.iter().any(|c| c.method_index == id.method_index && c.seed == src).then_some(src)
+        };
+        for id in ids.clone() {
             let cdir = dir.join(".cells").join(id.dir_name());
             let (done, state) = (cdir.join("done.json"), cdir.join("state.json"));
             let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
@@ -83,6 +102,8 @@ pub fn status(dir: &Path) -> Result<RunStatus> {
                     message: format!("corrupt checkpoint ({e}); delete it to rerun this cell"),
                 })?;
                 (CellState::InProgress { segments_done: s.progress.segments_done }, modified(&state))
+            } else if let Some(seed) = copy_of(&id) {
+                (CellState::CopyOf { seed }, None)
             } else {
                 (CellState::NotStarted, None)
             };
@@ -101,7 +122,12 @@ pub fn status(dir: &Path) -> Result<RunStatus> {
 }
 
 impl RunStatus {
-    /// (done, in progress, not started) cells.
+    /// Cells that are copies still to be written ([`CellState::CopyOf`]).
+    pub fn copies(&self) -> usize {
+        self.cells.iter().filter(|c| matches!(c.state, CellState::CopyOf { .. })).count()
+    }
+
+    /// (done, in progress, not started) cells, copies to be written left out.
     pub fn counts(&self) -> (usize, usize, usize) {
         let n = |f: fn(&CellState) -> bool| self.cells.iter().filter(|c| f(&c.state)).count();
         (
@@ -131,9 +157,13 @@ impl std::fmt::Display for RunStatus {
             );
         }
         let (done, running, pending) = self.counts();
+        let copies = match self.copies() {
+            0 => String::new(),
+            n => format!(", {n} copies of a seed-independent cell, written at the end"),
+        };
         writeln!(
             f,
-            "{}: protocol `{}`{shard}, {}; {} cells: {done} done, {running} in progress, {pending} not started",
+            "{}: protocol `{}`{shard}, {}; {} cells: {done} done, {running} in progress, {pending} not started{copies}",
             self.dir.display(),
             self.name,
             self.status,
@@ -148,6 +178,9 @@ impl std::fmt::Display for RunStatus {
                     format!("{segments_done}/{} segments", self.segments)
                 }
                 CellState::NotStarted => "not started".to_string(),
+                CellState::CopyOf { seed } => {
+                    format!("copy of seed {seed}'s cell, written at the end (seed-independent)")
+                }
             };
             let when = c.updated.map(|t| format!("  (last written {})", stamp(t))).unwrap_or_default();
             writeln!(f, "  {key:<width$}  seed {:<3} {what}{when}", c.id.seed)?;
@@ -219,5 +252,34 @@ variant = "x"
         let st = status(dir.path()).unwrap();
         assert_eq!((st.aggregate_of, st.cells.len(), st.shard), (2, 0, None));
         assert!(st.to_string().contains("aggregate of 2 runs, complete"), "{st}");
+    }
+
+    /// A seed-independent method's cells for seeds 1 and 2 are copies of its seed-0 cell
+    /// when the run holds that cell, and are not counted as cells still to start; a shard
+    /// without the seed-0 cell runs them itself.
+    #[test]
+    fn status_tells_copies_of_seed_independent_cells_from_cells_to_run() {
+        let dir = tempfile::tempdir().unwrap();
+        let independent = "seed_independent = [\"a\"]\nseed_independent_source = 0\n";
+        let unsharded = RUN.replace("shard = \"2/3\"\n", &format!("shard = \"1/1\"\n{independent}"));
+        std::fs::write(dir.path().join("run.toml"), &unsharded).unwrap();
+        let d = dir.path().join(".cells").join("a__default__seed0");
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join("done.json"), "{}").unwrap();
+        let st = status(dir.path()).unwrap();
+        let states: Vec<CellState> = st.cells.iter().map(|c| c.state.clone()).collect();
+        use CellState::*;
+        assert_eq!(states, vec![Done, CopyOf { seed: 0 }, CopyOf { seed: 0 }, NotStarted, NotStarted, NotStarted]);
+        assert_eq!((st.counts(), st.copies()), ((1, 0, 3), 2));
+        let text = st.to_string();
+        assert!(text.contains("6 cells: 1 done, 0 in progress, 3 not started, 2 copies"), "{text}");
+        assert!(text.contains("  a/default  seed 1   copy of seed 0's cell"), "{text}");
+
+        // Shard 2/3 holds (a, seed 1) but not (a, seed 0): it runs that cell itself.
+        let sharded = RUN.replace("shard = \"2/3\"\n", &format!("shard = \"2/3\"\n{independent}"));
+        std::fs::write(dir.path().join("run.toml"), sharded).unwrap();
+        let st = status(dir.path()).unwrap();
+        assert_eq!(st.cells[0].state, NotStarted);
+        assert_eq!(st.copies(), 0);
     }
 }
