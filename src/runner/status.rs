@@ -159,7 +159,8 @@ impl std::fmt::Display for RunStatus {
         let (done, running, pending) = self.counts();
         let copies = match self.copies() {
             0 => String::new(),
-            n => format!(", {n} copies of a seed-independent cell, written at the end"),
+            1 => ", 1 copy of a seed-independent cell, written at the end".to_string(),
+            n => format!(", {n} copies of seed-independent cells, written at the end"),
         };
         writeln!(
             f,

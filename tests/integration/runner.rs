@@ -126,7 +126,7 @@ fn same_seed_gives_byte_identical_csvs_and_resume_continues_identically() {
     assert!(!c.join("curves.csv").exists(), "a halted run writes no final CSV");
     assert!(std::fs::read_to_string(c.join("run.toml")).unwrap().contains("status = \"running\""));
     // `bench status` of the halted run: 2 methods × seeds 3, 4, each checkpointed after one
-    // segment, but raw's seed 4, a copy of its seed 3 made when that one is done; a
+    // segment, but raw's seed 4, a copy of its seed 3 written when the run ends (shown as such); a
     // complete run's cells are all done.
     let st = runner::status::status(&c).unwrap();
     assert_eq!(st.status, "running");
@@ -139,12 +139,15 @@ fn same_seed_gives_byte_identical_csvs_and_resume_continues_identically() {
             ("mean-sub", 3, one.clone()),
             ("mean-sub", 4, one.clone()),
             ("raw", 3, one),
-            ("raw", 4, CellState::NotStarted)
+            ("raw", 4, CellState::CopyOf { seed: 3 })
         ]
         .map(|(m, s, st)| (m.to_string(), s, st))
         .to_vec()
     );
-    assert!(st.to_string().contains("4 cells: 0 done, 3 in progress, 1 not started"), "{st}");
+    assert!(
+        st.to_string().contains("4 cells: 0 done, 3 in progress, 0 not started, 1 copy of a seed-independent cell"),
+        "{st}"
+    );
     assert!(st.to_string().contains(&format!("1/{} segments", st.segments)), "{st}");
     run(&p, &c, true, None).unwrap();
     assert_same_csvs(&a, &c);
