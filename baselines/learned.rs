@@ -23,11 +23,14 @@
 //! - State (weights, Adam moments, and for `joint` the kept frames) is checkpointed as
 //!   safetensors bytes.
 use super::continual::{Continual, Ewc, EwcParams, Si, SiParams};
+use super::er::{self, ErParams, ReplayConfig};
 use crate::data::{DomainInfo, Frame, FrameShape, Segment};
 use crate::error::{Error, Result};
 use crate::gpl::train::{
-    loc_loss, make_batch, nonfinite_loss, plan_epoch, positive_lists, triplet_step, Batch, SegmentState, TrainConfig,
+    loc_loss, make_batch, nonfinite_loss, plan_epoch, positive_lists, triplet_step, Batch, SegmentState, TermMeans,
+    TrainConfig,
 };
+use crate::nn::graph::Tuple;
 use crate::gpl::{Gpl, GplParams};
 use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, TrainCtx};
 use crate::method::{BuildCtx, Method, MethodParams};
@@ -149,6 +152,8 @@ pub(crate) enum Scheme {
     Joint,
     /// `finetune` plus a regularizer (`si`, `ewc`).
     Regularized,
+    /// `finetune` plus a bounded buffer of real frames replayed every step (`er`).
+    Replay,
 }
 
 /// The regularizer (if any) a method's parameters ask for.
@@ -164,6 +169,19 @@ pub(crate) trait SequentialParams: MethodParams {
     /// `joint`'s schedule (the others have none).
     fn schedule(&self) -> JointSchedule {
         JointSchedule::SharedSteps
+    }
+    /// `er`'s buffer and replay (the others have none).
+    fn replay(&self, _shape: FrameShape) -> Option<ReplayConfig> {
+        None
+    }
+}
+
+impl SequentialParams for ErParams {
+    fn split(self) -> (GplParams, Reg) {
+        (self.net, Reg::None)
+    }
+    fn replay(&self, shape: FrameShape) -> Option<ReplayConfig> {
+        Some(self.replay_config(shape))
     }
 }
 
@@ -214,6 +232,8 @@ pub struct Sequential {
     schedule: JointSchedule,
     /// Fit the NetVLAD centroids again at each new domain's first segment.
     recluster: bool,
+    /// `er`: the buffer's capacity and the replay (its buffer is `kept`).
+    replay: Option<ReplayConfig>,
 }
 
 impl Sequential {
@@ -248,6 +268,7 @@ impl Sequential {
             last_domain: None,
             schedule: JointSchedule::SharedSteps,
             recluster,
+            replay: None,
         })
     }
 
@@ -272,7 +293,82 @@ impl Sequential {
             let (net, train) = (&self.net, &self.train);
             ctx.time("consolidation", |c| reg.end_segment(net, segment, train, &mut c.rng));
         }
+        if let Some(cfg) = self.replay {
+            ctx.time("memory", |c| self.keep_in_buffer(segment, cfg.capacity, &mut c.rng));
+        }
         Ok(())
+    }
+
+    /// `er`: the segment joins the buffer and every kept segment is cut back to its
+    /// water-filling quota (a random subset of its frames, in stream order).
+    fn keep_in_buffer(&mut self, segment: &Segment, capacity: usize, rng: &mut rand_chacha::ChaCha8Rng) {
+        if segment.frames.is_empty() || self.kept.iter().any(|(s, _)| s.index == segment.index) {
+            return;
+        }
+        self.kept.push((segment.clone(), Vec::new()));
+        let sizes: Vec<usize> = self.kept.iter().map(|(s, _)| s.frames.len()).collect();
+        let quotas = er::quotas(&sizes, capacity);
+        for ((s, lists), q) in self.kept.iter_mut().zip(quotas) {
+            if s.frames.len() > q || lists.is_empty() {
+                er::subsample(s, q, rng);
+                let metas: Vec<_> = s.frames.iter().map(|f| &f.meta).collect();
+                *lists = positive_lists(&metas, s.positive_radius_m);
+            }
+        }
+        self.kept.retain(|(s, _)| !s.frames.is_empty());
+    }
+
+    /// `er`'s replayed rows of one step: an epoch plan's first batch of anchors and
+    /// positives from one kept segment chosen uniformly (None while the buffer is empty
+    /// or its segment has no anchor with a positive).
+    fn draw_replay(&self, rows: usize, rng: &mut rand_chacha::ChaCha8Rng) -> Option<Batch> {
+        if self.kept.is_empty() {
+            return None;
+        }
+        let (seg, lists) = &self.kept[rng.random_range(0..self.kept.len())];
+        let picked = plan_epoch(lists, rows, rng).into_iter().next()?;
+        let frames: Vec<&Frame> = seg.frames.iter().collect();
+        let b = make_batch(&frames, &picked, &self.train, seg.positive_radius_m, seg.negative_radius_m, rng);
+        (!b.tuples.is_empty()).then_some(b)
+    }
+
+    /// `er`'s step: L_loc(real) + w · L_loc(replayed), one forward pass over both sets of
+    /// rows, each mean over its own tuples; returns the total and the two terms.
+    fn replay_step(&mut self, real: Batch, replay: Option<Batch>, w: f32) -> (f32, f32, Option<f32>) {
+        let (margin, squared) = (self.train.margin, self.train.squared);
+        let Some(replay) = replay else {
+            let l = triplet_step(&mut self.net, &mut self.adam, &real, margin, squared);
+            return (l, l, None);
+        };
+        let n_real = real.inputs.len();
+        let mut inputs = real.inputs;
+        inputs.extend(replay.inputs);
+        let shifted: Vec<Tuple> = replay
+            .tuples
+            .into_iter()
+            .map(|t| Tuple {
+                anchor: t.anchor + n_real,
+                positives: t.positives.iter().map(|p| p + n_real).collect(),
+                negatives: t.negatives.iter().map(|n| n + n_real).collect(),
+            })
+            .collect();
+        let mut g = Graph::new(true);
+        let refs: Vec<&[f32]> = inputs.iter().map(|v| v.as_slice()).collect();
+        let x = self.net.input(&mut g, &refs);
+        let f = self.net.describe(&mut g, x);
+        let lr = g.triplet(f, &real.tuples, margin, squared);
+        let lr = g.mean(lr);
+        let lp = g.triplet(f, &shifted, margin, squared);
+        let lp = g.mean(lp);
+        let (l_real, l_replay) = (g.value(lr).item(), g.value(lp).item());
+        let wp = g.scale(lp, w);
+        let total = if real.tuples.is_empty() { wp } else { g.add(lr, wp) };
+        let loss = g.value(total).item();
+        if loss.is_finite() {
+            let grads = g.backward(total, self.net.store.len());
+            self.adam.step(&mut self.net.store, &grads);
+        }
+        (loss, l_real, Some(l_replay))
     }
 
     /// One Adam step on L_loc plus the regularizer's penalty; returns the total loss.
@@ -347,6 +443,7 @@ impl Sequential {
             _ => plan_epoch(self.state.lists(), batch, &mut ctx.rng).into_iter().map(|rows| (None, rows)).collect(),
         };
         let steps = plan.len();
+        let mut terms = TermMeans::new(&["loc_real", "loc_replay"]);
         for (mut k, mut rows) in plan {
             if (self.scheme, self.schedule) == (Scheme::Joint, JointSchedule::SharedSteps) {
                 // A kept segment, with probability proportional to its size.
@@ -372,7 +469,15 @@ impl Sequential {
                 continue;
             }
             let b = make_batch(&frames, &rows, &self.train, pos_r, neg_r, &mut ctx.rng);
-            let loss = ctx.time("optimization", |_| self.step(&b));
+            let loss = if let Some(cfg) = self.replay {
+                let replay = ctx.time("replay", |c| self.draw_replay(cfg.rows, &mut c.rng));
+                done += replay.as_ref().map_or(0, |r| r.inputs.len());
+                let (loss, real, replayed) = ctx.time("optimization", |_| self.replay_step(b, replay, cfg.weight));
+                terms.add(&[Some(real), replayed]);
+                loss
+            } else {
+                ctx.time("optimization", |_| self.step(&b))
+            };
             if !loss.is_finite() {
                 return Err(nonfinite_loss(self.name, loss, segment, ctx));
             }
@@ -382,7 +487,7 @@ impl Sequential {
         Ok(EpochStats {
             loss: Some(if steps > 0 { total / steps as f64 } else { 0.0 }),
             samples: done,
-            ..Default::default()
+            terms: terms.means(),
         })
     }
 
@@ -401,11 +506,17 @@ impl Sequential {
                 ..MemoryActivity::default()
             });
         }
-        (self.scheme == Scheme::Joint).then(|| {
+        matches!(self.scheme, Scheme::Joint | Scheme::Replay).then(|| {
             let frames: usize = self.kept.iter().map(|(s, _)| s.frames.len()).sum();
             MemoryActivity {
                 store_bytes: (frames * self.shape.len() * 4) as u64,
                 static_traces: frames,
+                // `er`'s buffer per trajectory and domain (`joint` keeps everything).
+                shares: if self.scheme == Scheme::Replay && frames > 0 {
+                    er::shares(self.kept.iter().flat_map(|(s, _)| s.frames.iter().map(|f| &f.meta)))
+                } else {
+                    Vec::new()
+                },
                 ..MemoryActivity::default()
             }
         })
@@ -520,9 +631,11 @@ macro_rules! sequential_method {
             const SUMMARY: &'static str = $summary;
             fn build(params: $params, ctx: &BuildCtx) -> Result<Self> {
                 let schedule = params.schedule();
+                let replay = params.replay(ctx.shape);
                 let (net, reg) = params.split();
                 let mut s = Sequential::build($name, $scheme, net, reg, ctx)?;
                 s.schedule = schedule;
+                s.replay = replay;
                 Ok($ty(s))
             }
             fn cost_prior(params: &$params) -> crate::method::CostPrior {
@@ -533,10 +646,13 @@ macro_rules! sequential_method {
                 }
             }
             /// The GPL network's; `joint` keeps every streamed frame.
-            fn memory_prior(_params: &$params, shape: FrameShape) -> crate::method::MemoryPrior {
+            fn memory_prior(params: &$params, shape: FrameShape) -> crate::method::MemoryPrior {
                 let mut m = crate::method::MemoryPrior::learned(shape);
                 if $scheme == Scheme::Joint {
                     m.per_streamed_frame = 4 * shape.len() as u64;
+                }
+                if let Some(r) = params.replay(shape) {
+                    m.fixed += (4 * r.capacity * shape.len()) as u64;
                 }
                 m
             }
@@ -569,7 +685,7 @@ macro_rules! sequential_method {
                 self.0.net.store.numel()
             }
             fn keeps_raw_frames(&self) -> bool {
-                self.0.scheme == Scheme::Joint
+                matches!(self.0.scheme, Scheme::Joint | Scheme::Replay)
             }
             fn save_state(&self) -> Result<Option<Vec<u8>>> {
                 self.0.save_state()
@@ -627,6 +743,14 @@ sequential_method!(
     1.0,
     "GPL network fine-tuned with online Elastic Weight Consolidation (diagonal Fisher penalty)"
 );
+sequential_method!(
+    ExperienceReplay,
+    "er",
+    Scheme::Replay,
+    ErParams,
+    1.5,
+    "positive control (not of the paper): finetune plus a bounded buffer of real frames, BioSLAM's static-memory bytes, replayed every step (keeps raw frames)"
+);
 
 #[cfg(test)]
 mod tests {
@@ -657,6 +781,59 @@ mod tests {
         .unwrap();
         f.train_epoch(&s1, &mut TrainCtx::new(1, 0, 1, 1, 3.0, 10.0)).unwrap();
         assert_eq!(f.train_epoch(&s2, &mut TrainCtx::new(1, 1, 2, 1, 3.0, 10.0)).unwrap().samples, 24);
+    }
+
+    /// `er`: each segment joins the buffer at its end, the buffer stays within its
+    /// capacity and balanced over the segments (water-filling), each step adds the replayed
+    /// rows (none before the first segment ends), and a checkpoint carries the buffer.
+    #[test]
+    fn er_keeps_a_balanced_bounded_buffer_and_replays_it() {
+        let shape = segment(0, 4).frames[0].shape;
+        // A budget that buys 30 frames of this shape.
+        let budget = 30.0 / er::capacity_frames(1.0, shape, GplParams::default().channels[2]) as f64;
+        let p = ErParams {
+            net: GplParams { clusters: 4, batch: 8, ..ErParams::default().net },
+            budget,
+            replay_batch: 4,
+            w_replay: 1.0,
+        };
+        assert_eq!(p.replay_config(shape).capacity, 30);
+        let ctx = BuildCtx { seed: 2, shape };
+        let mut l = ExperienceReplay::build(p.clone(), &ctx).unwrap();
+        assert!(l.keeps_raw_frames());
+        let segs = [segment(0, 24), segment(1, 16), segment(2, 8)];
+        let mut sizes = Vec::new();
+        for (i, s) in segs.iter().enumerate() {
+            let e = l.train_epoch(s, &mut TrainCtx::new(2, i, i as u64 + 1, 1, 3.0, 10.0)).unwrap();
+            // Finetune's rows (3, 2, 1 steps of 8) plus 4 replayed rows a step once a
+            // segment is kept.
+            let steps = s.frames.len().div_ceil(8);
+            assert_eq!(e.samples, steps * 8 + if i == 0 { 0 } else { steps * 4 }, "segment {i}");
+            assert_eq!(e.terms.contains_key("loc_replay"), i > 0, "segment {i}: {:?}", e.terms);
+            l.end_segment(s, &mut TrainCtx::new(2, i, i as u64 + 1, 0, 3.0, 10.0)).unwrap();
+            sizes.push(l.0.kept.iter().map(|(s, _)| s.frames.len()).collect::<Vec<_>>());
+        }
+        // 24 → [24]; 24 + 16 over 30 → [15, 15]; then 8 keeps all, the others 11 each.
+        assert_eq!(sizes, vec![vec![24], vec![15, 15], vec![11, 11, 8]]);
+        let m = l.memory().unwrap();
+        assert_eq!(m.static_traces, 30);
+        let share: f64 = m.shares.iter().filter(|s| s.kind == "trajectory" && s.group == "t2").map(|s| s.share).sum();
+        assert!((share - 8.0 / 30.0).abs() < 1e-12, "{:?}", m.shares);
+        // Every kept frame is one of its segment's, with its pixels.
+        for (k, _) in &l.0.kept {
+            let orig = &segs[k.index];
+            for f in &k.frames {
+                assert!(orig.frames.iter().any(|o| o.meta.id == f.meta.id && o.data == f.data));
+            }
+        }
+        let bytes = l.save_state().unwrap().unwrap();
+        let mut back = ExperienceReplay::build(p, &ctx).unwrap();
+        back.load_state(&bytes).unwrap();
+        assert_eq!(back.0.kept.len(), 3);
+        for ((a, la), (b, lb)) in l.0.kept.iter().zip(&back.0.kept) {
+            assert_eq!(a.frames.iter().map(|f| f.meta.id).collect::<Vec<_>>(), b.frames.iter().map(|f| f.meta.id).collect::<Vec<_>>());
+            assert_eq!(la, lb);
+        }
     }
 
     /// With `recluster`, the first epoch of a new domain fits the NetVLAD centroids again

@@ -33,6 +33,7 @@ pub const TUNED_LR_3E4: f32 = 3e-4;
 pub mod bow;
 pub mod cohog;
 pub mod continual;
+pub mod er;
 pub mod gr;
 pub mod learned;
 pub mod raw;

@@ -132,8 +132,66 @@ pub struct EvalOutcome {
     pub top_k: TopK,
     /// One per query, in the set's query order.
     pub per_query: Vec<QueryOutcome>,
+    /// `seen` sets: each trajectory's queries against its own references alone (see
+    /// [`per_trajectory`]); empty for `test` sets.
+    pub per_trajectory: Vec<TrajectoryOutcome>,
     pub inference: Duration,
     pub retrieval: Duration,
+}
+
+/// WR of one trajectory's query visits against that trajectory's own reference visits:
+/// the cell of the trajectory-level R matrix. Its query and reference sets stay the same
+/// whatever else was streamed, so a change of it is the model's alone (the domain's `seen`
+/// WR ranks against every streamed trajectory's references, a set that grows).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrajectoryOutcome {
+    pub trajectory: String,
+    /// Queries with a positive among the trajectory's references.
+    pub queries: usize,
+    pub wr: f64,
+}
+
+/// The per-trajectory outcomes of a set from its descriptors: for each of its trajectories
+/// (in the set's order), retrieval of its queries among its own references and their WR
+/// (a trajectory none of whose queries has a positive among them is left out).
+pub fn per_trajectory(
+    learner: &dyn Learner,
+    dataset: &dyn Dataset,
+    set: &EvalSet,
+    queries: &Descriptors,
+    refs: &Descriptors,
+    k: usize,
+) -> Result<Vec<TrajectoryOutcome>> {
+    let traj_of = |ids: &[FrameId]| -> Vec<String> { ids.iter().map(|&f| dataset.meta(f).trajectory.clone()).collect() };
+    let (q_traj, r_traj) = (traj_of(&set.queries), traj_of(&set.references));
+    let mut out = Vec::new();
+    for t in &set.trajectories {
+        let qs: Vec<usize> = (0..set.queries.len()).filter(|&q| &q_traj[q] == t).collect();
+        let rs: Vec<usize> = (0..set.references.len()).filter(|&r| &r_traj[r] == t).collect();
+        if qs.is_empty() || rs.is_empty() {
+            continue;
+        }
+        // Reference index in the set → index among the trajectory's references.
+        let mut local = vec![u32::MAX; set.references.len()];
+        for (i, &r) in rs.iter().enumerate() {
+            local[r] = i as u32;
+        }
+        let positives: Vec<Vec<u32>> = qs
+            .iter()
+            .map(|&q| set.positives[q].iter().map(|&r| local[r as usize]).filter(|&l| l != u32::MAX).collect())
+            .collect();
+        if queries_with_positives(&positives) == 0 {
+            continue;
+        }
+        let top = retrieve(learner, &queries.select(&qs), &refs.select(&rs), k)?;
+        let Some(recall) = recall_at_k(&top.rankings(qs.len()), &positives, k) else { continue };
+        out.push(TrajectoryOutcome {
+            trajectory: t.clone(),
+            queries: queries_with_positives(&positives),
+            wr: weighted_recall(&recall),
+        });
+    }
+    Ok(out)
 }
 
 /// Describes `ids` in chunks and checks the learner's contract on every chunk.
@@ -210,12 +268,17 @@ pub fn evaluate(learner: &dyn Learner, dataset: &dyn Dataset, set: &EvalSet, k: 
             }
         })
         .collect();
+    let per_trajectory = match set.split {
+        EvalSplit::Seen => per_trajectory(learner, dataset, set, &queries, &refs, k)?,
+        EvalSplit::Test => Vec::new(),
+    };
     Ok(EvalOutcome {
         recall,
         wr,
         scored_queries: set.scored_queries(),
         top_k,
         per_query,
+        per_trajectory,
         inference,
         retrieval: t.elapsed(),
     })

@@ -161,6 +161,7 @@ impl Registry {
                 MethodSpec::of::<baselines::learned::SiMethod>(),
                 MethodSpec::of::<baselines::learned::EwcMethod>(),
                 MethodSpec::of::<baselines::gr::GenerativeReplay>(),
+                MethodSpec::of::<baselines::learned::ExperienceReplay>(),
                 MethodSpec::of::<crate::external::External>(),
             ],
         }
@@ -253,6 +254,7 @@ mod tests {
             ("si", 3e-4),
             ("ewc", 1e-3),
             ("gr", 3e-4),
+            ("er", 3e-4),
             ("joint", 1e-3),
             ("bioslam", 1e-3),
         ] {

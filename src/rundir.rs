@@ -12,6 +12,7 @@ pub const RUN_CSVS: &[(&str, &[&str], &[&str])] = &[
     ("curves.csv", &["wr"], &["queries"]),
     ("recall_at_k.csv", &["recall"], &["queries"]),
     ("r_matrix.csv", &["wr"], &[]),
+    ("trajectory_r.csv", &["wr"], &["queries"]),
     ("continual_metrics.csv", &["value"], &[]),
     ("train.csv", &["loss", "samples"], &[]),
     ("losses.csv", &["value"], &[]),

@@ -94,6 +94,20 @@ pub struct RCell {
     pub wr: f64,
 }
 
+/// One cell of the trajectory-level R matrix (`trajectory_r.csv`): WR of a streamed
+/// trajectory's query visits against its own references (`seen` split), evaluated at the
+/// end of a segment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrajectoryCell {
+    /// The segment just ended (stream index) and its trajectory.
+    pub after_segment: usize,
+    pub after_trajectory: String,
+    pub domain: String,
+    pub trajectory: String,
+    pub queries: usize,
+    pub wr: f64,
+}
+
 /// One query of a test set, for the untrained model and after each domain (queries.csv).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct QueryRow {
@@ -123,6 +137,9 @@ pub struct CellResults {
     /// The report's qualitative views (absent from checkpoints written before them).
     #[serde(default)]
     pub queries: Vec<QueryRow>,
+    /// The trajectory-level R matrix's cells (absent from checkpoints written before it).
+    #[serde(default)]
+    pub trajectory_cells: Vec<TrajectoryCell>,
     #[serde(default)]
     pub similarity: Vec<SimilarityView>,
     #[serde(default)]
@@ -196,7 +213,10 @@ pub fn build_learner(ctx: &RunCtx, method: &MethodRun, seed: u64) -> Result<Box<
 /// Outcomes of a cell's evaluations, for learners with a [`Learner::revision`]: keyed by
 /// (revision, domain, split, trajectories streamed of the domain — the `seen` set only
 /// grows), holding (scored queries, recall@k, WR).
-type Reuse = HashMap<(u64, usize, EvalSplit, usize), (usize, Vec<f64>, f64, Vec<QueryOutcome>)>;
+type Reuse = HashMap<
+    (u64, usize, EvalSplit, usize),
+    (usize, Vec<f64>, f64, Vec<QueryOutcome>, Vec<crate::evaluation::TrajectoryOutcome>),
+>;
 
 #[allow(clippy::too_many_arguments)]
 fn evaluate_all(
@@ -207,6 +227,7 @@ fn evaluate_all(
     segment: i64,
     train_domain: &str,
     r_row: Option<usize>,
+    segment_end: Option<&str>,
     clock: &mut SegmentClock,
     reuse: &mut Reuse,
 ) -> Result<()> {
@@ -218,7 +239,7 @@ fn evaluate_all(
                 revision.map(|r| (r, j, split, if split == EvalSplit::Seen { progress.streamed[j].len() } else { 0 }));
             // A learner that describes as it did at the set's last evaluation: same outcome.
             let known = key.and_then(|k| reuse.get(&k)).cloned();
-            let (queries, recall, wr, per_query) = match known {
+            let (queries, recall, wr, per_query, per_trajectory) = match known {
                 Some(outcome) => outcome,
                 None => {
                     let set = match split {
@@ -237,7 +258,7 @@ fn evaluate_all(
                     clock.add("inference", out.inference);
                     clock.add("evaluation", out.retrieval);
                     let (Some(recall), Some(wr)) = (out.recall, out.wr) else { continue };
-                    let outcome = (out.scored_queries, recall, wr, out.per_query);
+                    let outcome = (out.scored_queries, recall, wr, out.per_query, out.per_trajectory);
                     if let Some(k) = key {
                         reuse.insert(k, outcome.clone());
                     }
@@ -258,6 +279,19 @@ fn evaluate_all(
                         x: m.position[0],
                         y: m.position[1],
                         outcome: *o,
+                    });
+                }
+            }
+            // The trajectory-level R matrix: at segment ends, the seen trajectories.
+            if let (EvalSplit::Seen, Some(after)) = (split, segment_end) {
+                for t in per_trajectory {
+                    progress.results.trajectory_cells.push(TrajectoryCell {
+                        after_segment: segment as usize,
+                        after_trajectory: after.to_string(),
+                        domain: domain.clone(),
+                        trajectory: t.trajectory,
+                        queries: t.queries,
+                        wr: t.wr,
                     });
                 }
             }
@@ -330,7 +364,7 @@ pub fn run_cell(
     }
     if progress.segments_done == 0 && progress.results.curves.is_empty() {
         // The untrained model (epoch 0): the FWT baseline b_j.
-        evaluate_all(ctx, cache, learner, &mut progress, -1, "none", None, &mut clock, &mut reuse)?;
+        evaluate_all(ctx, cache, learner, &mut progress, -1, "none", None, None, &mut clock, &mut reuse)?;
         let t = Instant::now();
         let views = super::views::record(ctx, cache.tests(), learner, progress.global_epoch, "none")?;
         progress.results.similarity.extend(views.similarity);
@@ -401,7 +435,7 @@ pub fn run_cell(
             });
             memory_rows(learner, &mut progress, sidx, "epoch")?;
             if e < p.epochs_per_segment && progress.global_epoch.is_multiple_of(p.eval_every as u64) {
-                evaluate_all(ctx, cache, learner, &mut progress, sidx, &seg.domain, None, &mut clock, &mut reuse)?;
+                evaluate_all(ctx, cache, learner, &mut progress, sidx, &seg.domain, None, None, &mut clock, &mut reuse)?;
             }
             on_epoch();
         }
@@ -418,7 +452,18 @@ pub fn run_cell(
         memory_rows(learner, &mut progress, sidx, "consolidated")?;
         if seg.last_of_domain || progress.global_epoch.is_multiple_of(p.eval_every as u64) {
             let r_row = seg.last_of_domain.then_some(seg.domain_index);
-            evaluate_all(ctx, cache, learner, &mut progress, sidx, &seg.domain, r_row, &mut clock, &mut reuse)?;
+            evaluate_all(
+                ctx,
+                cache,
+                learner,
+                &mut progress,
+                sidx,
+                &seg.domain,
+                r_row,
+                Some(&seg.trajectory),
+                &mut clock,
+                &mut reuse,
+            )?;
             if seg.last_of_domain {
                 let t = Instant::now();
                 let views = super::views::record(ctx, cache.tests(), learner, progress.global_epoch, &seg.domain)?;

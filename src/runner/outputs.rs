@@ -68,6 +68,34 @@ fn r_matrix(res: &CellResults, split: EvalSplit, t: usize) -> RMatrix {
     m
 }
 
+/// The trajectory-level R matrix of a cell (`seen` split): trajectories in stream order;
+/// row i holds, after the last segment of trajectory i, the WR of every trajectory streamed
+/// so far against its own references (column j ≤ i).
+pub fn trajectory_matrix(res: &CellResults) -> (Vec<String>, RMatrix) {
+    let mut order: Vec<&str> = Vec::new();
+    for c in &res.trajectory_cells {
+        if !order.contains(&c.after_trajectory.as_str()) {
+            order.push(&c.after_trajectory);
+        }
+    }
+    let mut m = RMatrix::new(order.len());
+    for (i, t) in order.iter().enumerate() {
+        // The state after the trajectory's last segment.
+        let Some(last) = res.trajectory_cells.iter().filter(|c| c.after_trajectory == *t).map(|c| c.after_segment).max()
+        else {
+            continue;
+        };
+        for c in res.trajectory_cells.iter().filter(|c| c.after_segment == last) {
+            if let Some(j) = order.iter().position(|o| *o == c.trajectory) {
+                if j <= i {
+                    m.set(i, j, c.wr);
+                }
+            }
+        }
+    }
+    (order.into_iter().map(String::from).collect(), m)
+}
+
 /// The continual-learning metrics of one cell and split (only those that are defined).
 pub fn continual_metrics(res: &CellResults, split: EvalSplit, domains: &[String]) -> Vec<(&'static str, f64)> {
     let t = domains.len();
@@ -112,6 +140,19 @@ pub fn continual_metrics(res: &CellResults, split: EvalSplit, domains: &[String]
     }
     let (xs, ys): (Vec<f64>, Vec<f64>) = dedup.into_iter().unzip();
     put("auc_wr", normalized_auc(&xs, &ys));
+    // Within-domain retention: the trajectory-level R matrix (`seen` only).
+    if split == EvalSplit::Seen {
+        let (_, tm) = trajectory_matrix(res);
+        if tm.size() >= 2 {
+            let values = [
+                ("trajectory_acc", tm.acc()),
+                ("trajectory_bwt", tm.bwt()),
+                ("trajectory_forgetting", tm.forgetting()),
+                ("trajectory_learning_accuracy", tm.learning_accuracy()),
+            ];
+            out.extend(values.into_iter().filter_map(|(name, v)| Some((name, v?))));
+        }
+    }
     out
 }
 
@@ -195,6 +236,17 @@ pub fn write_csvs(ctx: &RunCtx, dir: &Path, cells: &[(CellId, CellResults)]) -> 
         "pc2",
     ]);
     let mut matrices: Vec<(String, CsvTable)> = Vec::new();
+    let mut traj = CsvTable::new([
+        "method",
+        "variant",
+        "seed",
+        "after_segment",
+        "after_trajectory",
+        "domain",
+        "trajectory",
+        "queries",
+        "wr",
+    ]);
 
     for (id, res) in cells {
         for c in &res.curves {
@@ -236,6 +288,18 @@ pub fn write_csvs(ctx: &RunCtx, dir: &Path, cells: &[(CellId, CellResults)]) -> 
                 fmt_f64(c.wr),
             ]);
             rmat.push(row);
+        }
+        for c in &res.trajectory_cells {
+            let mut row = id_cols(id);
+            row.extend([
+                c.after_segment.to_string(),
+                c.after_trajectory.clone(),
+                c.domain.clone(),
+                c.trajectory.clone(),
+                c.queries.to_string(),
+                fmt_f64(c.wr),
+            ]);
+            traj.push(row);
         }
         for split in [EvalSplit::Seen, EvalSplit::Test] {
             for (name, v) in continual_metrics(res, split, &p.domains) {
@@ -332,6 +396,7 @@ pub fn write_csvs(ctx: &RunCtx, dir: &Path, cells: &[(CellId, CellResults)]) -> 
     write("curves.csv", &curves)?;
     write("recall_at_k.csv", &recall)?;
     write("r_matrix.csv", &rmat)?;
+    write("trajectory_r.csv", &traj)?;
     write("continual_metrics.csv", &metrics)?;
     write("train.csv", &train)?;
     write("losses.csv", &losses)?;
