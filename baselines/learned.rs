@@ -511,6 +511,8 @@ impl Sequential {
             MemoryActivity {
                 store_bytes: (frames * self.shape.len() * 4) as u64,
                 static_traces: frames,
+                // `er` replays from its whole buffer: it is its dynamic memory too.
+                dynamic_traces: if self.scheme == Scheme::Replay { frames } else { 0 },
                 // `er`'s buffer per trajectory and domain (`joint` keeps everything).
                 shares: if self.scheme == Scheme::Replay && frames > 0 {
                     er::shares(self.kept.iter().flat_map(|(s, _)| s.frames.iter().map(|f| &f.meta)))

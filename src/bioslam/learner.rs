@@ -71,7 +71,7 @@
 //! between two unit-norm codes / 2: on a 500 m segment the clusters are places of similar
 //! appearance within ≈ 30–100 m.
 use super::memory::{DynamicMemory, MemoryConfig, StaticMemory, StaticParts, Trace};
-pub use super::params::{BioslamParams, GanFakes, LocTuples, Rewards};
+pub use super::params::{BioslamParams, GanFakes, LocTuples, RewardUpdate, Rewards};
 use super::rewards;
 use crate::data::{Frame, FrameId, FrameMeta, FrameShape, Segment};
 use crate::error::{Error, Result};
@@ -105,6 +105,21 @@ pub struct Bioslam {
     next_id: u64,
     /// With `balance_lambda`: λ was set (at the first consolidation).
     lambda_set: bool,
+    /// The last segment end's rewards, for `memory.csv`: per (group kind, group), the mean
+    /// R_ex and R_in of the static memory's traces (re-evaluated ones and the new
+    /// segment's), and the pixel spread of the decodings and of the real frames per domain.
+    reward_log: RewardLog,
+}
+
+/// What the last segment end measured of the rewards (see [`Bioslam`]'s `reward_log`).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+struct RewardLog {
+    /// (group kind, group, mean R_ex, mean R_in).
+    means: Vec<(String, String, f64, f64)>,
+    /// (domain, pixel spread of the stored traces' decodings).
+    decoded_spread: Vec<(String, f64)>,
+    /// (domain, pixel spread of the segment's real frames).
+    real_spread: Vec<(String, f64)>,
 }
 
 /// Replayed samples of one step.
@@ -201,6 +216,7 @@ impl Method for Bioslam {
             dynamic: DynamicMemory::default(),
             next_id: 0,
             lambda_set: false,
+            reward_log: RewardLog::default(),
         })
     }
 }
@@ -493,6 +509,16 @@ impl Bioslam {
         if !dynamic.is_empty() {
             out.push(q("ess", "", "", self.dynamic.effective_sample_size(self.memcfg.gamma)));
         }
+        for (kind, g, e, i) in &self.reward_log.means {
+            out.push(q("r_ex_mean", kind, g, *e));
+            out.push(q("r_in_mean", kind, g, *i));
+        }
+        for (d, v) in &self.reward_log.decoded_spread {
+            out.push(q("decoded_spread", "domain", d, *v));
+        }
+        for (d, v) in &self.reward_log.real_spread {
+            out.push(q("real_spread", "domain", d, *v));
+        }
         if let Some(t) = self.dynamic.turnover {
             out.push(q("turnover", "", "", t));
         }
@@ -587,7 +613,11 @@ impl Learner for Bioslam {
         for rows in plan {
             let b = make_batch(&frames, &rows, &self.train, ctx.positive_radius_m, ctx.negative_radius_m, &mut ctx.rng);
             let metas: Vec<&FrameMeta> = rows.iter().map(|&i| &frames[i].meta).collect();
-            let replay = ctx.time("replay", |c| self.draw_replay(&mut c.rng));
+            let mut replay = ctx.time("replay", |c| self.draw_replay(&mut c.rng));
+            if !self.params.replay {
+                // `no-replay`: drawn (the memory's counts move as usual), never trained on.
+                replay = None;
+            }
             let replayed = replay.as_ref().map_or(0, |r| r.metas.len());
             let losses = ctx.time("optimization", |c| self.step(b, metas, replay, c));
             if !losses.total.is_finite() {
@@ -621,13 +651,83 @@ impl Learner for Bioslam {
                 self.train.squared,
             )
         });
+        // Step 4 again for the stored traces: their rewards with the current networks,
+        // through their decodings (always measured and logged; applied with
+        // `reward_update = "segment-end"`).
+        let stored: Vec<(Vec<f32>, FrameMeta)> = self
+            .statics
+            .iter()
+            .map(|t| {
+                let meta = FrameMeta {
+                    id: FrameId(u32::MAX),
+                    domain: t.domain.to_string(),
+                    trajectory: t.trajectory.to_string(),
+                    visit: u32::MAX,
+                    index: 0,
+                    position: t.p,
+                    yaw: 0.0,
+                    timestamp: 0.0,
+                };
+                (t.z.to_vec(), meta)
+            })
+            .collect();
+        let again = ctx.time("rewards", |c| {
+            let flat: Vec<f32> = stored.iter().flat_map(|(z, _)| z.iter().copied()).collect();
+            let metas: Vec<FrameMeta> = stored.iter().map(|(_, m)| m.clone()).collect();
+            rewards::of_traces(
+                &self.net,
+                &flat,
+                &metas,
+                &self.train.augment,
+                c.positive_radius_m,
+                c.negative_radius_m,
+                self.train.margin,
+                self.train.squared,
+                &mut c.rng,
+            )
+        })?;
+        let combine = |ex: f32, inr: f32| match self.params.rewards {
+            Rewards::Both => ex + inr,
+            Rewards::External => ex,
+            Rewards::Internal => inr,
+        };
+        if self.params.reward_update == RewardUpdate::SegmentEnd && !stored.is_empty() {
+            let updated: Vec<f32> = again.r_ex.iter().zip(&again.r_in).map(|(&e, &i)| combine(e, i)).collect();
+            if let Some(k) = updated.iter().position(|r| !r.is_finite()) {
+                return Err(self.err("end_segment", format!("re-evaluated reward of stored trace {k} is {}", updated[k])));
+            }
+            self.statics.set_rewards(&updated);
+        }
+        {
+            // Per trajectory and domain: mean R_ex and R_in of the stored traces and the
+            // new segment's frames.
+            let mut groups: BTreeMap<(&str, String), (f64, f64, usize)> = BTreeMap::new();
+            let rows = stored
+                .iter()
+                .map(|(_, m)| m)
+                .zip(again.r_ex.iter().zip(&again.r_in))
+                .chain(frames.iter().map(|f| &f.meta).zip(r_ex.iter().zip(&r_in)));
+            for (m, (&e, &i)) in rows {
+                for (kind, g) in [("trajectory", &m.trajectory), ("domain", &m.domain)] {
+                    let s = groups.entry((kind, g.clone())).or_default();
+                    *s = (s.0 + e as f64, s.1 + i as f64, s.2 + 1);
+                }
+            }
+            let real: Vec<&[f32]> = frames.iter().map(|f| f.data.as_slice()).collect();
+            self.reward_log = RewardLog {
+                means: groups
+                    .into_iter()
+                    .map(|((kind, g), (e, i, n))| (kind.to_string(), g, e / n as f64, i / n as f64))
+                    .collect(),
+                decoded_spread: again.decoded_spread.iter().map(|(d, v)| (d.clone(), *v as f64)).collect(),
+                real_spread: crate::gpl::train::pixel_spread(&real)
+                    .map(|v| vec![(segment.domain.clone(), v as f64)])
+                    .unwrap_or_default(),
+            };
+        }
         let mut traces = Vec::with_capacity(frames.len());
         for (k, (f, z)) in frames.iter().zip(codes).enumerate() {
-            let reward = match self.params.rewards {
-                Rewards::Both => r_ex[k] + r_in[k],
-                Rewards::External => r_ex[k],
-                Rewards::Internal => r_in[k],
-            };
+            let reward = combine(r_ex[k], r_in[k]);
             if !reward.is_finite() {
                 return Err(self.err("end_segment", format!("reward of frame {} is {reward}", f.meta.id.0)));
             }
@@ -708,6 +808,7 @@ impl Learner for Bioslam {
             ("turnover", self.dynamic.turnover.map(|t| t.to_string()).unwrap_or_default()),
             ("lambda", self.memcfg.lambda.to_string()),
             ("lambda_set", self.lambda_set.to_string()),
+            ("reward_log", json(serde_json::to_string(&self.reward_log))?),
             ("static_traces", json(serde_json::to_string(&parts.headers))?),
             ("cluster_sizes", json(serde_json::to_string(&parts.sizes))?),
             ("dynamic_traces", json(serde_json::to_string(&dyn_headers))?),
@@ -768,6 +869,11 @@ impl Learner for Bioslam {
             self.memcfg.lambda = l.parse().map_err(|e| self.err("load_state", format!("`lambda`: {e}")))?;
         }
         self.lambda_set = loaded.meta.get("lambda_set").is_some_and(|v| v == "true");
+        // The last segment end's reward log (absent from checkpoints written before it).
+        self.reward_log = match loaded.meta.get("reward_log") {
+            Some(v) => serde_json::from_str(v).map_err(|e| self.err("load_state", format!("`reward_log`: {e}")))?,
+            None => RewardLog::default(),
+        };
         let dynamic_traces = self.unpack(dyn_headers, loaded.extra.remove("dynamic_z"), "dynamic memory")?;
         // The static codes and centroids move into the memory without a copy.
         let zdim: usize = self.code_shape().iter().product();

@@ -368,6 +368,14 @@ impl StaticMemory {
         self.heads.len()
     }
 
+    /// Sets every trace's reward R, in the order of [`StaticMemory::iter`] (`rewards`
+    /// holds one per trace; extra values are ignored, missing ones leave a trace's).
+    pub fn set_rewards(&mut self, rewards: &[f32]) {
+        for (h, &r) in self.heads.iter_mut().zip(rewards) {
+            h.reward = r;
+        }
+    }
+
     /// Number of clusters.
     pub fn clusters(&self) -> usize {
         self.sizes.len()

@@ -20,6 +20,18 @@ pub enum Rewards {
     Internal,
 }
 
+/// When the rewards of the traces in the static memory are evaluated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RewardUpdate {
+    /// At every segment end, every stored trace's R_ex and R_in are evaluated again with
+    /// the current networks, through its decoding (see `rewards::of_traces`): a trajectory
+    /// the network forgets gets a higher reward and more of the dynamic memory.
+    SegmentEnd,
+    /// Once, when the trace is made (the earlier behaviour: rewards frozen).
+    Once,
+}
+
 /// Which generated images the GAN's discriminator judges (and the generator loss covers).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -63,7 +75,9 @@ pub struct BioslamParams {
     pub lambda: f32,
     pub balance_lambda: bool,
     pub rewards: Rewards,
+    pub reward_update: RewardUpdate,
     pub clustering: bool,
+    pub replay: bool,
     pub replay_batch: usize,
     pub loc_tuples: LocTuples,
     pub w_replay: f32,
@@ -92,7 +106,9 @@ impl Default for BioslamParams {
             lambda: 0.01,
             balance_lambda: false,
             rewards: Rewards::Both,
+            reward_update: RewardUpdate::SegmentEnd,
             clustering: true,
+            replay: true,
             loc_tuples: LocTuples::Separate,
             w_replay: 1.0,
             w_image: 1.0,
@@ -134,6 +150,8 @@ impl MethodParams for BioslamParams {
         ("lambda", "λ (per metre) of the feature-spatial code c = [z/‖z‖, λ·p]"),
         ("balance_lambda", "set λ at the first consolidation so that both halves of c have the same spread over its traces, then keep it (`lambda` is then unused)"),
         ("rewards", "R = `both` (R_ex + R_in), `external` (the `no-rin` ablation) or `internal` (`no-rex`)"),
+        ("reward_update", "when stored traces' rewards are evaluated: `segment-end` (every trace of the static memory again at every segment end, through its decoding with the current networks) or `once` (when the trace is made: frozen)"),
+        ("replay", "train on the replayed traces (false: the memory is built, rewarded, drawn from and consolidated as usual, but no replayed term enters the loss: the `no-replay` control)"),
         ("clustering", "consolidate by k-means and downsampling (false: keep every trace, the `no-cluster` ablation)"),
         ("replay_batch", "traces replayed per Adam step, each with an augmented copy as positive (0: batch / 2, as many rows as the real batch)"),
         ("loc_tuples", "L_loc over `separate` real and replayed tuples (the paper's two expectations) or one `mixed` pool"),

@@ -4,6 +4,16 @@
 //!   q against the segment's frames (positives within the positive radius, negatives
 //!   beyond the negative radius), on the current descriptors F.
 //! - Internal reward R_in(q) = 1 − cos(E(q), E(A(q))) (eq. 11) on the flattened memory codes.
+//! - Stored traces' rewards evaluated again ([`of_traces`], with `reward_update =
+//!   "segment-end"`): the paper describes rewards that follow what the network forgets
+//!   (§VII, memory activity: a trajectory being forgotten gets a higher reward ratio and
+//!   more replay) but gives no formula for a trace whose frame is gone. Our reading: the
+//!   trace's frame is its decoding q̂ = G(z), so R_in = 1 − cos(E(q̂), E(A(q̂))) and R_ex is
+//!   the hardest-pair L_loc of q̂ in its replay tuple (positive A(q̂) and the stored traces
+//!   of its domain within the positive radius, negatives the stored traces beyond the
+//!   negative radius), all with the current E and G. A new trace's rewards stay those of
+//!   its real frame (eq. 10–11), so the two differ in scale by how well G decodes; the
+//!   learner logs both rewards' means per trajectory (`memory.csv`) to show it.
 use crate::data::{Frame, FrameMeta};
 use crate::gpl::train::{batch_tuples, Augment};
 use crate::gpl::Gpl;
@@ -33,6 +43,89 @@ pub fn external(
 }
 
 pub use crate::learner::cosine;
+
+/// Traces decoded per graph in [`of_traces`] (bounds its memory).
+const DECODE_CHUNK: usize = 64;
+
+/// What [`of_traces`] measured: per trace R_ex and R_in, and the decoded images' pixel
+/// spread per domain (a collapsed decoder's is ≈ 0).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TraceRewards {
+    pub r_ex: Vec<f32>,
+    pub r_in: Vec<f32>,
+    /// (domain, pixel spread of the domain's decodings), domains in first-seen order.
+    pub decoded_spread: Vec<(String, f32)>,
+}
+
+/// R_ex and R_in of stored traces (codes `codes`, one row per trace of `metas`), evaluated
+/// again with the current networks through their decodings (see the module
+/// documentation). `net` must have a decoder.
+#[allow(clippy::too_many_arguments)]
+pub fn of_traces(
+    net: &Gpl,
+    codes: &[f32],
+    metas: &[FrameMeta],
+    aug: &Augment,
+    pos_r: f64,
+    neg_r: f64,
+    margin: f32,
+    squared: bool,
+    rng: &mut ChaCha8Rng,
+) -> crate::error::Result<TraceRewards> {
+    let n = metas.len();
+    if n == 0 {
+        return Ok(TraceRewards::default());
+    }
+    let [c, h, w] = net.code_shape();
+    let zdim = c * h * w;
+    let shape = net.shape;
+    let flen = shape.len();
+    let mut decoded: Vec<f32> = Vec::with_capacity(n * flen);
+    for chunk in codes.chunks(DECODE_CHUNK * zdim) {
+        let mut g = Graph::new(false);
+        let z = g.input(crate::nn::Tensor::new(&[chunk.len() / zdim, c, h, w], chunk.to_vec()));
+        let q = net.decode(&mut g, z)?;
+        decoded.extend_from_slice(&g.value(q).data);
+    }
+    let images: Vec<&[f32]> = decoded.chunks(flen).collect();
+    let augmented: Vec<Vec<f32>> = images.iter().map(|q| aug.apply(q, shape, rng)).collect();
+    let arefs: Vec<&[f32]> = augmented.iter().map(|v| v.as_slice()).collect();
+    let (zq, za) = (net.codes(&images), net.codes(&arefs));
+    let r_in: Vec<f32> = zq.chunks(zdim).zip(za.chunks(zdim)).map(|(a, b)| 1.0 - cosine(a, b)).collect();
+    // Replay tuples: rows 0..n the decodings, n..2n their augmented copies.
+    let mut desc = net.descriptors_of_codes(&zq);
+    desc.extend(net.descriptors_of_codes(&za));
+    let tuples: Vec<crate::nn::Tuple> = (0..n)
+        .map(|i| {
+            let mut positives = vec![n + i];
+            let mut negatives = Vec::new();
+            for j in (0..n).filter(|&j| j != i) {
+                let d = metas[i].distance(&metas[j]);
+                if d <= pos_r && metas[i].domain == metas[j].domain {
+                    positives.push(j);
+                } else if d > neg_r {
+                    negatives.push(j);
+                }
+            }
+            crate::nn::Tuple { anchor: i, positives, negatives }
+        })
+        .collect();
+    let mut g = Graph::new(false);
+    let x = g.input(crate::nn::Tensor::new(&[2 * n, net.descriptor_dim()], desc));
+    let l = g.triplet(x, &tuples, margin, squared);
+    let r_ex = g.value(l).data.clone();
+    let mut decoded_spread: Vec<(String, f32)> = Vec::new();
+    for m in metas {
+        if decoded_spread.iter().any(|(d, _)| *d == m.domain) {
+            continue;
+        }
+        let rows: Vec<&[f32]> = images.iter().zip(metas).filter(|(_, k)| k.domain == m.domain).map(|(q, _)| *q).collect();
+        if let Some(s) = crate::gpl::train::pixel_spread(&rows) {
+            decoded_spread.push((m.domain.clone(), s));
+        }
+    }
+    Ok(TraceRewards { r_ex, r_in, decoded_spread })
+}
 
 /// R_in of every frame and its memory code z = E(q) (kept for the trace).
 pub fn internal(net: &Gpl, frames: &[&Frame], aug: &Augment, rng: &mut ChaCha8Rng) -> (Vec<f32>, Vec<Vec<f32>>) {

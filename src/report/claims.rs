@@ -12,10 +12,20 @@
 //! The claims (paper §VII): BioSLAM forgets less than `finetune`, `si` and `gr` (test
 //! forgetting); it reaches the best final WR (test ACC against the best other method by
 //! mean ACC, `joint` left out: it keeps raw data, the paper has no such method); each
-//! ablation (`no-*` variants of the reference) lowers the final WR (test ACC); and the
+//! ablation (`no-*` variants of the reference) lowers the final WR (test ACC); the replay
+//! lowers forgetting (test forgetting of `no-replay`, the memory without its replay,
+//! against the reference's); and the
 //! dynamic memory's shares follow the reward ratios (per seed, the Pearson correlation
 //! over trajectories between M_D's share and the normalized reward ratio after the last
-//! consolidation; the claim holds when the correlations' interval lies above 0).
+//! consolidation; the claim holds when the correlations' interval lies above 0). A
+//! correlation's interval is a Fisher-z interval: the t interval of the mean of
+//! z_s = atanh(r_s), mapped back through tanh, so it stays within [−1, 1].
+//!
+//! **Seeds to settle** ([`seeds_to_settle`]): the smallest number of seeds n at which an
+//! interval of the observed mean difference m with the observed spread s would exclude 0,
+//! i.e. t₀.₉₇₅(n − 1) · s / √n < |m| (on the z scale for a correlation): how many seeds
+//! the claim needs if the seeds seen so far are typical. "—" when |m| is below 0.001
+//! (no difference to settle) and "> 10 000" past that.
 use crate::metrics::mean_std;
 use crate::rundir::Csv;
 use std::collections::BTreeMap;
@@ -80,6 +90,55 @@ pub fn t_interval(v: &[f64]) -> Option<Interval> {
     Some(Interval { mean, lo: mean - half, hi: mean + half, n: v.len() })
 }
 
+/// Seeds beyond which no claim's settling is reported ([`seeds_to_settle`]).
+pub const SETTLE_CAP: usize = 10_000;
+
+/// The smallest n ≥ 2 with t₀.₉₇₅(n − 1) · s / √n < |m| for the mean m and sample std s of
+/// `v` (see the module documentation): `Some(n)`, `None` when |m| < 0.001 or there are
+/// fewer than 2 values, `Some(SETTLE_CAP + 1)` when even [`SETTLE_CAP`] seeds would not.
+pub fn seeds_to_settle(v: &[f64]) -> Option<usize> {
+    if v.len() < 2 {
+        return None;
+    }
+    let (m, sd) = mean_std(v);
+    let s = sd.unwrap_or(0.0);
+    if m.abs() < 1e-3 {
+        return None;
+    }
+    if s == 0.0 {
+        return Some(2);
+    }
+    // The half-width falls monotonically with n: bisect for the first n that settles.
+    let settles = |n: usize| t_975(n - 1) * s / (n as f64).sqrt() < m.abs();
+    if !settles(SETTLE_CAP) {
+        return Some(SETTLE_CAP + 1);
+    }
+    let (mut lo, mut hi) = (2usize, SETTLE_CAP);
+    while lo < hi {
+        let mid = (lo + hi) / 2;
+        if settles(mid) {
+            hi = mid
+        } else {
+            lo = mid + 1
+        }
+    }
+    Some(lo)
+}
+
+/// Fisher's z of a correlation, atanh(r), with r clamped to ±(1 − 1e-9) so that a perfect
+/// correlation stays finite.
+pub fn fisher_z(r: f64) -> f64 {
+    r.clamp(-1.0 + 1e-9, 1.0 - 1e-9).atanh()
+}
+
+/// The verdict on per-seed correlations: the t interval of their Fisher z, mapped back
+/// through tanh (the mean too), so the interval lies within [−1, 1].
+pub fn correlation_verdict(r: &[f64]) -> (Option<Interval>, Verdict) {
+    let z: Vec<f64> = r.iter().map(|&x| fisher_z(x)).collect();
+    let (iv, v) = verdict(&z);
+    (iv.map(|i| Interval { mean: i.mean.tanh(), lo: i.lo.tanh(), hi: i.hi.tanh(), n: i.n }), v)
+}
+
 /// The verdict on per-seed differences oriented so that > 0 is the claim.
 pub fn verdict(diffs: &[f64]) -> (Option<Interval>, Verdict) {
     let iv = t_interval(diffs);
@@ -105,6 +164,8 @@ pub struct Claim {
     pub diffs: Vec<f64>,
     pub interval: Option<Interval>,
     pub verdict: Verdict,
+    /// [`seeds_to_settle`] of the differences (of their Fisher z for a correlation).
+    pub settle: Option<usize>,
 }
 
 /// Per cell key (`label` or `label/variant`) and seed: metric → value, of one split.
@@ -181,6 +242,7 @@ fn paired(m: &Metrics, claim: String, metric: &str, a: &str, b: &str, lower_is_b
     }
     let diffs: Vec<f64> = pairs.iter().map(|&(_, x, y)| if lower_is_better { y - x } else { x - y }).collect();
     let (interval, verdict) = verdict(&diffs);
+    let settle = seeds_to_settle(&diffs);
     let sign = if lower_is_better { format!("{b} − {a}") } else { format!("{a} − {b}") };
     Some(Claim {
         claim,
@@ -193,6 +255,7 @@ fn paired(m: &Metrics, claim: String, metric: &str, a: &str, b: &str, lower_is_b
         diffs,
         interval,
         verdict,
+        settle,
     })
 }
 
@@ -224,6 +287,10 @@ pub fn judge(cells: Cells, m: &Metrics, reference: &str, correlations: &BTreeMap
         let claim = format!("{reference} reaches the best final WR (best other: {k})");
         out.extend(paired(m, claim, "acc", reference, k, false));
     }
+    let no_replay = format!("{reference}/no-replay");
+    if cells.iter().any(|(k, _)| *k == no_replay) {
+        out.extend(paired(m, "the replay lowers forgetting".into(), "forgetting", reference, &no_replay, true));
+    }
     let prefix = format!("{reference}/no-");
     for (k, _) in cells.iter().filter(|(k, _)| k.starts_with(&prefix)) {
         let claim = format!("the ablation {k} lowers the final WR");
@@ -231,15 +298,18 @@ pub fn judge(cells: Cells, m: &Metrics, reference: &str, correlations: &BTreeMap
     }
     if !correlations.is_empty() {
         let diffs: Vec<f64> = correlations.values().copied().collect();
-        let (interval, verdict) = verdict(&diffs);
+        let (interval, verdict) = correlation_verdict(&diffs);
+        let z: Vec<f64> = diffs.iter().map(|&r| fisher_z(r)).collect();
         out.push(Claim {
             claim: format!("{reference}'s dynamic-memory shares follow the reward ratios"),
-            quantity: "Pearson r over trajectories, share vs reward ratio, after the last consolidation".into(),
+            quantity: "Pearson r over trajectories, share vs reward ratio, after the last consolidation (Fisher-z interval)"
+                .into(),
             seeds: correlations.keys().copied().collect(),
             values: vec![(String::new(), diffs.clone())],
             diffs,
             interval,
             verdict,
+            settle: seeds_to_settle(&z),
         });
     }
     out
@@ -250,11 +320,29 @@ pub(crate) fn fmt_values(v: &[f64]) -> String {
     v.iter().map(|x| format!("{x:.3}")).collect::<Vec<_>>().join(", ")
 }
 
+/// A [`seeds_to_settle`] value as the tables print it.
+pub(crate) fn fmt_settle(n: Option<usize>) -> String {
+    match n {
+        None => "—".into(),
+        Some(n) if n > SETTLE_CAP => format!("> {SETTLE_CAP}"),
+        Some(n) => n.to_string(),
+    }
+}
+
 /// Rows of the claims table: claim, quantity, seeds, per-seed values, per-seed difference,
-/// mean difference, 95 % t interval, verdict.
+/// mean difference, 95 % t interval, verdict, seeds to settle.
 pub fn table_rows(claims: &[Claim]) -> (Vec<String>, Vec<Vec<String>>) {
-    let header =
-        ["claim", "quantity", "seeds", "per-seed values", "per-seed difference", "mean", "95 % t interval", "verdict"];
+    let header = [
+        "claim",
+        "quantity",
+        "seeds",
+        "per-seed values",
+        "per-seed difference",
+        "mean",
+        "95 % t interval",
+        "verdict",
+        "seeds to settle",
+    ];
     let rows = claims
         .iter()
         .map(|c| {
@@ -284,6 +372,7 @@ pub fn table_rows(claims: &[Claim]) -> (Vec<String>, Vec<Vec<String>>) {
                 mean,
                 iv,
                 verdict,
+                fmt_settle(c.settle),
             ]
         })
         .collect();
@@ -348,6 +437,7 @@ mod tests {
             ("joint", "joint"),
             ("bioslam/no-rex", "bioslam"),
             ("bioslam/no-rin", "bioslam"),
+            ("bioslam/no-replay", "bioslam"),
             ("bioslam/other", "bioslam"),
         ]);
         let mut m = Metrics::new();
@@ -362,6 +452,7 @@ mod tests {
         with(&mut m, "bioslam/no-rex", "acc", &[0.50, 0.51, 0.52]);
         with(&mut m, "bioslam/no-rin", "acc", &[0.70, 0.71, 0.72]);
         with(&mut m, "bioslam/other", "acc", &[0.0, 0.0, 0.0]);
+        with(&mut m, "bioslam/no-replay", "forgetting", &[0.20, 0.25, 0.22]);
         let corr = BTreeMap::from([(0, 0.9), (1, 0.8)]);
         let claims = judge(&c, &m, "bioslam", &corr);
         let v = |prefix: &str| claims.iter().find(|c| c.claim.starts_with(prefix)).map(|c| c.verdict);
@@ -375,6 +466,10 @@ mod tests {
         assert_eq!(v("the ablation bioslam/no-rex"), Some(Verdict::Holds));
         assert_eq!(v("the ablation bioslam/no-rin"), Some(Verdict::DoesNotHold));
         assert_eq!(v("the ablation bioslam/other"), None, "only no-* variants are ablations");
+        // no-replay forgets 0.20–0.25 where bioslam forgets 0.10–0.12: the replay helps.
+        let r = claims.iter().find(|c| c.claim == "the replay lowers forgetting").unwrap();
+        assert_eq!(r.verdict, Verdict::Holds);
+        assert!((r.diffs[0] - 0.10).abs() < 1e-12, "{:?}", r.diffs);
         // Two seeds of correlation: inconclusive, and the table says why.
         assert_eq!(v("bioslam's dynamic-memory"), Some(Verdict::Inconclusive));
         let (_, rows) = table_rows(&claims);
@@ -397,6 +492,43 @@ mod tests {
         let claims = judge(&c, &m, "bioslam", &BTreeMap::new());
         assert_eq!(claims[0].seeds, [0, 1]);
         assert_eq!(claims[0].verdict, Verdict::Inconclusive);
+    }
+
+    /// Seeds to settle by hand: differences 0.1, 0.2, 0.3 (m = 0.2, s = 0.1) settle where
+    /// t(n − 1) · 0.1 / √n < 0.2: n = 4 gives 3.182 · 0.05 = 0.159 (settles), n = 3 gives
+    /// 4.303 · 0.0577 = 0.248 (does not). m = 0.01, s = 0.1 needs t · 0.1 / √n < 0.01:
+    /// √n > 10 t, n ≈ 385 (t(384) = 1.966: 19.66² = 386.5, so 387). A zero mean settles
+    /// nothing.
+    #[test]
+    fn seeds_to_settle_by_hand() {
+        assert_eq!(seeds_to_settle(&[0.1, 0.2, 0.3]), Some(4));
+        assert_eq!(seeds_to_settle(&[-0.1, -0.2, -0.3]), Some(4));
+        let n = seeds_to_settle(&[-0.09, 0.01, 0.11]).unwrap();
+        assert!((386..=388).contains(&n), "{n}");
+        assert_eq!(seeds_to_settle(&[0.1, -0.1, 0.0]), None);
+        assert_eq!(seeds_to_settle(&[0.2]), None);
+        assert_eq!(seeds_to_settle(&[0.1, 0.1, 0.1]), Some(2));
+        assert_eq!(seeds_to_settle(&[0.002, -0.5, 0.504]), Some(SETTLE_CAP + 1));
+        assert_eq!(fmt_settle(Some(SETTLE_CAP + 1)), "> 10000");
+        assert_eq!(fmt_settle(None), "—");
+    }
+
+    /// Fisher-z interval by hand: r = 0.9, 0.8, 0.95 have z = 1.4722, 1.0986, 1.8318, mean
+    /// 1.4675, s = 0.3666, half-width 4.303 · 0.3666 / √3 = 0.9109: z in [0.5567, 2.3785],
+    /// r in [0.5055, 0.9830], mean tanh(1.4675) = 0.8991: within [−1, 1], unlike the t
+    /// interval of the r themselves (0.883 ± 0.190: up to 1.07).
+    #[test]
+    fn correlation_interval_is_fisher_z() {
+        let (iv, v) = correlation_verdict(&[0.9, 0.8, 0.95]);
+        let iv = iv.unwrap();
+        assert!((iv.mean - 0.8991).abs() < 5e-4, "{iv:?}");
+        assert!((iv.lo - 0.5055).abs() < 5e-4, "{iv:?}");
+        assert!((iv.hi - 0.9830).abs() < 5e-4, "{iv:?}");
+        assert_eq!(v, Verdict::Holds);
+        let raw = t_interval(&[0.9, 0.8, 0.95]).unwrap();
+        assert!(raw.hi > 1.0, "the plain t interval leaves [−1, 1]: {raw:?}");
+        // A perfect correlation stays finite.
+        assert!(correlation_verdict(&[1.0, 1.0, 0.9]).0.unwrap().hi <= 1.0);
     }
 
     #[test]

@@ -12,6 +12,14 @@
 //!   is met when every (seed, domain) pair is at or above raw, else it lists the pairs below.
 //!   This is a count over pairs, not an interval: a learned method that falls below the
 //!   untrained image on a domain it has just been trained on is a defect to explain.
+//! - **The positive control retains** (when the run has an `er` cell): `er` (experience
+//!   replay of real frames at BioSLAM's memory bytes) against `finetune` on test
+//!   forgetting (finetune − er), on the seen split's trajectory-level forgetting (within a
+//!   domain), and on test ACC (er − finetune), and against `joint` on test ACC
+//!   (joint − er), each a paired 95 % t interval. Forgetting is *met* when the interval
+//!   lies above 0 (er forgets less); *not met* when it contains or lies below 0: then the
+//!   protocol has not shown that a bounded memory can retain, and the reason belongs in
+//!   the docs. The ACC rows are reported as they are (above, within, below).
 use super::claims::{self, Interval, Verdict};
 use std::collections::BTreeMap;
 
@@ -68,6 +76,87 @@ pub fn upper_bound(cells: &[String], acc: &BTreeMap<String, BTreeMap<i64, f64>>,
             met,
             verdict,
         });
+    }
+    out
+}
+
+/// A paired difference a − b over the seeds both have, as a [`Control`] with `verdicts`
+/// (above 0, interval spanning 0, below 0) and `met` for each.
+#[allow(clippy::too_many_arguments)]
+fn paired(
+    control: &str,
+    cell: &str,
+    quantity: String,
+    a: &BTreeMap<i64, f64>,
+    b: &BTreeMap<i64, f64>,
+    verdicts: [(&str, Option<bool>); 3],
+) -> Option<Control> {
+    let pairs: Vec<(i64, f64, f64)> = a.iter().filter_map(|(s, &x)| Some((*s, x, *b.get(s)?))).collect();
+    if pairs.is_empty() {
+        return None;
+    }
+    let diffs: Vec<f64> = pairs.iter().map(|p| p.1 - p.2).collect();
+    let (interval, v) = claims::verdict(&diffs);
+    let n = pairs.len();
+    let (verdict, met) = match v {
+        _ if n < 3 => (format!("inconclusive ({n} seed{})", if n == 1 { "" } else { "s" }), None),
+        Verdict::Holds => (verdicts[0].0.to_string(), verdicts[0].1),
+        Verdict::Inconclusive => (verdicts[1].0.to_string(), verdicts[1].1),
+        Verdict::DoesNotHold => (verdicts[2].0.to_string(), verdicts[2].1),
+    };
+    Some(Control {
+        control: control.into(),
+        cell: cell.into(),
+        quantity,
+        seeds: pairs.iter().map(|p| p.0).collect(),
+        values: format!(
+            "{} vs {}",
+            claims::fmt_values(&pairs.iter().map(|p| p.1).collect::<Vec<_>>()),
+            claims::fmt_values(&pairs.iter().map(|p| p.2).collect::<Vec<_>>())
+        ),
+        diffs,
+        interval,
+        met,
+        verdict,
+    })
+}
+
+/// Per cell key and seed, one metric's value (of one split).
+pub type PerSeed = BTreeMap<String, BTreeMap<i64, f64>>;
+
+/// The positive control (see the module documentation): `er` against `finetune` and
+/// `joint`. `test` holds test-split metrics by name, `seen` seen-split ones.
+pub fn positive(
+    er: &str,
+    finetune: Option<&str>,
+    joint: Option<&str>,
+    test: &BTreeMap<&str, PerSeed>,
+    seen: &BTreeMap<&str, PerSeed>,
+) -> Vec<Control> {
+    let get = |m: &BTreeMap<&str, PerSeed>, metric: &str, k: &str| m.get(metric).and_then(|c| c.get(k)).cloned();
+    let mut out = Vec::new();
+    let retains = [
+        ("met: forgets less", Some(true)),
+        ("not met: within the interval", Some(false)),
+        ("not met: forgets more", Some(false)),
+    ];
+    let level = [("above", None), ("within the interval", None), ("below", None)];
+    if let Some(f) = finetune {
+        let control = format!("{er} retains (positive control)");
+        for (map, metric, split) in [(test, "forgetting", "test"), (seen, "trajectory_forgetting", "seen")] {
+            if let (Some(a), Some(b)) = (get(map, metric, f), get(map, metric, er)) {
+                out.extend(paired(&control, er, format!("{metric} ({split}), {f} − {er}"), &a, &b, retains));
+            }
+        }
+        if let (Some(a), Some(b)) = (get(test, "acc", er), get(test, "acc", f)) {
+            out.extend(paired(&control, er, format!("ACC (test), {er} − {f}"), &a, &b, level));
+        }
+    }
+    if let Some(j) = joint {
+        if let (Some(a), Some(b)) = (get(test, "acc", j), get(test, "acc", er)) {
+            let control = format!("{er} against the upper bound");
+            out.extend(paired(&control, er, format!("ACC (test), {j} − {er}"), &a, &b, level));
+        }
     }
     out
 }
@@ -172,6 +261,29 @@ mod tests {
 
     fn keys(k: &[&str]) -> Vec<String> {
         k.iter().map(|s| s.to_string()).collect()
+    }
+
+    /// The positive control on hand-built metrics: er forgets 0.10 where finetune forgets
+    /// 0.30 on test (met), ties it within the noise inside a domain (not met: within),
+    /// gains 0.05 ACC (above), and stays below joint.
+    #[test]
+    fn positive_control_by_hand() {
+        let mut test: BTreeMap<&str, PerSeed> = BTreeMap::new();
+        test.insert("forgetting", acc(&[("finetune", &[0.30, 0.31, 0.29]), ("er", &[0.10, 0.12, 0.11])]));
+        test.insert("acc", acc(&[("finetune", &[0.50, 0.52, 0.51]), ("er", &[0.55, 0.57, 0.56]), ("joint", &[0.9; 3])]));
+        let mut seen: BTreeMap<&str, PerSeed> = BTreeMap::new();
+        seen.insert("trajectory_forgetting", acc(&[("finetune", &[0.1, 0.2, 0.0]), ("er", &[0.1, 0.0, 0.15])]));
+        let c = positive("er", Some("finetune"), Some("joint"), &test, &seen);
+        assert_eq!(c.len(), 4);
+        assert_eq!(c[0].quantity, "forgetting (test), finetune − er");
+        assert_eq!((c[0].met, c[0].verdict.as_str()), (Some(true), "met: forgets less"));
+        assert!((c[0].diffs[0] - 0.20).abs() < 1e-12);
+        assert_eq!((c[1].met, c[1].verdict.as_str()), (Some(false), "not met: within the interval"));
+        assert_eq!(c[2].verdict, "above");
+        assert_eq!(c[3].quantity, "ACC (test), joint − er");
+        assert_eq!(c[3].verdict, "above");
+        // Without finetune, only the upper-bound row.
+        assert_eq!(positive("er", None, Some("joint"), &test, &seen).len(), 1);
     }
 
     /// joint 0.9 / 0.8 / 0.85 against a cell clearly below (met: above), one that ties

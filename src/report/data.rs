@@ -36,6 +36,14 @@ pub(super) const KNOWN: &[(&str, usize)] = &[
     ("bioslam/no-decay", 20),
 ];
 
+/// The look of `er`, the positive control: a ninth learned method beside the palette's
+/// eight, so a neutral grey (solid, crosses) that no palette look has.
+pub(super) const ER_LOOK: Look = Look {
+    color: plotters::style::RGBColor(110, 110, 110),
+    dash: super::chart::Dash::Solid,
+    marker: super::chart::Marker::Cross,
+};
+
 /// Looks from [`Look::nth`] past every index of [`KNOWN`]: where unknown keys' looks start.
 const FIRST_FREE_LOOK: usize = 21;
 
@@ -50,6 +58,9 @@ pub(crate) fn synthetic_dataset(name: &str, kind: &str, miniature: bool) -> bool
 /// its entry in [`KNOWN`], else a stable hash, picks one of [`Look::nth`]'s looks, so a
 /// method looks the same in every figure and the known ones pairwise differ.
 pub fn look_of(key: &str) -> Look {
+    if key == "er" {
+        return ER_LOOK;
+    }
     match KNOWN.iter().find(|(k, _)| *k == key) {
         Some((_, i)) => Look::nth(*i),
         None => {
@@ -90,6 +101,7 @@ pub(super) const CSVS: &[&str] = &[
     "curves.csv",
     "recall_at_k.csv",
     "r_matrix.csv",
+    "trajectory_r.csv",
     "continual_metrics.csv",
     "train.csv",
     "memory.csv",
@@ -352,15 +364,16 @@ mod tests {
     fn methods_that_share_a_panel_differ_in_colour_and_every_known_look_is_its_own() {
         // The panels of the report's curves: learned methods, training-free baselines, and
         // the BioSLAM variants next to the full method.
-        let learned = ["bioslam", "finetune", "joint", "si", "ewc", "gr", "netvlad", "regionvlad"];
+        let learned = ["bioslam", "finetune", "joint", "si", "ewc", "gr", "netvlad", "regionvlad", "er"];
         let free = ["bow", "cohog", "scan-context", "raw", "row-fft", "sh-spectrum"];
         let variants = ["bioslam", "bioslam/no-rex", "bioslam/no-rin", "bioslam/no-cluster", "bioslam/no-decay"];
         for group in [&learned[..], &free[..], &variants[..]] {
             let colours: BTreeSet<_> = group.iter().map(|k| rgb(k)).collect();
             assert_eq!(colours.len(), group.len(), "{group:?} share a colour");
         }
-        let looks: BTreeSet<_> = KNOWN.iter().map(|(k, _)| format!("{:?}", look_of(k))).collect();
-        assert_eq!(looks.len(), KNOWN.len());
+        let mut looks: BTreeSet<_> = KNOWN.iter().map(|(k, _)| format!("{:?}", look_of(k))).collect();
+        looks.insert(format!("{:?}", look_of("er")));
+        assert_eq!(looks.len(), KNOWN.len() + 1);
         // An unknown key's look is stable and none of the known ones.
         assert_eq!(look_of("my-method/v2"), look_of("my-method/v2"));
         assert!(!looks.contains(&format!("{:?}", look_of("my-method/v2"))));

@@ -711,3 +711,68 @@ pub(super) fn runtime(data: &RunData, tag: &str) -> Option<(Chart, Table)> {
     };
     Some((chart, Table { caption, header, rows }))
 }
+
+/// The trajectory-level R matrix of every cell that has one (`trajectory_r.csv`, the
+/// `seen` split), mean over seeds: row i after the last segment of the i-th streamed
+/// trajectory, column j the WR of trajectory j's queries against its own references.
+/// Cells not yet streamed (j > i) are left white.
+pub(super) fn trajectory_r_figure(data: &RunData, tag: &str) -> Option<Chart> {
+    let t = data.table("trajectory_r.csv")?;
+    let cols = (t.col("after_segment")?, t.col("after_trajectory")?, t.col("trajectory")?, t.col("wr")?);
+    let (cseg, cafter, ctraj, cwr) = cols;
+    let mut panels = Vec::new();
+    for key in data.keys_in("trajectory_r.csv") {
+        let rows: Vec<&Vec<String>> = t.rows.iter().filter(|r| key_of(&r[0], &r[1]) == key).collect();
+        // Trajectories in stream order; each one's last segment.
+        let mut order: Vec<&str> = Vec::new();
+        let mut last: BTreeMap<&str, i64> = BTreeMap::new();
+        for r in &rows {
+            let (a, seg) = (r[cafter].as_str(), r[cseg].parse::<i64>().unwrap_or(-1));
+            if !order.contains(&a) {
+                order.push(a);
+            }
+            let e = last.entry(a).or_insert(seg);
+            *e = (*e).max(seg);
+        }
+        let n = order.len();
+        if n < 2 {
+            continue;
+        }
+        let mut sums = vec![(0.0f64, 0usize); n * n];
+        for r in &rows {
+            let (a, seg) = (r[cafter].as_str(), r[cseg].parse::<i64>().unwrap_or(-1));
+            if last.get(a) != Some(&seg) {
+                continue;
+            }
+            let (Some(i), Some(j), Ok(v)) =
+                (order.iter().position(|o| *o == a), order.iter().position(|o| *o == r[ctraj]), r[cwr].parse::<f64>())
+            else {
+                continue;
+            };
+            if j <= i {
+                sums[i * n + j].0 += v;
+                sums[i * n + j].1 += 1;
+            }
+        }
+        let values = sums.iter().map(|&(s, c)| if c > 0 { s / c as f64 } else { 0.0 }).collect();
+        panels.push(Panel {
+            title: key.clone(),
+            x_label: "trajectory (stream order)".into(),
+            y_label: "after trajectory".into(),
+            kind: PanelKind::Heatmap { rows: n, cols: n, values, range: (0.0, 1.0) },
+        });
+    }
+    if panels.is_empty() {
+        return None;
+    }
+    Some(Chart {
+        title: format!(
+            "{}: trajectory-level R matrix (seen split, mean over seeds){tag}, WR 0 (white) to 1 (dark blue)",
+            data.name
+        ),
+        columns: panels.len().min(4),
+        panel_size: (320, 320),
+        legend: Vec::new(),
+        panels,
+    })
+}

@@ -25,10 +25,10 @@ pub(crate) use data::synthetic_dataset;
 pub use data::{look_of, RunData};
 use figures::{
     ablation, confidence_figure, keys_for, memory_figure, pca_figure, recall_curves, runtime, similarity_figure,
-    wr_curves, Lines,
+    trajectory_r_figure, wr_curves, Lines,
 };
 use std::path::{Path, PathBuf};
-use tables::{claims_table, controls_table, final_table, resources_table, Table};
+use tables::{claims_table, controls_table, final_table, resources_table, trajectory_table, Table};
 
 /// What [`report`] wrote.
 #[derive(Debug, Clone)]
@@ -160,6 +160,24 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
         )?;
     } else {
         w.missing.push("final WR table: no r_matrix.csv or continual_metrics.csv".into());
+    }
+    if let Some(t) = trajectory_table(&data, tag) {
+        w.table(
+            &t,
+            "trajectory",
+            "Retention within a domain: the trajectory-level R matrix of the seen split, whose cell (i, j) is the WR \
+             of trajectory j's query visits against trajectory j's own reference visits after the last segment of \
+             the i-th streamed trajectory (its query and reference sets never change, so a fall is the model's), \
+             and its ACC, forgetting, BWT and LA (the definitions of the domain-level ones, over trajectories).",
+        )?;
+    }
+    if let Some(c) = trajectory_r_figure(&data, tag) {
+        w.figure(
+            &c,
+            "trajectory_r",
+            "The trajectory-level R matrix of each cell (mean over seeds): a row is the state after a trajectory \
+             was streamed, a column one trajectory's WR; a column that pales down the rows is a trajectory forgotten.",
+        )?;
     }
     if let Some(t) = claims_table(&data, tag) {
         w.table(

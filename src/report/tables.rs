@@ -110,6 +110,25 @@ pub(super) fn controls_table(data: &RunData, tag: &str) -> Option<Table> {
         Some(controls::learns(&learned, &diag, &floor, &data.domains))
     };
     judged.extend(learning().unwrap_or_default());
+    if let (Some(er), Some(t)) = (first_of("er"), data.table("continual_metrics.csv")) {
+        let by_metric = |split: &str| -> BTreeMap<&'static str, controls::PerSeed> {
+            let m = claims::metrics_of(t, split, key_of);
+            ["forgetting", "acc", "trajectory_forgetting"]
+                .into_iter()
+                .map(|metric| {
+                    let per = m
+                        .iter()
+                        .map(|(k, seeds)| {
+                            (k.clone(), seeds.iter().filter_map(|(s, v)| Some((*s, *v.get(metric)?))).collect())
+                        })
+                        .collect();
+                    (metric, per)
+                })
+                .collect()
+        };
+        let (ft, joint) = (first_of("finetune"), first_of("joint"));
+        judged.extend(controls::positive(&er, ft.as_deref(), joint.as_deref(), &by_metric("test"), &by_metric("seen")));
+    }
     if judged.is_empty() {
         return None;
     }
@@ -187,6 +206,44 @@ pub(super) fn resources_table(data: &RunData) -> Option<Table> {
         header: ["method", "parameters", "descriptor length", "memory store (MiB)", "process peak RSS (MiB)"]
             .map(String::from)
             .to_vec(),
+        rows,
+    })
+}
+
+/// Within-domain retention: per cell, the trajectory-level metrics of the `seen` split
+/// (`continual_metrics.csv`'s `trajectory_*`), mean ± std over seeds; None when no cell
+/// has them.
+pub(super) fn trajectory_table(data: &RunData, tag: &str) -> Option<Table> {
+    const METRICS: [(&str, &str); 4] = [
+        ("trajectory_acc", "ACC"),
+        ("trajectory_forgetting", "forgetting"),
+        ("trajectory_bwt", "BWT"),
+        ("trajectory_learning_accuracy", "LA"),
+    ];
+    let t = data.table("continual_metrics.csv")?;
+    let m = claims::metrics_of(t, "seen", key_of);
+    let mut rows = Vec::new();
+    for k in data.methods.iter().map(|(k, _)| k) {
+        let Some(per) = m.get(k) else { continue };
+        let vals = |metric: &str| -> Vec<f64> { per.values().filter_map(|x| x.get(metric).copied()).collect() };
+        if vals("trajectory_acc").is_empty() {
+            continue;
+        }
+        let mut row = vec![k.clone()];
+        row.extend(METRICS.iter().map(|(metric, _)| fmt_stat(&vals(metric), 3)));
+        rows.push(row);
+    }
+    if rows.is_empty() {
+        return None;
+    }
+    let mut header = vec!["method".to_string()];
+    header.extend(METRICS.iter().map(|(_, h)| format!("trajectory {h}")));
+    Some(Table {
+        caption: format!(
+            "{}: retention within a domain (seen split, trajectory-level R matrix, mean ± std over seeds){tag}",
+            data.name
+        ),
+        header,
         rows,
     })
 }

@@ -274,3 +274,131 @@ fn turnover_is_the_share_of_new_traces_at_each_refresh() {
     back.load_state(&l.save_state().unwrap().unwrap()).unwrap();
     assert_eq!(back.dynamic.turnover, Some(t));
 }
+
+/// Mean of the stored traces' rewards per trajectory.
+fn mean_reward(l: &Bioslam, trajectory: &str) -> f64 {
+    let r: Vec<f64> = l.statics.iter().filter(|t| t.trajectory == trajectory).map(|t| t.reward as f64).collect();
+    assert!(!r.is_empty(), "no traces of {trajectory}");
+    r.iter().sum::<f64>() / r.len() as f64
+}
+
+/// t0's share among t0's and t1's traces of the dynamic memory, averaged over 200
+/// refreshes (the expectation of what a refresh draws).
+fn expected_share(l: &Bioslam, a: &str, b: &str) -> f64 {
+    use rand::SeedableRng;
+    let mut sum = 0.0;
+    for k in 0..200u64 {
+        let drawn = l.statics.refresh(&l.memcfg, &mut ChaCha8Rng::seed_from_u64(k));
+        let (na, nb) = (
+            drawn.iter().filter(|t| t.trajectory == a).count() as f64,
+            drawn.iter().filter(|t| t.trajectory == b).count() as f64,
+        );
+        sum += na / (na + nb).max(1.0);
+    }
+    sum / 200.0
+}
+
+/// Rewards that follow forgetting (`reward_update = "segment-end"`): after t0 and t1 are
+/// stored, one learner trains on t0's own images under scrambled positions (what it knew
+/// of t0's places is overwritten: the replay-tuple loss of t0's traces rises, measured
+/// here, more than t1's), its twin on a fresh trajectory. At the next segment end the
+/// forgetting learner's t0 traces carry a higher mean reward than before and a larger
+/// expected share of the dynamic memory than in the twin; with `once` the rewards stay
+/// what they were when the traces were made (the shares then differ between the twins
+/// only by the new segment's traces drawn beside them).
+#[test]
+fn a_forgotten_trajectory_gets_a_higher_reward_and_more_of_the_dynamic_memory() {
+    let s0 = crate::data::test_segment(0, 48, 9);
+    let s1 = crate::data::test_segment(1, 48, 10);
+    // Segment 2 of the forgetting learner: t0's images at other positions (shuffled).
+    let mut scrambled = crate::data::test_segment(2, 48, 11);
+    let perm: Vec<usize> = (0..48).map(|i| (i * 17 + 5) % 48).collect();
+    for (f, &j) in scrambled.frames.iter_mut().zip(&perm) {
+        f.data = s0.frames[j].data.clone();
+    }
+    let fresh = crate::data::test_segment(2, 48, 12);
+    let p = |update: RewardUpdate| BioslamParams {
+        net: GplParams { clusters: 4, batch: 8, lr: 3e-3, ..GplParams::default() },
+        gamma: 1.0,
+        dynamic: 24,
+        reward_update: update,
+        ..BioslamParams::default()
+    };
+    let shape = s0.frames[0].shape;
+    let run = |l: &mut Bioslam, seg: &Segment, index: usize, epochs: u32| {
+        for e in 1..=epochs {
+            l.train_epoch(seg, &mut TrainCtx::new(3, index, (index * 10) as u64 + e as u64, e, 3.0, 10.0)).unwrap();
+        }
+        l.end_segment(seg, &mut TrainCtx::new(3, index, (index * 10 + 9) as u64, 0, 3.0, 10.0)).unwrap();
+    };
+    // The replay-tuple loss of each stored trajectory's traces, now.
+    let loss_of = |l: &Bioslam, traj: &str| -> f64 {
+        use rand::SeedableRng;
+        let (codes, metas): (Vec<Vec<f32>>, Vec<FrameMeta>) = l
+            .statics
+            .iter()
+            .map(|t| {
+                let m = FrameMeta {
+                    id: FrameId(0),
+                    domain: t.domain.into(),
+                    trajectory: t.trajectory.into(),
+                    visit: 0,
+                    index: 0,
+                    position: t.p,
+                    yaw: 0.0,
+                    timestamp: 0.0,
+                };
+                (t.z.to_vec(), m)
+            })
+            .unzip();
+        let flat: Vec<f32> = codes.concat();
+        let r = rewards::of_traces(
+            &l.net,
+            &flat,
+            &metas,
+            &l.train.augment,
+            3.0,
+            10.0,
+            l.train.margin,
+            false,
+            &mut ChaCha8Rng::seed_from_u64(1),
+        )
+        .unwrap();
+        let v: Vec<f64> = metas.iter().zip(&r.r_ex).filter(|(m, _)| m.trajectory == traj).map(|(_, &x)| x as f64).collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    for update in [RewardUpdate::SegmentEnd, RewardUpdate::Once] {
+        let mut forgets = Bioslam::build(p(update), &BuildCtx { seed: 3, shape }).unwrap();
+        run(&mut forgets, &s0, 0, 3);
+        run(&mut forgets, &s1, 1, 3);
+        let mut twin = Bioslam::build(p(update), &BuildCtx { seed: 3, shape }).unwrap();
+        run(&mut twin, &s0, 0, 3);
+        run(&mut twin, &s1, 1, 3);
+        let (r0, r1) = (mean_reward(&forgets, "t0"), mean_reward(&forgets, "t1"));
+        let (l0, l1) = (loss_of(&forgets, "t0"), loss_of(&forgets, "t1"));
+        run(&mut forgets, &scrambled, 2, 6);
+        run(&mut twin, &fresh, 2, 6);
+        // The precondition: t0 is what the scrambled segment made the network forget.
+        let (dl0, dl1) = (loss_of(&forgets, "t0") - l0, loss_of(&forgets, "t1") - l1);
+        assert!(dl0 > 0.0 && dl0 > dl1, "t0's replay loss rises more than t1's: {dl0} vs {dl1}");
+        let (a0, a1) = (mean_reward(&forgets, "t0"), mean_reward(&forgets, "t1"));
+        let (sf, st) = (expected_share(&forgets, "t0", "t1"), expected_share(&twin, "t0", "t1"));
+        match update {
+            RewardUpdate::SegmentEnd => {
+                assert!(a0 > r0, "t0's reward rises: {r0} → {a0}");
+                assert!(a0 / a1 > r0 / r1, "relative to t1's: {} → {}", r0 / r1, a0 / a1);
+                assert!(sf > st + 0.01, "t0's expected share of M_D: {sf} (forgotten) vs {st} (twin)");
+            }
+            RewardUpdate::Once => {
+                assert_eq!((a0, a1), (r0, r1), "frozen rewards");
+                let _ = (sf, st);
+            }
+        }
+        // The log holds both rewards' means per trajectory.
+        let q = forgets.diagnostics();
+        for name in ["r_ex_mean", "r_in_mean"] {
+            assert!(q.iter().any(|x| x.quantity == name && x.group_kind == "trajectory" && x.group == "t0"), "{name}");
+        }
+        assert!(q.iter().any(|x| x.quantity == "decoded_spread" && x.group == "a"));
+    }
+}
