@@ -64,8 +64,15 @@
 //! epoch: static-memory clusters, traces and bytes; dynamic-memory traces; replays; per
 //! trajectory and per domain the share of M_D's traces and the normalized reward ratio
 //! R̄_i / Σ_j R̄_j of the paper's §VII-D, with R̄_i the mean reward of group i's traces in
-//! M_S (rewards are computed once, when a segment ends: the paper does not say that they
-//! are re-evaluated later).
+//! M_S. With `reward_update = "segment-end"` (default) the stored traces' rewards are
+//! evaluated again at every segment end, before the consolidation, through their
+//! decodings (`rewards::of_traces`: the paper's memory-activity section describes rewards
+//! that rise as a trajectory is forgotten, without a formula for a trace whose frame is
+//! gone); `"once"` freezes them when the trace is made (the earlier behaviour). Also
+//! reported: the mean R_ex and R_in per trajectory and domain at the last segment end and
+//! the pixel spread of the stored traces' decodings per domain (`memory.csv`). With
+//! `replay = false` (the `no-replay` control) the replay is drawn as usual (so the
+//! memory's counts move as with it) but no replayed term enters the loss.
 //!
 //! λ default: 0.01 per metre, i.e. 100 m of travel weigh as much as the largest distance
 //! between two unit-norm codes / 2: on a 500 m segment the clusters are places of similar
@@ -785,6 +792,40 @@ impl Learner for Bioslam {
 
     fn parameter_count(&self) -> usize {
         self.net.store.numel()
+    }
+
+    /// The dynamic memory's traces decoded, q̂ = G(z), with their traces' metadata.
+    fn replay_probe(&self) -> Result<Vec<Frame>> {
+        let traces = &self.dynamic.traces;
+        if traces.is_empty() {
+            return Ok(Vec::new());
+        }
+        let [c, h, w] = self.code_shape();
+        let flen = self.shape.len();
+        let mut out = Vec::with_capacity(traces.len());
+        for chunk in traces.chunks(64) {
+            let codes: Vec<f32> = chunk.iter().flat_map(|t| t.z.iter().copied()).collect();
+            let mut g = Graph::new(false);
+            let z = g.input(Tensor::new(&[chunk.len(), c, h, w], codes));
+            let q = self.net.decode(&mut g, z)?;
+            for (t, img) in chunk.iter().zip(g.value(q).data.chunks(flen)) {
+                out.push(Frame {
+                    meta: FrameMeta {
+                        id: FrameId(u32::MAX),
+                        domain: t.domain.clone(),
+                        trajectory: t.trajectory.clone(),
+                        visit: u32::MAX,
+                        index: 0,
+                        position: t.p,
+                        yaw: 0.0,
+                        timestamp: 0.0,
+                    },
+                    shape: self.shape,
+                    data: img.to_vec(),
+                });
+            }
+        }
+        Ok(out)
     }
 
     fn save_state(&self) -> Result<Option<Vec<u8>>> {

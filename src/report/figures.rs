@@ -1,7 +1,7 @@
 //! The report's figures: WR and recall curves per domain, ablation, memory activity,
 //! similarity matrices, PCA, confidence, run time.
 use super::chart;
-use super::chart::{BarSeries, Chart, Look, Panel, PanelKind, Series, OKABE_ITO};
+use super::chart::{BarSeries, Chart, Dash, Look, Panel, PanelKind, Series, OKABE_ITO};
 use super::data::{
     concurrency, final_wr, look_of, read_matrix, series_stats, timed_seeds, view_stages, RunData, Samples,
 };
@@ -309,6 +309,37 @@ pub(super) fn memory_figure(data: &RunData, key: &str, tag: &str) -> Option<Char
             x_label: "epoch".into(),
             y_label: y.into(),
             kind: PanelKind::Lines { series, vlines: vlines.clone(), x_range: (0.0, max_epoch), y_range: (0.0, 1.0) },
+        });
+    }
+    // Per domain, a measured quantity of the replay (solid) beside its reference (dashed):
+    // replay fidelity, the decodings' diversity, the two rewards.
+    for (qa, qb, title, y) in [
+        ("replay_wr", "real_wr", "replay fidelity: WR of decoded traces (solid), real queries (dashed)", "WR"),
+        ("decoded_l2", "real_l2", "diversity: decoded (solid), real frames (dashed)", "mean pairwise L2"),
+        ("r_ex_mean", "r_in_mean", "mean reward per domain: R_ex (solid), R_in (dashed)", "reward"),
+    ] {
+        let (Some(ga), gb) = (per.get(&(qa.to_string(), "domain".to_string())), per.get(&(qb.to_string(), "domain".to_string())))
+        else {
+            continue;
+        };
+        let mut names = ordered(ga);
+        if let Some(gb) = gb {
+            names.extend(ordered(gb).into_iter().filter(|n| !ga.contains_key(n)));
+        }
+        let mut series = Vec::new();
+        for (i, g) in names.iter().enumerate() {
+            for (groups, dash, label) in [(Some(ga), Dash::Solid, qa), (gb, Dash::Dashed, qb)] {
+                let Some(samples) = groups.and_then(|m| m.get(g)) else { continue };
+                let (points, band) = series_stats(samples);
+                series.push(Series { label: format!("{g} {label}"), look: Look { dash, ..Look::nth(i) }, points, band });
+            }
+        }
+        let ymax = series.iter().flat_map(|s| s.points.iter().map(|p| p.1)).fold(0.0, f64::max).max(1e-9) * 1.1;
+        panels.push(Panel {
+            title: title.into(),
+            x_label: "epoch".into(),
+            y_label: y.into(),
+            kind: PanelKind::Lines { series, vlines: vlines.clone(), x_range: (0.0, max_epoch), y_range: (0.0, ymax) },
         });
     }
     // Per trajectory: a heat map, trajectories (stream order) × evaluation points, the

@@ -464,6 +464,10 @@ pub fn run_cell(
                 &mut clock,
                 &mut reuse,
             )?;
+            let t = Instant::now();
+            if super::fidelity::record(ctx, learner, &mut progress, sidx)? {
+                clock.add("fidelity", t.elapsed());
+            }
             if seg.last_of_domain {
                 let t = Instant::now();
                 let views = super::views::record(ctx, cache.tests(), learner, progress.global_epoch, &seg.domain)?;

@@ -6,6 +6,7 @@
 //! the untrained model is evaluated first (epoch 0), and descriptors are checked.
 pub mod budget;
 pub mod cell;
+pub mod fidelity;
 pub mod outputs;
 pub mod progress;
 pub mod status;

@@ -84,6 +84,16 @@ pub trait Learner: Send + Sync {
         false
     }
 
+    /// The images a generative replay would train on now, each with the metadata of the
+    /// memory trace it decodes (domain, trajectory, position; `id` and `visit` are not
+    /// frames'): the harness measures at each segment end how well they localize against
+    /// their trajectory's reference frames and how varied they are (replay fidelity,
+    /// `memory.csv`). Empty (the default) for a method without a generative replay. Must
+    /// not change the learner.
+    fn replay_probe(&self) -> Result<Vec<Frame>> {
+        Ok(Vec::new())
+    }
+
     /// Complete state as bytes, for `--resume` (None: cannot checkpoint; a resumed run
     /// then retrains this method from the start, which gives the same results). A learner
     /// with a large state overrides [`Learner::write_state`] instead, and this one as
