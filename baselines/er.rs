@@ -79,7 +79,9 @@ pub struct ErParams {
 
 impl Default for ErParams {
     fn default() -> Self {
-        ErParams { net: GplParams { lr: crate::TUNED_LR_3E4, ..GplParams::default() }, budget: 1.0, replay_batch: 0, w_replay: 1.0 }
+        // lr 1e-3 (TrainConfig's default): the rate the tuning rules chose
+        // (docs/experiments/tuning.md).
+        ErParams { net: GplParams::default(), budget: 1.0, replay_batch: 0, w_replay: 1.0 }
     }
 }
 

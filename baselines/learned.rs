@@ -803,7 +803,12 @@ mod tests {
         let ctx = BuildCtx { seed: 2, shape };
         let mut l = ExperienceReplay::build(p.clone(), &ctx).unwrap();
         assert!(l.keeps_raw_frames());
-        let segs = [segment(0, 24), segment(1, 16), segment(2, 8)];
+        // Places 40 m apart (two visits each): any two places of a batch are negatives.
+        let spread = |mut s: Segment| {
+            s.frames.iter_mut().for_each(|f| f.meta.position[0] *= 10.0);
+            s
+        };
+        let segs = [spread(segment(0, 24)), spread(segment(1, 16)), spread(segment(2, 8))];
         let mut sizes = Vec::new();
         for (i, s) in segs.iter().enumerate() {
             let e = l.train_epoch(s, &mut TrainCtx::new(2, i, i as u64 + 1, 1, 3.0, 10.0)).unwrap();

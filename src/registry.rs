@@ -254,7 +254,7 @@ mod tests {
             ("si", 3e-4),
             ("ewc", 1e-3),
             ("gr", 3e-4),
-            ("er", 3e-4),
+            ("er", 1e-3),
             ("joint", 1e-3),
             ("bioslam", 1e-3),
         ] {
