@@ -63,7 +63,7 @@
 //! Memory traces hold (z, p, R, n) and their provenance, never raw frames. Reported every
 //! epoch: static-memory clusters, traces and bytes; dynamic-memory traces; replays; per
 //! trajectory and per domain the share of M_D's traces and the normalized reward ratio
-//! R̄_i / Σ_j R̄_j of the paper's §VII-D, with R̄_i the mean reward of group i's traces in
+//! R̄_i / Σ_j R̄_j of the paper's §VII-E, with R̄_i the mean reward of group i's traces in
 //! M_S. With `reward_update = "segment-end"` (default) the stored traces' rewards are
 //! evaluated again at every segment end, before the consolidation, through their
 //! decodings (`rewards::of_traces`: the paper's memory-activity section describes rewards
