@@ -30,11 +30,11 @@ use crate::gpl::train::{
     loc_loss, make_batch, nonfinite_loss, plan_epoch, positive_lists, triplet_step, Batch, SegmentState, TermMeans,
     TrainConfig,
 };
-use crate::nn::graph::Tuple;
 use crate::gpl::{Gpl, GplParams};
 use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, TrainCtx};
 use crate::method::{BuildCtx, Method, MethodParams};
 use crate::nn::checkpoint;
+use crate::nn::graph::Tuple;
 use crate::nn::optim::{Adam, AdamConfig};
 use crate::nn::Graph;
 use crate::TUNED_LR_3E4;
@@ -838,7 +838,10 @@ mod tests {
         back.load_state(&bytes).unwrap();
         assert_eq!(back.0.kept.len(), 3);
         for ((a, la), (b, lb)) in l.0.kept.iter().zip(&back.0.kept) {
-            assert_eq!(a.frames.iter().map(|f| f.meta.id).collect::<Vec<_>>(), b.frames.iter().map(|f| f.meta.id).collect::<Vec<_>>());
+            assert_eq!(
+                a.frames.iter().map(|f| f.meta.id).collect::<Vec<_>>(),
+                b.frames.iter().map(|f| f.meta.id).collect::<Vec<_>>()
+            );
             assert_eq!(la, lb);
         }
     }

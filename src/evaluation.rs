@@ -162,7 +162,8 @@ pub fn per_trajectory(
     refs: &Descriptors,
     k: usize,
 ) -> Result<Vec<TrajectoryOutcome>> {
-    let traj_of = |ids: &[FrameId]| -> Vec<String> { ids.iter().map(|&f| dataset.meta(f).trajectory.clone()).collect() };
+    let traj_of =
+        |ids: &[FrameId]| -> Vec<String> { ids.iter().map(|&f| dataset.meta(f).trajectory.clone()).collect() };
     let (q_traj, r_traj) = (traj_of(&set.queries), traj_of(&set.references));
     let mut out = Vec::new();
     for t in &set.trajectories {

@@ -701,7 +701,9 @@ impl Learner for Bioslam {
         if self.params.reward_update == RewardUpdate::SegmentEnd && !stored.is_empty() {
             let updated: Vec<f32> = again.r_ex.iter().zip(&again.r_in).map(|(&e, &i)| combine(e, i)).collect();
             if let Some(k) = updated.iter().position(|r| !r.is_finite()) {
-                return Err(self.err("end_segment", format!("re-evaluated reward of stored trace {k} is {}", updated[k])));
+                return Err(
+                    self.err("end_segment", format!("re-evaluated reward of stored trace {k} is {}", updated[k]))
+                );
             }
             self.statics.set_rewards(&updated);
         }

@@ -119,7 +119,8 @@ pub fn of_traces(
         if decoded_spread.iter().any(|(d, _)| *d == m.domain) {
             continue;
         }
-        let rows: Vec<&[f32]> = images.iter().zip(metas).filter(|(_, k)| k.domain == m.domain).map(|(q, _)| *q).collect();
+        let rows: Vec<&[f32]> =
+            images.iter().zip(metas).filter(|(_, k)| k.domain == m.domain).map(|(q, _)| *q).collect();
         if let Some(s) = crate::gpl::train::pixel_spread(&rows) {
             decoded_spread.push((m.domain.clone(), s));
         }

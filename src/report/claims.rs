@@ -302,8 +302,9 @@ pub fn judge(cells: Cells, m: &Metrics, reference: &str, correlations: &BTreeMap
         let z: Vec<f64> = diffs.iter().map(|&r| fisher_z(r)).collect();
         out.push(Claim {
             claim: format!("{reference}'s dynamic-memory shares follow the reward ratios"),
-            quantity: "Pearson r over trajectories, share vs reward ratio, after the last consolidation (Fisher-z interval)"
-                .into(),
+            quantity:
+                "Pearson r over trajectories, share vs reward ratio, after the last consolidation (Fisher-z interval)"
+                    .into(),
             seeds: correlations.keys().copied().collect(),
             values: vec![(String::new(), diffs.clone())],
             diffs,

@@ -270,7 +270,10 @@ mod tests {
     fn positive_control_by_hand() {
         let mut test: BTreeMap<&str, PerSeed> = BTreeMap::new();
         test.insert("forgetting", acc(&[("finetune", &[0.30, 0.31, 0.29]), ("er", &[0.10, 0.12, 0.11])]));
-        test.insert("acc", acc(&[("finetune", &[0.50, 0.52, 0.51]), ("er", &[0.55, 0.57, 0.56]), ("joint", &[0.9; 3])]));
+        test.insert(
+            "acc",
+            acc(&[("finetune", &[0.50, 0.52, 0.51]), ("er", &[0.55, 0.57, 0.56]), ("joint", &[0.9; 3])]),
+        );
         let mut seen: BTreeMap<&str, PerSeed> = BTreeMap::new();
         seen.insert("trajectory_forgetting", acc(&[("finetune", &[0.1, 0.2, 0.0]), ("er", &[0.1, 0.0, 0.15])]));
         let c = positive("er", Some("finetune"), Some("joint"), &test, &seen);

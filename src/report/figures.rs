@@ -318,7 +318,8 @@ pub(super) fn memory_figure(data: &RunData, key: &str, tag: &str) -> Option<Char
         ("decoded_l2", "real_l2", "diversity: decoded (solid), real frames (dashed)", "mean pairwise L2"),
         ("r_ex_mean", "r_in_mean", "mean reward per domain: R_ex (solid), R_in (dashed)", "reward"),
     ] {
-        let (Some(ga), gb) = (per.get(&(qa.to_string(), "domain".to_string())), per.get(&(qb.to_string(), "domain".to_string())))
+        let (Some(ga), gb) =
+            (per.get(&(qa.to_string(), "domain".to_string())), per.get(&(qb.to_string(), "domain".to_string())))
         else {
             continue;
         };
@@ -331,7 +332,12 @@ pub(super) fn memory_figure(data: &RunData, key: &str, tag: &str) -> Option<Char
             for (groups, dash, label) in [(Some(ga), Dash::Solid, qa), (gb, Dash::Dashed, qb)] {
                 let Some(samples) = groups.and_then(|m| m.get(g)) else { continue };
                 let (points, band) = series_stats(samples);
-                series.push(Series { label: format!("{g} {label}"), look: Look { dash, ..Look::nth(i) }, points, band });
+                series.push(Series {
+                    label: format!("{g} {label}"),
+                    look: Look { dash, ..Look::nth(i) },
+                    points,
+                    band,
+                });
             }
         }
         let ymax = series.iter().flat_map(|s| s.points.iter().map(|p| p.1)).fold(0.0, f64::max).max(1e-9) * 1.1;

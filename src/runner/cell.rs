@@ -435,7 +435,18 @@ pub fn run_cell(
             });
             memory_rows(learner, &mut progress, sidx, "epoch")?;
             if e < p.epochs_per_segment && progress.global_epoch.is_multiple_of(p.eval_every as u64) {
-                evaluate_all(ctx, cache, learner, &mut progress, sidx, &seg.domain, None, None, &mut clock, &mut reuse)?;
+                evaluate_all(
+                    ctx,
+                    cache,
+                    learner,
+                    &mut progress,
+                    sidx,
+                    &seg.domain,
+                    None,
+                    None,
+                    &mut clock,
+                    &mut reuse,
+                )?;
             }
             on_epoch();
         }

@@ -81,7 +81,8 @@ pub fn trajectory_matrix(res: &CellResults) -> (Vec<String>, RMatrix) {
     let mut m = RMatrix::new(order.len());
     for (i, t) in order.iter().enumerate() {
         // The state after the trajectory's last segment.
-        let Some(last) = res.trajectory_cells.iter().filter(|c| c.after_trajectory == *t).map(|c| c.after_segment).max()
+        let Some(last) =
+            res.trajectory_cells.iter().filter(|c| c.after_trajectory == *t).map(|c| c.after_segment).max()
         else {
             continue;
         };

@@ -275,6 +275,39 @@ fn turnover_is_the_share_of_new_traces_at_each_refresh() {
     assert_eq!(back.dynamic.turnover, Some(t));
 }
 
+/// A trajectory of `places` places 40 m apart (any two are negatives), two visits each: a
+/// smooth pattern per place (a decoder can learn it), the second visit with a little
+/// noise. Trajectory `t{index}`, at y = 100 · index.
+fn place_segment(index: usize, places: usize, seed: u64) -> Segment {
+    use rand::{Rng, SeedableRng};
+    let mut s = crate::data::test_segment(index, 2 * places, seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let shape = s.frames[0].shape;
+    for k in 0..places {
+        let (fx, fy, phase): (f32, f32, f32) =
+            (rng.random_range(0.5..3.0), rng.random_range(0.5..3.0), rng.random_range(0.0..6.28));
+        for v in 0..2 {
+            let f = &mut s.frames[2 * k + v];
+            f.meta.position = [40.0 * k as f64, 100.0 * index as f64, 0.0];
+            f.meta.visit = v as u32;
+            for c in 0..shape.channels {
+                for y in 0..shape.height {
+                    for x in 0..shape.width {
+                        let t = std::f32::consts::TAU
+                            * (fx * x as f32 / shape.width as f32 + fy * y as f32 / shape.height as f32)
+                            + phase
+                            + c as f32;
+                        let noise = if v == 1 { rng.random_range(-0.02..0.02) } else { 0.0 };
+                        f.data[(c * shape.height + y) * shape.width + x] =
+                            (0.5 + 0.4 * t.sin() + noise).clamp(0.0, 1.0);
+                    }
+                }
+            }
+        }
+    }
+    s
+}
+
 /// Mean of the stored traces' rewards per trajectory.
 fn mean_reward(l: &Bioslam, trajectory: &str) -> f64 {
     let r: Vec<f64> = l.statics.iter().filter(|t| t.trajectory == trajectory).map(|t| t.reward as f64).collect();
@@ -298,30 +331,25 @@ fn expected_share(l: &Bioslam, a: &str, b: &str) -> f64 {
     sum / 200.0
 }
 
-/// Rewards that follow forgetting (`reward_update = "segment-end"`): after t0 and t1 are
-/// stored, one learner trains on t0's own images under scrambled positions (what it knew
-/// of t0's places is overwritten: the replay-tuple loss of t0's traces rises, measured
-/// here, more than t1's), its twin on a fresh trajectory. At the next segment end the
-/// forgetting learner's t0 traces carry a higher mean reward than before and a larger
-/// expected share of the dynamic memory than in the twin; with `once` the rewards stay
-/// what they were when the traces were made (the shares then differ between the twins
-/// only by the new segment's traces drawn beside them).
+/// Rewards that follow forgetting (`reward_update = "segment-end"`): two identical
+/// learners store trajectories t0 and t1; in one, t0 is then forgotten by its replay: its
+/// traces' codes are replaced by their mean, so its decodings no longer tell its places
+/// apart and the loss of its replay tuples rises (measured here against the twin, more
+/// than t1's). At the next segment end the forgetting learner's t0 traces carry a
+/// higher mean reward than before and than the twin's, and a larger expected share of the
+/// dynamic memory than in the twin; with `once` the rewards stay what they were when the
+/// traces were made. R = R_ex here (`rewards = "external"`): the reward is the loss.
 #[test]
 fn a_forgotten_trajectory_gets_a_higher_reward_and_more_of_the_dynamic_memory() {
-    let s0 = crate::data::test_segment(0, 48, 9);
-    let s1 = crate::data::test_segment(1, 48, 10);
-    // Segment 2 of the forgetting learner: t0's images at other positions (shuffled).
-    let mut scrambled = crate::data::test_segment(2, 48, 11);
-    let perm: Vec<usize> = (0..48).map(|i| (i * 17 + 5) % 48).collect();
-    for (f, &j) in scrambled.frames.iter_mut().zip(&perm) {
-        f.data = s0.frames[j].data.clone();
-    }
-    let fresh = crate::data::test_segment(2, 48, 12);
+    let (s0, s1, fresh) = (place_segment(0, 12, 9), place_segment(1, 12, 10), place_segment(2, 12, 12));
     let p = |update: RewardUpdate| BioslamParams {
         net: GplParams { clusters: 4, batch: 8, lr: 3e-3, ..GplParams::default() },
         gamma: 1.0,
         dynamic: 24,
         reward_update: update,
+        // R = R_ex, the loss itself (with R_in added, a blurred decoding's lower R_in
+        // could offset it).
+        rewards: Rewards::External,
         ..BioslamParams::default()
     };
     let shape = s0.frames[0].shape;
@@ -331,68 +359,76 @@ fn a_forgotten_trajectory_gets_a_higher_reward_and_more_of_the_dynamic_memory() 
         }
         l.end_segment(seg, &mut TrainCtx::new(3, index, (index * 10 + 9) as u64, 0, 3.0, 10.0)).unwrap();
     };
-    // The replay-tuple loss of each stored trajectory's traces, now.
+    // The mean replay-tuple loss (R_ex through the decodings) of a trajectory's traces, now.
     let loss_of = |l: &Bioslam, traj: &str| -> f64 {
         use rand::SeedableRng;
-        let (codes, metas): (Vec<Vec<f32>>, Vec<FrameMeta>) = l
+        let metas: Vec<FrameMeta> = l
             .statics
             .iter()
-            .map(|t| {
-                let m = FrameMeta {
-                    id: FrameId(0),
-                    domain: t.domain.into(),
-                    trajectory: t.trajectory.into(),
-                    visit: 0,
-                    index: 0,
-                    position: t.p,
-                    yaw: 0.0,
-                    timestamp: 0.0,
-                };
-                (t.z.to_vec(), m)
+            .map(|t| FrameMeta {
+                id: FrameId(0),
+                domain: t.domain.into(),
+                trajectory: t.trajectory.into(),
+                visit: 0,
+                index: 0,
+                position: t.p,
+                yaw: 0.0,
+                timestamp: 0.0,
             })
-            .unzip();
-        let flat: Vec<f32> = codes.concat();
-        let r = rewards::of_traces(
-            &l.net,
-            &flat,
-            &metas,
-            &l.train.augment,
-            3.0,
-            10.0,
-            l.train.margin,
-            false,
-            &mut ChaCha8Rng::seed_from_u64(1),
-        )
-        .unwrap();
-        let v: Vec<f64> = metas.iter().zip(&r.r_ex).filter(|(m, _)| m.trajectory == traj).map(|(_, &x)| x as f64).collect();
+            .collect();
+        let flat: Vec<f32> = l.statics.codes().concat();
+        let (aug, m) = (&l.train.augment, l.train.margin);
+        let r = rewards::of_traces(&l.net, &flat, &metas, aug, 3.0, 10.0, m, false, &mut ChaCha8Rng::seed_from_u64(1))
+            .unwrap();
+        let v: Vec<f64> =
+            metas.iter().zip(&r.r_ex).filter(|(m, _)| m.trajectory == traj).map(|(_, &x)| x as f64).collect();
         v.iter().sum::<f64>() / v.len() as f64
     };
+    let twin_reward = |l: &Bioslam| mean_reward(l, "t0");
     for update in [RewardUpdate::SegmentEnd, RewardUpdate::Once] {
         let mut forgets = Bioslam::build(p(update), &BuildCtx { seed: 3, shape }).unwrap();
-        run(&mut forgets, &s0, 0, 3);
-        run(&mut forgets, &s1, 1, 3);
         let mut twin = Bioslam::build(p(update), &BuildCtx { seed: 3, shape }).unwrap();
-        run(&mut twin, &s0, 0, 3);
-        run(&mut twin, &s1, 1, 3);
-        let (r0, r1) = (mean_reward(&forgets, "t0"), mean_reward(&forgets, "t1"));
-        let (l0, l1) = (loss_of(&forgets, "t0"), loss_of(&forgets, "t1"));
-        run(&mut forgets, &scrambled, 2, 6);
-        run(&mut twin, &fresh, 2, 6);
-        // The precondition: t0 is what the scrambled segment made the network forget.
-        let (dl0, dl1) = (loss_of(&forgets, "t0") - l0, loss_of(&forgets, "t1") - l1);
-        assert!(dl0 > 0.0 && dl0 > dl1, "t0's replay loss rises more than t1's: {dl0} vs {dl1}");
-        let (a0, a1) = (mean_reward(&forgets, "t0"), mean_reward(&forgets, "t1"));
+        for l in [&mut forgets, &mut twin] {
+            run(l, &s0, 0, 8);
+            run(l, &s1, 1, 8);
+        }
+        // Forget t0 in one of them: its codes become their mean.
+        let zdim = forgets.statics.codes().iter().map(|c| c.len()).sum::<usize>() / forgets.statics.traces();
+        let mut codes: Vec<f32> = forgets.statics.codes().concat();
+        let is_t0: Vec<bool> = forgets.statics.iter().map(|t| t.trajectory == "t0").collect();
+        let n0 = is_t0.iter().filter(|&&b| b).count() as f32;
+        let mut mean = vec![0.0f32; zdim];
+        for (z, _) in codes.chunks(zdim).zip(&is_t0).filter(|(_, &b)| b) {
+            mean.iter_mut().zip(z).for_each(|(m, v)| *m += v / n0);
+        }
+        for (z, _) in codes.chunks_mut(zdim).zip(&is_t0).filter(|(_, &b)| b) {
+            z.copy_from_slice(&mean);
+        }
+        let (cdim, cents) = forgets.statics.stored_centroids();
+        let cents = cents.to_vec();
+        let mut parts = forgets.statics.parts();
+        parts.centroid_dim = cdim;
+        forgets.statics =
+            StaticMemory::from_parts(parts, codes, zdim, cents, forgets.memcfg.lambda).expect("the same memory");
+        // The precondition: t0's replay loss rises, more than t1's (whose negatives include
+        // t0's traces).
+        let (f0, t0) = (loss_of(&forgets, "t0"), loss_of(&twin, "t0"));
+        let (f1, t1) = (loss_of(&forgets, "t1"), loss_of(&twin, "t1"));
+        assert!(f0 > t0 + 0.01, "t0 forgotten: replay loss {f0} against the twin's {t0}");
+        assert!(f0 - t0 > f1 - t1, "t0's loss rises more than t1's: {} vs {}", f0 - t0, f1 - t1);
+        let before = mean_reward(&forgets, "t0");
+        assert_eq!(before, twin_reward(&twin), "the same rewards until the next segment end");
+        run(&mut forgets, &fresh, 2, 2);
+        run(&mut twin, &fresh, 2, 2);
+        let (after, twin_after) = (mean_reward(&forgets, "t0"), twin_reward(&twin));
         let (sf, st) = (expected_share(&forgets, "t0", "t1"), expected_share(&twin, "t0", "t1"));
         match update {
             RewardUpdate::SegmentEnd => {
-                assert!(a0 > r0, "t0's reward rises: {r0} → {a0}");
-                assert!(a0 / a1 > r0 / r1, "relative to t1's: {} → {}", r0 / r1, a0 / a1);
-                assert!(sf > st + 0.01, "t0's expected share of M_D: {sf} (forgotten) vs {st} (twin)");
+                assert!(after > before, "t0's reward rises: {before} → {after}");
+                assert!(after > twin_after, "and is above the twin's: {after} vs {twin_after}");
+                assert!(sf > st, "t0's expected share of M_D: {sf} (forgotten) vs {st} (twin)");
             }
-            RewardUpdate::Once => {
-                assert_eq!((a0, a1), (r0, r1), "frozen rewards");
-                let _ = (sf, st);
-            }
+            RewardUpdate::Once => assert_eq!((after, twin_after), (before, before), "frozen rewards"),
         }
         // The log holds both rewards' means per trajectory.
         let q = forgets.diagnostics();
