@@ -129,6 +129,21 @@ struct RewardLog {
     real_spread: Vec<(String, f64)>,
 }
 
+/// The metadata a memory trace stands for: its domain, trajectory and position (no frame
+/// id, visit or time: a trace is not a frame).
+pub(crate) fn trace_meta(domain: &str, trajectory: &str, position: [f64; 3]) -> FrameMeta {
+    FrameMeta {
+        id: FrameId(u32::MAX),
+        domain: domain.to_string(),
+        trajectory: trajectory.to_string(),
+        visit: u32::MAX,
+        index: 0,
+        position,
+        yaw: 0.0,
+        timestamp: 0.0,
+    }
+}
+
 /// Replayed samples of one step.
 struct Replay {
     /// Codes z' [R, zdim], row-major.
@@ -250,16 +265,7 @@ impl Bioslam {
         for &i in &idx {
             let t = &self.dynamic.traces[i];
             codes.extend_from_slice(&t.z);
-            metas.push(FrameMeta {
-                id: FrameId(u32::MAX),
-                domain: t.domain.clone(),
-                trajectory: t.trajectory.clone(),
-                visit: u32::MAX,
-                index: 0,
-                position: t.p,
-                yaw: 0.0,
-                timestamp: 0.0,
-            });
+            metas.push(trace_meta(&t.domain, &t.trajectory, t.p));
         }
         Some(Replay { codes, metas })
     }
@@ -664,19 +670,7 @@ impl Learner for Bioslam {
         let stored: Vec<(Vec<f32>, FrameMeta)> = self
             .statics
             .iter()
-            .map(|t| {
-                let meta = FrameMeta {
-                    id: FrameId(u32::MAX),
-                    domain: t.domain.to_string(),
-                    trajectory: t.trajectory.to_string(),
-                    visit: u32::MAX,
-                    index: 0,
-                    position: t.p,
-                    yaw: 0.0,
-                    timestamp: 0.0,
-                };
-                (t.z.to_vec(), meta)
-            })
+            .map(|t| (t.z.to_vec(), trace_meta(t.domain, t.trajectory, t.p)))
             .collect();
         let again = ctx.time("rewards", |c| {
             let flat: Vec<f32> = stored.iter().flat_map(|(z, _)| z.iter().copied()).collect();
@@ -812,16 +806,7 @@ impl Learner for Bioslam {
             let q = self.net.decode(&mut g, z)?;
             for (t, img) in chunk.iter().zip(g.value(q).data.chunks(flen)) {
                 out.push(Frame {
-                    meta: FrameMeta {
-                        id: FrameId(u32::MAX),
-                        domain: t.domain.clone(),
-                        trajectory: t.trajectory.clone(),
-                        visit: u32::MAX,
-                        index: 0,
-                        position: t.p,
-                        yaw: 0.0,
-                        timestamp: 0.0,
-                    },
+                    meta: trace_meta(&t.domain, &t.trajectory, t.p),
                     shape: self.shape,
                     data: img.to_vec(),
                 });

@@ -45,39 +45,14 @@ pub struct Control {
 /// `cells` (keys in protocol order) that has `acc` values; see the module documentation.
 pub fn upper_bound(cells: &[String], acc: &BTreeMap<String, BTreeMap<i64, f64>>, bound: &str) -> Vec<Control> {
     let Some(b) = acc.get(bound) else { return Vec::new() };
-    let mut out = Vec::new();
-    for k in cells.iter().filter(|k| *k != bound) {
-        let Some(o) = acc.get(k) else { continue };
-        let pairs: Vec<(i64, f64, f64)> = b.iter().filter_map(|(s, &x)| Some((*s, x, *o.get(s)?))).collect();
-        if pairs.is_empty() {
-            continue;
-        }
-        let diffs: Vec<f64> = pairs.iter().map(|p| p.1 - p.2).collect();
-        let (interval, v) = claims::verdict(&diffs);
-        let n = pairs.len();
-        let (met, verdict) = match v {
-            _ if n < 3 => (None, format!("inconclusive ({n} seed{})", if n == 1 { "" } else { "s" })),
-            Verdict::Holds => (Some(true), "met: above".to_string()),
-            Verdict::Inconclusive => (Some(true), "met: within the interval".to_string()),
-            Verdict::DoesNotHold => (Some(false), "not met: below".to_string()),
-        };
-        out.push(Control {
-            control: format!("{bound} is an upper bound"),
-            cell: k.clone(),
-            quantity: format!("ACC (test), {bound} − {k}"),
-            seeds: pairs.iter().map(|p| p.0).collect(),
-            values: format!(
-                "{} vs {}",
-                claims::fmt_values(&pairs.iter().map(|p| p.1).collect::<Vec<_>>()),
-                claims::fmt_values(&pairs.iter().map(|p| p.2).collect::<Vec<_>>())
-            ),
-            diffs,
-            interval,
-            met,
-            verdict,
-        });
-    }
-    out
+    let verdicts =
+        [("met: above", Some(true)), ("met: within the interval", Some(true)), ("not met: below", Some(false))];
+    let control = format!("{bound} is an upper bound");
+    cells
+        .iter()
+        .filter(|k| *k != bound)
+        .filter_map(|k| paired(&control, k, format!("ACC (test), {bound} − {k}"), b, acc.get(k)?, verdicts))
+        .collect()
 }
 
 /// A paired difference a − b over the seeds both have, as a [`Control`] with `verdicts`

@@ -12,7 +12,6 @@
 //! - `decoded_l2` (per domain): mean pairwise L2 distance between the domain's decoded
 //!   images; `real_l2` the same over (up to [`DIVERSITY_FRAMES`] evenly spaced) reference
 //!   frames of the domain's streamed trajectories. A collapsed decoder's is ≈ 0.
-use super::cell::{CellProgress, MemoryRow};
 use super::RunCtx;
 use crate::data::{ground_truth_by_radius, Frame, FrameMeta};
 use crate::error::Result;
@@ -38,28 +37,28 @@ pub fn mean_pairwise_l2(rows: &[&[f32]]) -> Option<f64> {
     Some(sum / (n * (n - 1) / 2) as f64)
 }
 
-/// Measures the learner's replay fidelity after segment `segment` (see the module
-/// documentation) into `progress`'s memory rows; false (nothing measured) for a learner
-/// without a probe.
-pub fn record(ctx: &RunCtx, learner: &dyn Learner, progress: &mut CellProgress, segment: i64) -> Result<bool> {
+/// One measured quantity: (quantity, group kind, group, value), a row of `memory.csv`.
+pub type Measure = (String, String, String, f64);
+
+/// Measures the learner's replay fidelity now (see the module documentation): `streamed`
+/// holds the train trajectories streamed so far per protocol domain, `real_wr` a
+/// trajectory's own WR at this segment end (its trajectory-level R matrix cell). Empty
+/// for a learner without a probe.
+pub fn measure(
+    ctx: &RunCtx,
+    learner: &dyn Learner,
+    streamed: &[Vec<String>],
+    real_wr: impl Fn(&str) -> Option<f64>,
+) -> Result<Vec<Measure>> {
     let probe = learner.replay_probe()?;
     if probe.is_empty() {
-        return Ok(false);
+        return Ok(Vec::new());
     }
     let p = &ctx.protocol;
     let ds = ctx.dataset.as_ref();
-    let epoch = progress.global_epoch;
-    let mut rows: Vec<MemoryRow> = Vec::new();
+    let mut rows: Vec<Measure> = Vec::new();
     let mut row = |quantity: &str, kind: &str, group: &str, value: f64| {
-        rows.push(MemoryRow {
-            epoch,
-            segment,
-            stage: "consolidated".into(),
-            quantity: quantity.into(),
-            group_kind: kind.into(),
-            group: group.into(),
-            value,
-        })
+        rows.push((quantity.into(), kind.into(), group.into(), value));
     };
     // Trajectories in first-seen order.
     let mut trajectories: Vec<(&str, &str)> = Vec::new();
@@ -73,7 +72,7 @@ pub fn record(ctx: &RunCtx, learner: &dyn Learner, progress: &mut CellProgress, 
     let mut per_domain: Vec<(String, Vec<f64>, Vec<f64>)> = Vec::new();
     for (domain, traj) in &trajectories {
         let Some(j) = p.domains.iter().position(|d| d == domain) else { continue };
-        if !progress.streamed[j].iter().any(|t| t == traj) {
+        if !streamed[j].iter().any(|t| t == traj) {
             continue;
         }
         let set = EvalSet::build(ds, domain, EvalSplit::Seen, &[traj.to_string()], p.positive_radius_m);
@@ -88,12 +87,7 @@ pub fn record(ctx: &RunCtx, learner: &dyn Learner, progress: &mut CellProgress, 
         let rm: Vec<&FrameMeta> = set.references.iter().map(|&r| ds.meta(r)).collect();
         let positives = ground_truth_by_radius(&qm, &rm, p.positive_radius_m);
         let top = retrieve(learner, &queries, &refs, p.recall_k)?;
-        let real = progress
-            .results
-            .trajectory_cells
-            .iter()
-            .find(|c| c.after_segment as i64 == segment && c.trajectory == *traj)
-            .map(|c| c.wr);
+        let real = real_wr(traj);
         let Some(recall) = recall_at_k(&top.rankings(frames.len()), &positives, p.recall_k) else { continue };
         let wr = weighted_recall(&recall);
         row("replay_wr", "trajectory", traj, wr);
@@ -123,7 +117,7 @@ pub fn record(ctx: &RunCtx, learner: &dyn Learner, progress: &mut CellProgress, 
             row("decoded_l2", "domain", domain, v);
         }
         let Some(j) = p.domains.iter().position(|d| d == domain) else { continue };
-        let set = EvalSet::build(ds, domain, EvalSplit::Seen, &progress.streamed[j], p.positive_radius_m);
+        let set = EvalSet::build(ds, domain, EvalSplit::Seen, &streamed[j], p.positive_radius_m);
         let n = set.references.len();
         if n >= 2 {
             let picked: Vec<_> =
@@ -135,8 +129,7 @@ pub fn record(ctx: &RunCtx, learner: &dyn Learner, progress: &mut CellProgress, 
             }
         }
     }
-    progress.results.memory.extend(rows);
-    Ok(true)
+    Ok(rows)
 }
 
 #[cfg(test)]

@@ -171,10 +171,11 @@ fn committed_protocols_parse() {
         assert!(out.status.success(), "{p}: {}", String::from_utf8_lossy(&out.stderr));
     }
     // city and campus name the synthetic worlds: validating them must not render anything.
-    // City: 18 variants (with scan-context); Campus: 17 (scan-context is LiDAR only).
-    // The paper-scale ones: the paper's 7 methods with bioslam's 4 ablations, 60 epochs.
+    // City: 20 variants (with scan-context, er and bioslam/no-replay); Campus: 19
+    // (scan-context is LiDAR only). The paper-scale ones: the paper's 7 methods with
+    // bioslam's 4 ablations, 60 epochs.
     for (p, n, epochs) in
-        [("city.toml", 18, 20), ("campus.toml", 17, 5), ("paper/city.toml", 11, 60), ("paper/campus.toml", 11, 60)]
+        [("city.toml", 20, 20), ("campus.toml", 19, 5), ("paper/city.toml", 11, 60), ("paper/campus.toml", 11, 60)]
     {
         let out = bench().arg("validate").arg(repo().join("protocols").join(p)).output().unwrap();
         let s = String::from_utf8_lossy(&out.stdout);

@@ -104,7 +104,8 @@ fn report_draws_every_figure_and_table_and_is_reproducible() {
     };
     let forgets = row("bioslam forgets less than finetune");
     assert!(
-        forgets.contains("| 0.200, 0.200 | 0.200 |") && forgets.ends_with("| inconclusive (2 seeds) |"),
+        // Equal differences (no spread) would settle at 2 seeds.
+        forgets.contains("| 0.200, 0.200 | 0.200 |") && forgets.ends_with("| inconclusive (2 seeds) | 2 |"),
         "{forgets}"
     );
     assert!(row("bioslam reaches the best final WR (best other: finetune)").contains("| 0.100, 0.150 | 0.125 |"));

@@ -362,20 +362,7 @@ fn a_forgotten_trajectory_gets_a_higher_reward_and_more_of_the_dynamic_memory() 
     // The mean replay-tuple loss (R_ex through the decodings) of a trajectory's traces, now.
     let loss_of = |l: &Bioslam, traj: &str| -> f64 {
         use rand::SeedableRng;
-        let metas: Vec<FrameMeta> = l
-            .statics
-            .iter()
-            .map(|t| FrameMeta {
-                id: FrameId(0),
-                domain: t.domain.into(),
-                trajectory: t.trajectory.into(),
-                visit: 0,
-                index: 0,
-                position: t.p,
-                yaw: 0.0,
-                timestamp: 0.0,
-            })
-            .collect();
+        let metas: Vec<FrameMeta> = l.statics.iter().map(|t| trace_meta(t.domain, t.trajectory, t.p)).collect();
         let flat: Vec<f32> = l.statics.codes().concat();
         let (aug, m) = (&l.train.augment, l.train.margin);
         let r = rewards::of_traces(&l.net, &flat, &metas, aug, 3.0, 10.0, m, false, &mut ChaCha8Rng::seed_from_u64(1))
