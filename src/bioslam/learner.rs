@@ -672,6 +672,13 @@ impl Learner for Bioslam {
             .iter()
             .map(|t| (t.z.to_vec(), trace_meta(t.domain, t.trajectory, t.p)))
             .collect();
+        // Its augmentations draw from a generator of their own (seeded by the cell's seed and
+        // the segment), so the segment end's other draws (k-means, refresh) are those of
+        // `reward_update = "once"`, which then reproduces the frozen rewards' runs exactly.
+        let mut own = {
+            use rand::SeedableRng;
+            ChaCha8Rng::seed_from_u64(self.seed ^ (segment.index as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15))
+        };
         let again = ctx.time("rewards", |c| {
             let flat: Vec<f32> = stored.iter().flat_map(|(z, _)| z.iter().copied()).collect();
             let metas: Vec<FrameMeta> = stored.iter().map(|(_, m)| m.clone()).collect();
@@ -684,7 +691,7 @@ impl Learner for Bioslam {
                 c.negative_radius_m,
                 self.train.margin,
                 self.train.squared,
-                &mut c.rng,
+                &mut own,
             )
         })?;
         let combine = |ex: f32, inr: f32| match self.params.rewards {
