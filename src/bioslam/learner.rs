@@ -667,11 +667,8 @@ impl Learner for Bioslam {
         // Step 4 again for the stored traces: their rewards with the current networks,
         // through their decodings (always measured and logged; applied with
         // `reward_update = "segment-end"`).
-        let stored: Vec<(Vec<f32>, FrameMeta)> = self
-            .statics
-            .iter()
-            .map(|t| (t.z.to_vec(), trace_meta(t.domain, t.trajectory, t.p)))
-            .collect();
+        let stored: Vec<(Vec<f32>, FrameMeta)> =
+            self.statics.iter().map(|t| (t.z.to_vec(), trace_meta(t.domain, t.trajectory, t.p))).collect();
         // Its augmentations draw from a generator of their own (seeded by the cell's seed and
         // the segment), so the segment end's other draws (k-means, refresh) are those of
         // `reward_update = "once"`, which then reproduces the frozen rewards' runs exactly.

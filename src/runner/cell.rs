@@ -477,21 +477,16 @@ pub fn run_cell(
             )?;
             let t = Instant::now();
             let cells = &progress.results.trajectory_cells;
-            let real_wr =
-                |traj: &str| cells.iter().find(|c| c.after_segment as i64 == sidx && c.trajectory == traj).map(|c| c.wr);
+            let real_wr = |traj: &str| {
+                cells.iter().find(|c| c.after_segment as i64 == sidx && c.trajectory == traj).map(|c| c.wr)
+            };
             let measured = super::fidelity::measure(ctx, learner, &progress.streamed, real_wr)?;
             if !measured.is_empty() {
                 clock.add("fidelity", t.elapsed());
             }
             let epoch = progress.global_epoch;
-            progress.results.memory.extend(measured.into_iter().map(|(quantity, group_kind, group, value)| MemoryRow {
-                epoch,
-                segment: sidx,
-                stage: "consolidated".into(),
-                quantity,
-                group_kind,
-                group,
-                value,
+            progress.results.memory.extend(measured.into_iter().map(|(quantity, group_kind, group, value)| {
+                MemoryRow { epoch, segment: sidx, stage: "consolidated".into(), quantity, group_kind, group, value }
             }));
             if seg.last_of_domain {
                 let t = Instant::now();
