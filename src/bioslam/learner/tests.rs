@@ -285,7 +285,7 @@ fn place_segment(index: usize, places: usize, seed: u64) -> Segment {
     let shape = s.frames[0].shape;
     for k in 0..places {
         let (fx, fy, phase): (f32, f32, f32) =
-            (rng.random_range(0.5..3.0), rng.random_range(0.5..3.0), rng.random_range(0.0..6.28));
+            (rng.random_range(0.5..3.0), rng.random_range(0.5..3.0), rng.random_range(0.0..std::f32::consts::TAU));
         for v in 0..2 {
             let f = &mut s.frames[2 * k + v];
             f.meta.position = [40.0 * k as f64, 100.0 * index as f64, 0.0];
@@ -308,13 +308,6 @@ fn place_segment(index: usize, places: usize, seed: u64) -> Segment {
     s
 }
 
-/// Mean of the stored traces' rewards per trajectory.
-fn mean_reward(l: &Bioslam, trajectory: &str) -> f64 {
-    let r: Vec<f64> = l.statics.iter().filter(|t| t.trajectory == trajectory).map(|t| t.reward as f64).collect();
-    assert!(!r.is_empty(), "no traces of {trajectory}");
-    r.iter().sum::<f64>() / r.len() as f64
-}
-
 /// t0's share among t0's and t1's traces of the dynamic memory, averaged over 200
 /// refreshes (the expectation of what a refresh draws).
 fn expected_share(l: &Bioslam, a: &str, b: &str) -> f64 {
@@ -331,94 +324,75 @@ fn expected_share(l: &Bioslam, a: &str, b: &str) -> f64 {
     sum / 200.0
 }
 
-/// Rewards that follow forgetting (`reward_update = "segment-end"`): two identical
-/// learners store trajectories t0 and t1; in one, t0 is then forgotten by its replay: its
-/// traces' codes are replaced by their mean, so its decodings no longer tell its places
-/// apart and the loss of its replay tuples rises (measured here against the twin, more
-/// than t1's). At the next segment end the forgetting learner's t0 traces carry a
-/// higher mean reward than before and than the twin's, and a larger expected share of the
-/// dynamic memory than in the twin; with `once` the rewards stay what they were when the
-/// traces were made. R = R_ex here (`rewards = "external"`): the reward is the loss.
+/// Rewards that follow what the network forgets (`reward_update = "segment-end"`), tested
+/// as a coupling: at a segment end every stored trace's reward becomes its replay tuple's
+/// loss R_ex with the network as it is then (computed here independently, with the same
+/// generator: equal to f32 rounding), so a trajectory whose replay tuples' loss rose gets
+/// the higher reward; and a trajectory whose stored rewards are higher gets a larger
+/// expected share of the refreshed dynamic memory. With `once` the rewards stay what they
+/// were when the traces were made. R = R_ex (`rewards = "external"`): the reward is the
+/// loss. (Not an end-to-end forgotten trajectory: on this small network the decodings'
+/// descriptors collapse, every trace's R_ex is ≈ the margin, and no change of the network
+/// moves one trajectory's alone: the collapse the development protocol measures in
+/// docs/experiments/bioslam-deviations.md.)
 #[test]
-fn a_forgotten_trajectory_gets_a_higher_reward_and_more_of_the_dynamic_memory() {
+fn stored_rewards_follow_the_current_loss_and_steer_the_dynamic_memory() {
+    use rand::SeedableRng;
     let (s0, s1, fresh) = (place_segment(0, 12, 9), place_segment(1, 12, 10), place_segment(2, 12, 12));
     let p = |update: RewardUpdate| BioslamParams {
         net: GplParams { clusters: 4, batch: 8, lr: 3e-3, ..GplParams::default() },
         gamma: 1.0,
         dynamic: 24,
         reward_update: update,
-        // R = R_ex, the loss itself (with R_in added, a blurred decoding's lower R_in
-        // could offset it).
         rewards: Rewards::External,
         ..BioslamParams::default()
     };
     let shape = s0.frames[0].shape;
-    let run = |l: &mut Bioslam, seg: &Segment, index: usize, epochs: u32| {
+    let train = |l: &mut Bioslam, seg: &Segment, index: usize, epochs: u32| {
         for e in 1..=epochs {
-            l.train_epoch(seg, &mut TrainCtx::new(3, index, (index * 10) as u64 + e as u64, e, 3.0, 10.0)).unwrap();
+            l.train_epoch(seg, &mut TrainCtx::new(3, index, (index * 100) as u64 + e as u64, e, 3.0, 10.0)).unwrap();
         }
-        l.end_segment(seg, &mut TrainCtx::new(3, index, (index * 10 + 9) as u64, 0, 3.0, 10.0)).unwrap();
     };
-    // The mean replay-tuple loss (R_ex through the decodings) of a trajectory's traces, now.
-    let loss_of = |l: &Bioslam, traj: &str| -> f64 {
-        use rand::SeedableRng;
+    let end = |l: &mut Bioslam, seg: &Segment, index: usize| {
+        l.end_segment(seg, &mut TrainCtx::new(3, index, (index * 100 + 99) as u64, 0, 3.0, 10.0)).unwrap();
+    };
+    for update in [RewardUpdate::SegmentEnd, RewardUpdate::Once] {
+        let mut l = Bioslam::build(p(update), &BuildCtx { seed: 3, shape }).unwrap();
+        for (i, seg) in [&s0, &s1].into_iter().enumerate() {
+            train(&mut l, seg, i, 6);
+            end(&mut l, seg, i);
+        }
+        train(&mut l, &fresh, 2, 6);
+        // What the segment end will find: each stored trace's replay-tuple loss now, with
+        // the generator the learner seeds for segment 2.
+        let before: Vec<(u64, f32)> = l.statics.iter().map(|t| (t.id, t.reward)).collect();
         let metas: Vec<FrameMeta> = l.statics.iter().map(|t| trace_meta(t.domain, t.trajectory, t.p)).collect();
         let flat: Vec<f32> = l.statics.codes().concat();
-        let (aug, m) = (&l.train.augment, l.train.margin);
-        let r = rewards::of_traces(&l.net, &flat, &metas, aug, 3.0, 10.0, m, false, &mut ChaCha8Rng::seed_from_u64(1))
-            .unwrap();
-        let v: Vec<f64> =
-            metas.iter().zip(&r.r_ex).filter(|(m, _)| m.trajectory == traj).map(|(_, &x)| x as f64).collect();
-        v.iter().sum::<f64>() / v.len() as f64
-    };
-    let twin_reward = |l: &Bioslam| mean_reward(l, "t0");
-    for update in [RewardUpdate::SegmentEnd, RewardUpdate::Once] {
-        let mut forgets = Bioslam::build(p(update), &BuildCtx { seed: 3, shape }).unwrap();
-        let mut twin = Bioslam::build(p(update), &BuildCtx { seed: 3, shape }).unwrap();
-        for l in [&mut forgets, &mut twin] {
-            run(l, &s0, 0, 8);
-            run(l, &s1, 1, 8);
-        }
-        // Forget t0 in one of them: its codes become their mean.
-        let zdim = forgets.statics.codes().iter().map(|c| c.len()).sum::<usize>() / forgets.statics.traces();
-        let mut codes: Vec<f32> = forgets.statics.codes().concat();
-        let is_t0: Vec<bool> = forgets.statics.iter().map(|t| t.trajectory == "t0").collect();
-        let n0 = is_t0.iter().filter(|&&b| b).count() as f32;
-        let mut mean = vec![0.0f32; zdim];
-        for (z, _) in codes.chunks(zdim).zip(&is_t0).filter(|(_, &b)| b) {
-            mean.iter_mut().zip(z).for_each(|(m, v)| *m += v / n0);
-        }
-        for (z, _) in codes.chunks_mut(zdim).zip(&is_t0).filter(|(_, &b)| b) {
-            z.copy_from_slice(&mean);
-        }
-        let (cdim, cents) = forgets.statics.stored_centroids();
-        let cents = cents.to_vec();
-        let mut parts = forgets.statics.parts();
-        parts.centroid_dim = cdim;
-        forgets.statics =
-            StaticMemory::from_parts(parts, codes, zdim, cents, forgets.memcfg.lambda).expect("the same memory");
-        // The precondition: t0's replay loss rises, more than t1's (whose negatives include
-        // t0's traces).
-        let (f0, t0) = (loss_of(&forgets, "t0"), loss_of(&twin, "t0"));
-        let (f1, t1) = (loss_of(&forgets, "t1"), loss_of(&twin, "t1"));
-        assert!(f0 > t0 + 0.01, "t0 forgotten: replay loss {f0} against the twin's {t0}");
-        assert!(f0 - t0 > f1 - t1, "t0's loss rises more than t1's: {} vs {}", f0 - t0, f1 - t1);
-        let before = mean_reward(&forgets, "t0");
-        assert_eq!(before, twin_reward(&twin), "the same rewards until the next segment end");
-        run(&mut forgets, &fresh, 2, 2);
-        run(&mut twin, &fresh, 2, 2);
-        let (after, twin_after) = (mean_reward(&forgets, "t0"), twin_reward(&twin));
-        let (sf, st) = (expected_share(&forgets, "t0", "t1"), expected_share(&twin, "t0", "t1"));
-        match update {
-            RewardUpdate::SegmentEnd => {
-                assert!(after > before, "t0's reward rises: {before} → {after}");
-                assert!(after > twin_after, "and is above the twin's: {after} vs {twin_after}");
-                assert!(sf > st, "t0's expected share of M_D: {sf} (forgotten) vs {st} (twin)");
+        let mut own = ChaCha8Rng::seed_from_u64(3 ^ 3u64.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let (aug, m) = (l.train.augment.clone(), l.train.margin);
+        let expected = rewards::of_traces(&l.net, &flat, &metas, &aug, 3.0, 10.0, m, false, &mut own).unwrap();
+        end(&mut l, &fresh, 2);
+        let after: BTreeMap<u64, f32> = l.statics.iter().map(|t| (t.id, t.reward)).collect();
+        for ((id, old), new_loss) in before.iter().zip(&expected.r_ex) {
+            // Traces the consolidation forgot are gone; the others carry the loss.
+            let Some(&now) = after.get(id) else { continue };
+            match update {
+                RewardUpdate::SegmentEnd => assert!((now - new_loss).abs() < 1e-5, "trace {id}: {now} vs {new_loss}"),
+                RewardUpdate::Once => assert_eq!(now, *old, "trace {id}: frozen"),
             }
-            RewardUpdate::Once => assert_eq!((after, twin_after), (before, before), "frozen rewards"),
         }
+        if update == RewardUpdate::SegmentEnd {
+            assert!(before.iter().zip(&expected.r_ex).any(|((_, o), n)| (o - n).abs() > 1e-4), "the rewards moved");
+        }
+        // Steering: t0's traces given twice their rewards draw a larger expected share.
+        let share = expected_share(&l, "t0", "t1");
+        let doubled: Vec<f32> =
+            l.statics.iter().map(|t| if t.trajectory == "t0" { 2.0 } else { 1.0 } * t.reward).collect();
+        l.statics.set_rewards(&doubled);
+        let raised = expected_share(&l, "t0", "t1");
+        assert!(raised > share + 0.02, "t0's expected share of M_D: {share} → {raised}");
         // The log holds both rewards' means per trajectory.
-        let q = forgets.diagnostics();
+        let q = l.diagnostics();
         for name in ["r_ex_mean", "r_in_mean"] {
             assert!(q.iter().any(|x| x.quantity == name && x.group_kind == "trajectory" && x.group == "t0"), "{name}");
         }
