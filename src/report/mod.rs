@@ -130,7 +130,14 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
                 &format!("wr_{split}"),
                 &format!(
                     "WR on {what} of every domain after each evaluation, and their mean; dashed lines mark the \
-                     domain switches. A drop after a switch is forgetting.{}",
+                     domain switches. {}{}",
+                    if split == "test" {
+                        "A drop after a switch is forgetting."
+                    } else {
+                        "The query and reference sets grow as trajectories are streamed, so a change here mixes \
+                         forgetting with the new trajectories' visits; the trajectory-level R matrix (`trajectory_r.csv`) keeps \
+                         each trajectory's sets fixed."
+                    },
                     if keys_for(&data.keys_in("curves.csv"), Lines::Variants).is_empty() {
                         ""
                     } else {
