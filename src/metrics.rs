@@ -53,6 +53,32 @@ pub fn weighted_recall(recall: &[f64]) -> f64 {
     WR_WEIGHTS.iter().zip(recall).map(|(w, r)| w * r).sum()
 }
 
+/// The trajectory-level R matrix from its cells `(after_segment, after_trajectory,
+/// trajectory, wr)` (one cell's rows of `trajectory_r.csv`): trajectories in stream order
+/// (first seen as `after_trajectory`); row i holds, after the last segment of trajectory
+/// i, the WR of every trajectory streamed so far (column j ≤ i).
+pub fn trajectory_matrix<'a>(cells: &[(i64, &'a str, &'a str, f64)]) -> (Vec<&'a str>, RMatrix) {
+    let mut order: Vec<&str> = Vec::new();
+    for c in cells {
+        if !order.contains(&c.1) {
+            order.push(c.1);
+        }
+    }
+    let mut m = RMatrix::new(order.len());
+    for (i, t) in order.iter().enumerate() {
+        // The state after the trajectory's last segment.
+        let Some(last) = cells.iter().filter(|c| c.1 == *t).map(|c| c.0).max() else { continue };
+        for c in cells.iter().filter(|c| c.0 == last) {
+            if let Some(j) = order.iter().position(|o| *o == c.2) {
+                if j <= i {
+                    m.set(i, j, c.3);
+                }
+            }
+        }
+    }
+    (order, m)
+}
+
 /// The T×T matrix R[i][j]: WR on domain j after training on domains 0..=i.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RMatrix {

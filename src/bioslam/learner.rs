@@ -667,8 +667,7 @@ impl Learner for Bioslam {
         // Step 4 again for the stored traces: their rewards with the current networks,
         // through their decodings (always measured and logged; applied with
         // `reward_update = "segment-end"`).
-        let stored: Vec<(Vec<f32>, FrameMeta)> =
-            self.statics.iter().map(|t| (t.z.to_vec(), trace_meta(t.domain, t.trajectory, t.p))).collect();
+        let stored: Vec<FrameMeta> = self.statics.iter().map(|t| trace_meta(t.domain, t.trajectory, t.p)).collect();
         // Its augmentations draw from a generator of their own (seeded by the cell's seed and
         // the segment), so the segment end's other draws (k-means, refresh) are those of
         // `reward_update = "once"`, which then reproduces the frozen rewards' runs exactly.
@@ -677,12 +676,11 @@ impl Learner for Bioslam {
             ChaCha8Rng::seed_from_u64(self.seed ^ (segment.index as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15))
         };
         let again = ctx.time("rewards", |c| {
-            let flat: Vec<f32> = stored.iter().flat_map(|(z, _)| z.iter().copied()).collect();
-            let metas: Vec<FrameMeta> = stored.iter().map(|(_, m)| m.clone()).collect();
+            let flat: Vec<f32> = self.statics.codes().concat();
             rewards::of_traces(
                 &self.net,
                 &flat,
-                &metas,
+                &stored,
                 &self.train.augment,
                 c.positive_radius_m,
                 c.negative_radius_m,
@@ -711,7 +709,6 @@ impl Learner for Bioslam {
             let mut groups: BTreeMap<(&str, String), (f64, f64, usize)> = BTreeMap::new();
             let rows = stored
                 .iter()
-                .map(|(_, m)| m)
                 .zip(again.r_ex.iter().zip(&again.r_in))
                 .chain(frames.iter().map(|f| &f.meta).zip(r_ex.iter().zip(&r_in)));
             for (m, (&e, &i)) in rows {

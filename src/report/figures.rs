@@ -759,39 +759,27 @@ pub(super) fn trajectory_r_figure(data: &RunData, tag: &str) -> Option<Chart> {
     let (cseg, cafter, ctraj, cwr) = cols;
     let mut panels = Vec::new();
     for key in data.keys_in("trajectory_r.csv") {
-        let rows: Vec<&Vec<String>> = t.rows.iter().filter(|r| key_of(&r[0], &r[1]) == key).collect();
-        // Trajectories in stream order; each one's last segment.
-        let mut order: Vec<&str> = Vec::new();
-        let mut last: BTreeMap<&str, i64> = BTreeMap::new();
-        for r in &rows {
-            let (a, seg) = (r[cafter].as_str(), r[cseg].parse::<i64>().unwrap_or(-1));
-            if !order.contains(&a) {
-                order.push(a);
+        // Per seed, the cell's matrix; the panel is their mean.
+        let mut per_seed: BTreeMap<&str, Vec<(i64, &str, &str, f64)>> = BTreeMap::new();
+        for r in t.rows.iter().filter(|r| key_of(&r[0], &r[1]) == key) {
+            if let (Ok(seg), Ok(v)) = (r[cseg].parse::<i64>(), r[cwr].parse::<f64>()) {
+                per_seed.entry(r[2].as_str()).or_default().push((seg, &r[cafter], &r[ctraj], v));
             }
-            let e = last.entry(a).or_insert(seg);
-            *e = (*e).max(seg);
         }
+        let matrices: Vec<_> = per_seed.values().map(|c| crate::metrics::trajectory_matrix(c)).collect();
+        let Some((order, _)) = matrices.first() else { continue };
         let n = order.len();
         if n < 2 {
             continue;
         }
-        let mut sums = vec![(0.0f64, 0usize); n * n];
-        for r in &rows {
-            let (a, seg) = (r[cafter].as_str(), r[cseg].parse::<i64>().unwrap_or(-1));
-            if last.get(a) != Some(&seg) {
-                continue;
-            }
-            let (Some(i), Some(j), Ok(v)) =
-                (order.iter().position(|o| *o == a), order.iter().position(|o| *o == r[ctraj]), r[cwr].parse::<f64>())
-            else {
-                continue;
-            };
-            if j <= i {
-                sums[i * n + j].0 += v;
-                sums[i * n + j].1 += 1;
+        let mut values = vec![0.0; n * n];
+        for (i, j) in (0..n).flat_map(|i| (0..=i).map(move |j| (i, j))) {
+            let v: Vec<f64> =
+                matrices.iter().filter_map(|(_, m)| (m.size() == n).then(|| m.get(i, j)).flatten()).collect();
+            if !v.is_empty() {
+                values[i * n + j] = v.iter().sum::<f64>() / v.len() as f64;
             }
         }
-        let values = sums.iter().map(|&(s, c)| if c > 0 { s / c as f64 } else { 0.0 }).collect();
         panels.push(Panel {
             title: key.clone(),
             x_label: "trajectory (stream order)".into(),

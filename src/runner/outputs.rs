@@ -68,35 +68,6 @@ fn r_matrix(res: &CellResults, split: EvalSplit, t: usize) -> RMatrix {
     m
 }
 
-/// The trajectory-level R matrix of a cell (`seen` split): trajectories in stream order;
-/// row i holds, after the last segment of trajectory i, the WR of every trajectory streamed
-/// so far against its own references (column j ≤ i).
-pub fn trajectory_matrix(res: &CellResults) -> (Vec<String>, RMatrix) {
-    let mut order: Vec<&str> = Vec::new();
-    for c in &res.trajectory_cells {
-        if !order.contains(&c.after_trajectory.as_str()) {
-            order.push(&c.after_trajectory);
-        }
-    }
-    let mut m = RMatrix::new(order.len());
-    for (i, t) in order.iter().enumerate() {
-        // The state after the trajectory's last segment.
-        let Some(last) =
-            res.trajectory_cells.iter().filter(|c| c.after_trajectory == *t).map(|c| c.after_segment).max()
-        else {
-            continue;
-        };
-        for c in res.trajectory_cells.iter().filter(|c| c.after_segment == last) {
-            if let Some(j) = order.iter().position(|o| *o == c.trajectory) {
-                if j <= i {
-                    m.set(i, j, c.wr);
-                }
-            }
-        }
-    }
-    (order.into_iter().map(String::from).collect(), m)
-}
-
 /// The continual-learning metrics of one cell and split (only those that are defined).
 pub fn continual_metrics(res: &CellResults, split: EvalSplit, domains: &[String]) -> Vec<(&'static str, f64)> {
     let t = domains.len();
@@ -143,7 +114,12 @@ pub fn continual_metrics(res: &CellResults, split: EvalSplit, domains: &[String]
     put("auc_wr", normalized_auc(&xs, &ys));
     // Within-domain retention: the trajectory-level R matrix (`seen` only).
     if split == EvalSplit::Seen {
-        let (_, tm) = trajectory_matrix(res);
+        let cells: Vec<(i64, &str, &str, f64)> = res
+            .trajectory_cells
+            .iter()
+            .map(|c| (c.after_segment as i64, c.after_trajectory.as_str(), c.trajectory.as_str(), c.wr))
+            .collect();
+        let (_, tm) = crate::metrics::trajectory_matrix(&cells);
         if tm.size() >= 2 {
             let values = [
                 ("trajectory_acc", tm.acc()),
