@@ -50,9 +50,11 @@ pub fn calibrate(dataset: &dyn Dataset, registry: &Registry) -> Result<Vec<Calib
     Ok(rows)
 }
 
-/// The calibration as a Markdown table, with a verdict per domain.
-pub fn to_markdown(dataset: &str, rows: &[CalibrationRow]) -> String {
-    let mut s = format!("| {dataset} (synthetic) | queries | with a positive |");
+/// The calibration as a Markdown table, with a verdict per domain; the header labels the
+/// dataset synthetic or real.
+pub fn to_markdown(dataset: &str, synthetic: bool, rows: &[CalibrationRow]) -> String {
+    let label = if synthetic { "synthetic" } else { "real" };
+    let mut s = format!("| {dataset} ({label}) | queries | with a positive |");
     for m in CALIBRATION_METHODS {
         s.push_str(&format!(" WR {m} |"));
     }
@@ -70,4 +72,29 @@ pub fn to_markdown(dataset: &str, rows: &[CalibrationRow]) -> String {
         s.push_str(if inside { " yes |\n" } else { " **no** |\n" });
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(domain: &str, wr: [f64; 2]) -> CalibrationRow {
+        CalibrationRow {
+            domain: domain.into(),
+            queries: 8,
+            with_positive: 0.75,
+            wr: CALIBRATION_METHODS.iter().zip(wr).map(|(m, w)| (m.to_string(), w)).collect(),
+        }
+    }
+
+    #[test]
+    fn the_table_labels_the_data_and_judges_the_band() {
+        let rows = [row("a", [0.25, 0.75]), row("b", [0.1, 0.5])];
+        let real = to_markdown("nordland", false, &rows);
+        let lines: Vec<&str> = real.lines().collect();
+        assert_eq!(lines[0], "| nordland (real) | queries | with a positive | WR raw | WR row-fft | in band |");
+        assert_eq!(lines[2], "| a | 8 | 75 % | 0.250 | 0.750 | yes |");
+        assert_eq!(lines[3], "| b | 8 | 75 % | 0.100 | 0.500 | **no** |");
+        assert!(to_markdown("synthetic-city", true, &rows).starts_with("| synthetic-city (synthetic) |"));
+    }
 }

@@ -1,5 +1,5 @@
 //! Miniature copies of the real datasets' layouts (docs/real-data.md), written from a small
-//! pillar world: `bench mini <dir>` writes all five with a `datasets.toml` naming them, so
+//! pillar world: `bench mini <dir>` writes all six with a `datasets.toml` naming them, so
 //! every real-data protocol runs end to end on a machine without the data
 //! (`bench run protocols/kitti.toml --datasets <dir>/datasets.toml`). The tests read them
 //! back through the loaders. Their numbers mean nothing: they check the plumbing.
@@ -104,6 +104,43 @@ pub fn write_image_pairs(root: &Path) -> Result<()> {
         gt.push_str(&format!("q{i:03}.png,{}\n", m.join(";")));
     }
     put(&root.join("gt.csv"), gt.as_bytes())
+}
+
+/// Places of the `nordland/` miniature, and the two tunnel places among them (black in
+/// both seasons).
+pub const NORDLAND_PLACES: usize = 72;
+pub const NORDLAND_TUNNEL: [usize; 2] = [8, 9];
+
+/// Writes `nordland/` (summer/, winter/): [`NORDLAND_PLACES`] places along a route, 64 × 32
+/// grey images in RGB files, the same name the same place in both seasons. A place is a
+/// window onto a texture that scrolls along the route (consecutive places overlap, as
+/// consecutive Nordland frames do); winter is the same texture washed out and shifted.
+pub fn write_nordland(root: &Path) -> Result<()> {
+    let (w, h) = (64u32, 32u32);
+    let wave = |u: f64, y: f64| {
+        0.5 + 0.2 * (u * 0.11).sin() * (y * 0.3).cos() + 0.15 * (u * 0.037 + y * 0.2).sin() + 0.1 * (u * 0.71).cos()
+    };
+    for (season, lift, gain) in [("summer", 0.0, 1.0), ("winter", 0.35, 0.5)] {
+        for i in 0..NORDLAND_PLACES {
+            let mut img = image::RgbImage::new(w, h);
+            for y in 0..h {
+                for x in 0..w {
+                    let v = if NORDLAND_TUNNEL.contains(&i) {
+                        0.02
+                    } else {
+                        lift + gain * wave(x as f64 + 16.0 * i as f64, y as f64)
+                    };
+                    let g = (v.clamp(0.0, 1.0) * 255.0) as u8;
+                    img.put_pixel(x, y, image::Rgb([g, g, g]));
+                }
+            }
+            let mut out = Vec::new();
+            img.write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Png)
+                .map_err(|e| Error::Invalid(format!("PNG encoding: {e}")))?;
+            put(&root.join(format!("{season}/images-{:05}.png", 10 * (i + 1))), &out)?;
+        }
+    }
+    Ok(())
 }
 
 /// Writes `kitti/` with sequences 00, 02, 05, 08: 24 scans each, out along a street and back
@@ -231,7 +268,7 @@ pub fn write_alita_campus(root: &Path) -> Result<()> {
     Ok(())
 }
 
-/// The `datasets.toml` naming the five miniature datasets under `root`.
+/// The `datasets.toml` naming the six miniature datasets under `root`.
 pub const DATASETS_TOML: &str = r#"# Miniature copies of the real datasets' layouts, written by `bench mini` (not real data).
 [alita-urban]
 kind = "alita-urban"
@@ -263,11 +300,19 @@ min_gap_s = 4.0
 kind = "image-pairs"
 root = "image-pairs"
 miniature = true
+
+[nordland]
+kind = "nordland"
+root = "nordland"
+miniature = true
+blocks_per_section = 3
+guard = 1
 "#;
 
-/// Writes all five miniature datasets and their `datasets.toml` under `root`.
+/// Writes all six miniature datasets and their `datasets.toml` under `root`.
 pub fn write_all(root: &Path) -> Result<()> {
     write_image_pairs(&root.join("image-pairs"))?;
+    write_nordland(&root.join("nordland"))?;
     write_kitti(&root.join("kitti"))?;
     write_gpr(&root.join("gpr"))?;
     write_alita_urban(&root.join("alita-urban"))?;

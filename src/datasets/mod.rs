@@ -23,10 +23,11 @@ pub const KINDS: &[(&str, &str)] = &[
     ("gpr", "GPR competition: training folders of PCD submaps + poses_6d.npy, val_k DATABASE/QUERY"),
     ("kitti", "KITTI odometry: sequences/NN/velodyne/*.bin, poses/NN.txt; revisits are the queries"),
     ("image-pairs", "any image place-recognition set: ref/, query/, gt.csv (positives from gt.csv)"),
+    ("nordland", "Nordland railway: one folder per season, same file name = same place; route sections as domains"),
 ];
 
 /// Kinds of real datasets (read from disk; docs/real-data.md).
-pub const REAL_KINDS: &[&str] = &["alita-urban", "alita-campus", "gpr", "kitti", "image-pairs"];
+pub const REAL_KINDS: &[&str] = &["alita-urban", "alita-campus", "gpr", "kitti", "image-pairs", "nordland"];
 
 /// What opening a dataset may do.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -116,6 +117,14 @@ impl DatasetsFile {
         }
     }
 
+    /// Whether entry `name`'s numbers are synthetic: a built-in or generated world, or a
+    /// miniature copy of a real layout (`miniature = true`); a real kind's entry is real.
+    pub fn is_synthetic(&self, name: &str) -> Result<bool> {
+        let (kind, config) = self.kind_and_config(name)?;
+        let miniature = config.get("miniature").and_then(|v| v.as_bool()).unwrap_or(false);
+        Ok(!REAL_KINDS.contains(&kind.as_str()) || miniature)
+    }
+
     /// Opens entry `name` as a synthetic world (for `bench gen` and `bench preview`).
     pub fn open_synthetic(&self, name: &str) -> Result<crate::synthetic::dataset::SyntheticDataset> {
         use crate::synthetic::dataset::{SyntheticConfig, SyntheticDataset, WorldKind};
@@ -178,6 +187,7 @@ impl DatasetsFile {
         let mut problems = Vec::new();
         let layout = match kind.as_str() {
             "image-pairs" => layouts::image_pairs(&mut common, config, &mut problems),
+            "nordland" => layouts::nordland(&common, config, &mut problems),
             "kitti" => layouts::kitti(&common, config),
             "gpr" => layouts::gpr(&common, config),
             "alita-urban" => layouts::alita_urban(&common, config),

@@ -60,6 +60,118 @@ fn image_pairs_positives_are_gt_csv() {
 }
 
 #[test]
+fn nordland_sections_runs_guards_and_tunnels() {
+    let (_d, toml) = mini();
+    let ds = open(&toml, "nordland").unwrap();
+    let names: Vec<_> = ds.domains().iter().map(|d| (d.name.clone(), d.modality.clone())).collect();
+    let want: Vec<_> = (1..=4).map(|k| (format!("section{k}"), "rgb".to_string())).collect();
+    assert_eq!(names, want);
+    // 72 places: 4 sections of 18, 3 runs of 6 each, run 3 test, 1 place dropped at each
+    // end of a run: run b of section k keeps places 18k + 6b + 1 ..= 18k + 6b + 4, and the
+    // tunnel places 8 and 9 (section 1, run 2) are dropped.
+    let t = ds.trajectories();
+    assert_eq!(t.len(), 12);
+    for (j, tr) in t.iter().enumerate() {
+        let (k, b) = (j / 3, j % 3);
+        assert_eq!(tr.name, format!("section{}-run{}", k + 1, b + 1));
+        assert_eq!(tr.domain, format!("section{}", k + 1));
+        assert_eq!(tr.split, if b == 2 { Split::Test } else { Split::Train });
+        let mut want: Vec<usize> = (18 * k + 6 * b + 1..=18 * k + 6 * b + 4).collect();
+        want.retain(|i| !miniature::NORDLAND_TUNNEL.contains(i));
+        for role in [VisitRole::Reference, VisitRole::Query] {
+            let at: Vec<usize> =
+                tr.frames_with_role(role).iter().map(|f| ds.metas()[f.0 as usize].position[0] as usize).collect();
+            assert_eq!(at, want, "{} {role:?}", tr.name);
+        }
+    }
+    assert!(ds.metas().iter().all(|m| m.position[1] == 0.0 && m.position[2] == 0.0));
+    // No kept test place is within 2 places of a kept train place (2·guard + 1 = 3).
+    let xs = |s: Split| -> Vec<f64> {
+        t.iter()
+            .filter(|tr| tr.split == s)
+            .flat_map(|tr| tr.frames_with_role(VisitRole::Reference))
+            .map(|f| ds.metas()[f.0 as usize].position[0])
+            .collect()
+    };
+    let (train, test) = (xs(Split::Train), xs(Split::Test));
+    let gap = test.iter().flat_map(|a| train.iter().map(move |b| (a - b).abs())).fold(f64::INFINITY, f64::min);
+    assert_eq!(gap, 3.0);
+    // Positives by radius along the route: a winter frame's own place, then its neighbours.
+    let test1 = &t[2];
+    let (refs, qs) = (test1.frames_with_role(VisitRole::Reference), test1.frames_with_role(VisitRole::Query));
+    assert_eq!(ds.positives(&qs, &refs, 0.5), vec![vec![0], vec![1], vec![2], vec![3]]);
+    assert_eq!(ds.positives(&qs, &refs, 1.5), vec![vec![0, 1], vec![0, 1, 2], vec![1, 2, 3], vec![2, 3]]);
+    // The seasons differ; frames are resampled to the default 64 × 64.
+    let s = ds.frame_shape();
+    assert_eq!((s.channels, s.height, s.width), (3, 64, 64));
+    let (a, b) = (ds.load_frame(refs[0]).unwrap(), ds.load_frame(qs[0]).unwrap());
+    assert!((a.at(0, 10, 10) - b.at(0, 10, 10)).abs() > 0.05, "summer and winter frames differ");
+    // dark_threshold = 0 keeps the tunnels.
+    let keep = open(&set(&toml, "nordland", "dark_threshold", "0.0"), "nordland").unwrap();
+    assert_eq!(keep.trajectories()[1].frames_with_role(VisitRole::Query).len(), 4);
+    assert_eq!(keep.metas().len(), ds.metas().len() + 4);
+    let file = DatasetsFile::load(&toml).unwrap();
+    let real = file.open_real("nordland").unwrap();
+    assert!(real.problems().iter().any(|p| p.contains("2 of 72 places dropped as tunnels")), "{:?}", real.problems());
+}
+
+#[test]
+fn nordland_bad_input_names_the_folder_or_file() {
+    let (d, toml) = mini();
+    let root = d.path().join("nordland");
+    // Reference and query the same season; too many runs for the places.
+    assert!(open_err(&set(&toml, "nordland", "query", "\"summer\""), "nordland").contains("both `summer`"));
+    let e = open_err(&set(&toml, "nordland", "sections", "30"), "nordland");
+    assert!(e.contains("72 places cannot make 30 sections"), "{e}");
+    assert!(open_err(&set(&toml, "nordland", "no_such_key", "1"), "nordland").contains("no_such_key"));
+    // A summer file with no winter twin.
+    std::fs::copy(root.join("summer/images-00010.png"), root.join("summer/images-99990.png")).unwrap();
+    let e = open_err(&toml, "nordland");
+    assert!(
+        e.contains("images-99990.png") && e.contains("winter") && e.contains("skip_bad") && e.contains("`nordland`"),
+        "{e}"
+    );
+    let skip = set(&toml, "nordland", "skip_bad", "true");
+    let ds = DatasetsFile::load(&skip).unwrap().open_real("nordland").unwrap();
+    assert!(ds.problems().iter().any(|p| p.contains("images-99990.png")), "{:?}", ds.problems());
+    std::fs::remove_file(root.join("summer/images-99990.png")).unwrap();
+    // A winter image that does not decode (place 2, kept: section 1, run 1).
+    std::fs::write(root.join("winter/images-00030.png"), b"not a png").unwrap();
+    let e = open_err(&toml, "nordland");
+    assert!(e.contains("winter/images-00030.png") && e.contains("not a readable image"), "{e}");
+    let ds = open(&skip, "nordland").unwrap();
+    assert_eq!(ds.trajectories()[0].frames_with_role(VisitRole::Query).len(), 3, "the bad place is left out");
+    // A season folder that is missing.
+    std::fs::remove_dir_all(root.join("winter")).unwrap();
+    let e = open_err(&toml, "nordland");
+    assert!(e.contains("winter is missing"), "{e}");
+}
+
+#[test]
+fn validate_takes_the_datasets_file_as_run_does() {
+    let (d, toml) = mini();
+    let validate = |extra: &[&std::ffi::OsStr]| {
+        Command::new(env!("CARGO_BIN_EXE_bench"))
+            .args(["validate", "protocols/nordland.toml"])
+            .args(extra)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .unwrap()
+    };
+    let o = validate(&["--datasets".as_ref(), toml.as_os_str()]);
+    let s = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(s.contains("section1 → section2 → section3 → section4 → 8 segments"), "{s}");
+    assert!(s.contains("15 method variants × 3 seeds"), "{s}");
+    // A datasets file whose entry points at no data: the error names the missing folder.
+    let empty = d.path().join("empty.toml");
+    std::fs::write(&empty, "[nordland]\nkind = \"nordland\"\nroot = \"nowhere\"\n").unwrap();
+    let o = validate(&["--datasets".as_ref(), empty.as_os_str()]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("nowhere") && e.contains("summer is missing"), "{e}");
+}
+
+#[test]
 fn kitti_revisits_positions_and_projection() {
     let (d, toml) = mini();
     let ds = open(&toml, "kitti").unwrap();
@@ -270,7 +382,7 @@ fn bad_files_name_the_file_and_the_entry_or_are_skipped() {
 #[test]
 fn every_real_data_protocol_runs_on_the_miniatures() {
     let (d, toml) = mini();
-    for p in ["image-pairs", "kitti", "gpr", "alita-city", "alita-campus"] {
+    for p in ["image-pairs", "nordland", "kitti", "gpr", "alita-city", "alita-campus"] {
         let out = d.path().join(format!("run-{p}"));
         let o = Command::new(env!("CARGO_BIN_EXE_bench"))
             .args(["run", &format!("protocols/{p}.toml"), "--datasets"])

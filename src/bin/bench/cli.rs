@@ -100,7 +100,12 @@ pub enum Command {
         runs: Vec<PathBuf>,
     },
     /// Check a protocol (dataset, domains, methods, parameters, output dir) without running it.
-    Validate { protocol: PathBuf },
+    Validate {
+        protocol: PathBuf,
+        /// Datasets file to use instead of the protocol's `datasets_file` (as `bench run` takes it).
+        #[arg(long)]
+        datasets: Option<PathBuf>,
+    },
     /// List every method with its parameters and defaults.
     Methods,
     /// Render a synthetic world to its on-disk cache (skips files already intact).
@@ -137,7 +142,7 @@ pub enum Command {
         out: PathBuf,
     },
     /// Write miniature copies of the real datasets' layouts (ALITA Urban/Campus, GPR,
-    /// KITTI, image pairs) and a datasets.toml naming them: the real-data protocols then
+    /// KITTI, image pairs, Nordland) and a datasets.toml naming them: the real-data protocols then
     /// run without the data (`bench run protocols/kitti.toml --datasets DIR/datasets.toml`).
     Mini {
         /// Output directory.

@@ -76,8 +76,12 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 Err(RunStop::Failed(e)) => Err(e.into()),
             }
         }
-        Command::Validate { protocol } => {
-            let ctx = runner::prepare(&protocol, registry, RunOptions { inspect_only: true, ..Default::default() })?;
+        Command::Validate { protocol, datasets } => {
+            let ctx = runner::prepare(
+                &protocol,
+                registry,
+                RunOptions { inspect_only: true, datasets, ..Default::default() },
+            )?;
             let out = &ctx.protocol.output_dir;
             runner::check_writable(out)?;
             let p = &ctx.protocol;
@@ -190,7 +194,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Mini { dir } => {
             lifelong_bench::datasets::miniature::write_all(&dir)?;
             println!(
-                "wrote {} (alita-urban, alita-campus, gpr, kitti, image-pairs)",
+                "wrote {} (alita-urban, alita-campus, gpr, kitti, image-pairs, nordland)",
                 dir.join("datasets.toml").display()
             );
             Ok(ExitCode::SUCCESS)
@@ -202,7 +206,8 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             let ds = file.open_with(&dataset, lifelong_bench::datasets::OpenMode::Prepare { quiet })?;
             let rows = lifelong_bench::calibration::calibrate(ds.as_ref(), &registry)?;
-            print!("{}", lifelong_bench::calibration::to_markdown(&dataset, &rows));
+            let synthetic = file.is_synthetic(&dataset)?;
+            print!("{}", lifelong_bench::calibration::to_markdown(&dataset, synthetic, &rows));
             Ok(ExitCode::SUCCESS)
         }
         Command::BenchRetrieval { queries, refs, dim, k } => {

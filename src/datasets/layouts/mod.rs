@@ -1,5 +1,5 @@
 //! The published layouts of the real datasets (docs/real-data.md), read into a [`Layout`]:
-//! `image-pairs`, `kitti`, `gpr`, `alita-urban`, `alita-campus`. Each function takes the
+//! `image-pairs`, `nordland`, `kitti`, `gpr`, `alita-urban`, `alita-campus`. Each function takes the
 //! entry's common options and its own keys (unknown keys are errors) and returns the
 //! frames with their domain, trajectory, split, visit, role, position and source.
 use super::real::{list_dirs, list_files, revisit_roles, Candidate, CloudFormat, Common, GlobalMap, Layout, Source};
@@ -15,12 +15,14 @@ mod alita_urban;
 mod gpr;
 mod image_pairs;
 mod kitti;
+mod nordland;
 
 pub use alita_campus::{alita_campus, CAMPUS_VISITS};
 pub use alita_urban::alita_urban;
 pub use gpr::gpr;
 pub use image_pairs::image_pairs;
 pub use kitti::kitti;
+pub use nordland::nordland;
 
 pub(super) type R<T> = std::result::Result<T, String>;
 
