@@ -51,6 +51,10 @@ struct ProtocolFile {
     output_dir: PathBuf,
     #[serde(default)]
     methods: toml::Table,
+    /// Methods of the comparison this protocol leaves out, each with the reason (the
+    /// report prints them), e.g. `not_run = { scan-context = "LiDAR only" }`.
+    #[serde(default)]
+    not_run: std::collections::BTreeMap<String, String>,
 }
 
 fn default_recall_k() -> usize {
@@ -122,6 +126,10 @@ pub struct Protocol {
     pub negative_radius_m: f64,
     pub output_dir: PathBuf,
     pub methods: Vec<MethodRun>,
+    /// Methods left out, with the reason. Left out of `run.toml` when empty, so the hash
+    /// of a protocol without it is unchanged.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub not_run: std::collections::BTreeMap<String, String>,
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -197,6 +205,20 @@ impl Protocol {
         }
         if file.seeds.is_empty() {
             return Err(err(format!("{}`seeds` must list at least one seed", at("seeds"))));
+        }
+        for (m, why) in &file.not_run {
+            if registry.require(m).is_err() {
+                return Err(err(format!(
+                    "{}`not_run` names `{m}`, which is not a method of this build",
+                    at("not_run")
+                )));
+            }
+            if file.methods.contains_key(m) {
+                return Err(err(format!("{}`not_run` names `{m}`, which [methods.{m}] runs", at("not_run"))));
+            }
+            if why.trim().is_empty() {
+                return Err(err(format!("{}`not_run`: say why `{m}` is not run", at("not_run"))));
+            }
         }
         if !(file.positive_radius_m > 0.0 && file.negative_radius_m >= file.positive_radius_m) {
             return Err(err(format!(
@@ -297,6 +319,7 @@ impl Protocol {
             negative_radius_m: file.negative_radius_m,
             output_dir: file.output_dir,
             methods,
+            not_run: file.not_run,
         })
     }
 
@@ -430,6 +453,25 @@ mod tests {
         let back: Protocol = toml::from_str(&p.to_toml()).unwrap();
         assert_eq!(back, p);
         assert_eq!(back.hash(), p.hash());
+    }
+
+    #[test]
+    fn methods_not_run_carry_their_reason_and_are_checked() {
+        let p = parse(&format!("{BASE}not_run = {{ scan-context = \"LiDAR only\" }}\n[methods.raw]\n")).unwrap();
+        assert_eq!(p.not_run.get("scan-context").map(String::as_str), Some("LiDAR only"));
+        assert!(p.to_toml().contains("not_run"));
+        let back: Protocol = toml::from_str(&p.to_toml()).unwrap();
+        assert_eq!(back, p);
+        let plain = parse(&format!("{BASE}[methods.raw]\n")).unwrap();
+        assert!(!plain.to_toml().contains("not_run"), "left out when empty: older run hashes stay valid");
+        for (entry, want) in [
+            ("no-such = \"x\"", "not a method of this build"),
+            ("raw = \"x\"", "which [methods.raw] runs"),
+            ("bow = \" \"", "say why `bow`"),
+        ] {
+            let e = parse(&format!("{BASE}not_run = {{ {entry} }}\n[methods.raw]\n")).unwrap_err().to_string();
+            assert!(e.contains(want) && e.contains("line 5"), "{e}");
+        }
     }
 
     #[test]

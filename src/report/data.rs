@@ -91,6 +91,8 @@ pub struct RunData {
     /// Seed-independent method variants whose rows for other seeds are copies of one
     /// cell's (`run.toml`'s `seed_independent`), with that cell's seed.
     pub seed_independent: (Vec<String>, Option<i64>),
+    /// Methods the protocol leaves out, with the reason (`not_run`).
+    pub not_run: Vec<(String, String)>,
     pub(super) tables: BTreeMap<&'static str, Csv>,
 }
 
@@ -160,6 +162,11 @@ impl RunData {
                     .unwrap_or_default(),
                 rec.run.get("seed_independent_source").and_then(|v| v.as_integer()),
             ),
+            not_run: p
+                .get("not_run")
+                .and_then(|v| v.as_table())
+                .map(|t| t.iter().map(|(k, v)| (k.clone(), v.as_str().unwrap_or("").to_string())).collect())
+                .unwrap_or_default(),
             tables,
         })
     }

@@ -86,7 +86,11 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
             data.dataset
         )
     } else {
-        format!("Dataset `{}`.", data.dataset)
+        format!(
+            "**Real data**: dataset `{}`, read from disk in the `{}` layout (`run.toml` records its root and the \
+             hash of its manifest).",
+            data.dataset, data.dataset_kind
+        )
     };
     let seeds = data.seeds.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(", ");
     w.md.push_str(&format!(
@@ -119,7 +123,11 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
             ));
         }
     }
-    let tag = if data.synthetic() { " (synthetic)" } else { "" };
+    if !data.not_run.is_empty() {
+        let list: Vec<String> = data.not_run.iter().map(|(m, why)| format!("`{m}` ({why})")).collect();
+        w.md.push_str(&format!("Not run on this protocol: {}.\n\n", list.join("; ")));
+    }
+    let tag = if data.synthetic() { " (synthetic)" } else { " (real)" };
 
     w.md.push_str("## Weighted recall over training\n\n");
     for split in ["test", "seen"] {
@@ -420,6 +428,7 @@ mod tests {
             seeds: vec![0],
             revisions: Vec::new(),
             seed_independent: (Vec::new(), None),
+            not_run: Vec::new(),
             aggregate_of: 0,
             tables: BTreeMap::from([("memory.csv", csv)]),
         }

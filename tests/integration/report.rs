@@ -228,6 +228,32 @@ fn report_names_the_builds_that_computed_the_results() {
     assert!(!md.contains("Computed by the build of"));
 }
 
+/// A run on a real dataset is labelled real (the header and every figure title), and the
+/// protocol's `not_run` methods are listed with their reasons; the fixture as it is stays
+/// labelled synthetic and lists none.
+#[test]
+fn report_labels_real_data_real_and_lists_the_methods_not_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    copy_dir(&fixture(), &run);
+    report(&run).unwrap();
+    let md = std::fs::read_to_string(run.join("report.md")).unwrap();
+    assert!(md.contains("**Synthetic data**") && !md.contains("Real data") && !md.contains("Not run"), "{md}");
+    let text = std::fs::read_to_string(run.join("run.toml")).unwrap();
+    let text = text.replace("kind = \"toy-city\"", "kind = \"nordland\"").replace(
+        "description = \"hand-made\"\n",
+        "description = \"hand-made\"\nnot_run = { scan-context = \"LiDAR only\" }\n",
+    );
+    std::fs::write(run.join("run.toml"), text).unwrap();
+    report(&run).unwrap();
+    let md = std::fs::read_to_string(run.join("report.md")).unwrap();
+    assert!(md.contains("**Real data**: dataset `toy-city-small`, read from disk in the `nordland` layout"), "{md}");
+    assert!(!md.contains("Synthetic data") && !md.contains("(synthetic)"), "{md}");
+    assert!(md.contains("Not run on this protocol: `scan-context` (LiDAR only)."), "{md}");
+    let titles = svg_texts(&run.join("figures/wr_test.svg"));
+    assert!(titles.iter().any(|t| t.contains("(real)")), "{titles:?}");
+}
+
 /// `tables/controls.md` on the fixture with a `joint` and a `raw` cell added by hand:
 /// joint's ACC 0.9 / 0.7 against every other cell (2 seeds: inconclusive; joint −
 /// finetune 0.30 and 0.05, mean 0.175), and right after each domain every training cell
