@@ -59,7 +59,13 @@ keep() { # keep <relative path>
     esac
     mkdir -p "$TMP/$(dirname "$rel")"
     case "$rel" in
-        queries.csv | pca.csv)
+        queries.csv)
+            # Seed $SEED's rows, and every seed's rows of its cell's last evaluation (the
+            # precision-recall figure and AUC-PR table average those over the seeds).
+            awk -F, -v s="$SEED" 'NR == FNR { k = $1 "," $2 "," $3; if (FNR > 1 && $4 + 0 > m[k]) m[k] = $4 + 0; next }
+                FNR == 1 || $3 == s || $4 + 0 == m[$1 "," $2 "," $3]' "$src" "$src" > "$TMP/$rel"
+            store "$TMP/$rel" ;;
+        pca.csv)
             awk -F, -v s="$SEED" 'NR == 1 || $3 == s' "$src" > "$TMP/$rel"
             store "$TMP/$rel" ;;
         *.csv) cp "$src" "$TMP/$rel"; store "$TMP/$rel" ;;
@@ -98,7 +104,7 @@ done < "$LEFT"
     echo "## How this copy was made"
     echo
     echo "\`scripts/example-report.sh\` copied the run; \`bench report\` on this folder draws every figure and table again."
-    echo "The per-query rows (\`queries.csv\`), the PCA coordinates (\`pca.csv\`) and the similarity matrices ($N_SIM files in \`similarity/\`, compressed) are kept for seed $SEED only, the seed the qualitative views are drawn from."
+    echo "The per-query rows (\`queries.csv\`: every seed's last evaluation, for the precision-recall figure, and seed $SEED's whole stream), the PCA coordinates (\`pca.csv\`) and the similarity matrices ($N_SIM files in \`similarity/\`, compressed) are kept for seed $SEED only, the seed the qualitative views are drawn from."
     if [ -s "$PACKED" ]; then
         echo "Stored compressed (\`.gz\`, read as they are):"
         echo

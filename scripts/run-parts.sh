@@ -74,7 +74,8 @@ fi
 # store_part <run-dir> <dest>: what `bench aggregate` and the example report read of a
 # finished part: run.toml and its CSVs (over 64 KiB gzip-compressed), of the per-query
 # rows (queries.csv, pca.csv) and the similarity matrices (always compressed) seed 0's
-# only, as scripts/example-report.sh keeps them; not its checkpoints, figures or report.
+# only (and of queries.csv every seed's last evaluation too), as
+# scripts/example-report.sh keeps them; not its checkpoints, figures or report.
 store_part() {
     local run=$1 dest=$2 tmp
     mkdir -p "$(dirname "$dest")"
@@ -87,7 +88,9 @@ store_part() {
                     mkdir -p "$tmp/similarity"
                     gzip -n -9 -c "$run/$f" > "$tmp/$f.gz"
                     continue ;;
-                ./queries.csv | ./pca.csv) awk -F, 'NR == 1 || $3 == 0' "$run/$f" > "$tmp/$f" ;;
+                ./queries.csv) awk -F, 'NR == FNR { k = $1 "," $2 "," $3; if (FNR > 1 && $4 + 0 > m[k]) m[k] = $4 + 0; next }
+                    FNR == 1 || $3 == 0 || $4 + 0 == m[$1 "," $2 "," $3]' "$run/$f" "$run/$f" > "$tmp/$f" ;;
+                ./pca.csv) awk -F, 'NR == 1 || $3 == 0' "$run/$f" > "$tmp/$f" ;;
                 ./*/*) continue ;;
                 ./*.csv) cp "$run/$f" "$tmp/$f" ;;
                 *) continue ;;

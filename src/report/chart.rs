@@ -93,6 +93,17 @@ pub struct BarSeries {
     pub values: Vec<Option<(f64, Option<f64>)>>,
 }
 
+/// One labelled point with error bars (mean ± std over seeds) of a [`PanelKind::Points`] panel.
+#[derive(Debug, Clone)]
+pub struct Mark {
+    pub label: String,
+    pub look: Look,
+    pub x: f64,
+    pub x_err: f64,
+    pub y: f64,
+    pub y_err: f64,
+}
+
 /// A point cloud of one class (PCA panels).
 #[derive(Debug, Clone)]
 pub struct Cloud {
@@ -105,7 +116,7 @@ pub struct Cloud {
 pub enum PanelKind {
     Lines {
         series: Vec<Series>,
-        /// Vertical dashed lines at x, each labelled (e.g. the domain that starts there).
+        /// Vertical grey rules at x, each labelled (e.g. the domain that starts there).
         vlines: Vec<(f64, String)>,
         x_range: (f64, f64),
         y_range: (f64, f64),
@@ -120,17 +131,29 @@ pub enum PanelKind {
         rows: Vec<String>,
         parts: Vec<(String, RGBColor, Vec<f64>)>,
     },
-    /// Row-major `rows × cols` values in [lo, hi], drawn with a grey-to-blue scale.
+    /// Row-major `rows × cols` values in [lo, hi], drawn with a white-to-blue scale and a
+    /// colour bar; a non-finite value is an empty (white) cell. `annotate` writes each
+    /// cell's value in it (small matrices); `names` (rows', columns') labels the cells
+    /// instead of numbering the axes.
     Heatmap {
         rows: usize,
         cols: usize,
         values: Vec<f64>,
         range: (f64, f64),
+        annotate: bool,
+        names: Option<(Vec<String>, Vec<String>)>,
+    },
+    /// Labelled points with horizontal and vertical error bars (summary scatter plots).
+    Points {
+        marks: Vec<Mark>,
+        x_range: (f64, f64),
+        y_range: (f64, f64),
     },
     Scatter {
         clouds: Vec<Cloud>,
     },
-    /// Points (x, y, value) coloured red → green over `value_range` (confidence maps).
+    /// Points (x, y, value) coloured vermillion → grey → blue over `value_range`
+    /// (confidence maps; see [`heat`]).
     ValueMap {
         points: Vec<(f64, f64, f64)>,
         value_range: (f64, f64),
@@ -323,11 +346,10 @@ fn draw_panel<DB: DrawingBackend>(
             }
             mesh.draw().map_err(perr)?;
             for (v, label) in vlines {
-                ch.draw_series(DashedLineSeries::new(
+                // A thin solid grey rule: dashes and dots belong to the methods' strokes.
+                ch.draw_series(LineSeries::new(
                     vec![(*v, y_range.0), (*v, y_range.1)],
-                    5,
-                    4,
-                    RGBColor(90, 90, 90).stroke_width(1),
+                    RGBColor(150, 150, 150).stroke_width(1),
                 ))
                 .map_err(perr)?;
                 if !label.is_empty() {
@@ -456,26 +478,85 @@ fn draw_panel<DB: DrawingBackend>(
                 }
             }
         }
-        PanelKind::Heatmap { rows, cols, values, range } => {
+        PanelKind::Heatmap { rows, cols, values, range, annotate, names } => {
+            let y_area = if names.is_some() { 70 } else { 44 };
             let mut ch = ChartBuilder::on(area)
                 .caption(&p.title, caption)
                 .margin(10)
-                .x_label_area_size(36)
-                .y_label_area_size(44)
+                .margin_right(COLOUR_BAR_MARGIN)
+                .x_label_area_size(if names.is_some() { 44 } else { 36 })
+                .y_label_area_size(y_area)
                 .build_cartesian_2d(0f64..*cols as f64, *rows as f64..0f64)
                 .map_err(perr)?;
-            ch.configure_mesh()
-                .disable_mesh()
-                .x_label_formatter(&|x| format!("{x:.0}"))
-                .y_label_formatter(&|y| format!("{y:.0}"))
-                .x_desc(&p.x_label)
-                .y_desc(&p.y_label)
-                .label_style(label_style)
-                .draw()
-                .map_err(perr)?;
+            let mut mesh = ch.configure_mesh();
+            mesh.disable_mesh().x_desc(&p.x_label).y_desc(&p.y_label).label_style(label_style);
+            if names.is_some() {
+                mesh.x_labels(0).y_labels(0);
+            } else {
+                mesh.x_label_formatter(&|x| format!("{x:.0}")).y_label_formatter(&|y| format!("{y:.0}"));
+            }
+            mesh.draw().map_err(perr)?;
+            if let Some((row_names, col_names)) = names {
+                // Names at the cells' centres, in the label areas (pixels of `area`).
+                let pa = ch.plotting_area();
+                let (ax, ay) = area.get_base_pixel();
+                let centre = plotters::style::text_anchor::Pos::new(
+                    plotters::style::text_anchor::HPos::Center,
+                    plotters::style::text_anchor::VPos::Top,
+                );
+                let right = plotters::style::text_anchor::Pos::new(
+                    plotters::style::text_anchor::HPos::Right,
+                    plotters::style::text_anchor::VPos::Center,
+                );
+                for (c, n) in col_names.iter().enumerate().take(*cols) {
+                    let (px, py) = pa.map_coordinate(&(c as f64 + 0.5, *rows as f64));
+                    let font = (FONT, 13).into_font().color(&BLACK).pos(centre);
+                    area.draw(&Text::new(n.clone(), (px - ax, py - ay + 4), font)).map_err(perr)?;
+                }
+                for (r, n) in row_names.iter().enumerate().take(*rows) {
+                    let (px, py) = pa.map_coordinate(&(0.0, r as f64 + 0.5));
+                    let font = (FONT, 13).into_font().color(&BLACK).pos(right);
+                    area.draw(&Text::new(n.clone(), (px - ax - 4, py - ay), font)).map_err(perr)?;
+                }
+            }
             let span = (range.1 - range.0).max(1e-12);
-            let color = |r: usize, c: usize| scale(((values[r * cols + c] - range.0) / span).clamp(0.0, 1.0));
-            if let Some(out) = rasters {
+            let color = |r: usize, c: usize| {
+                let v = values[r * cols + c];
+                if v.is_finite() {
+                    scale(((v - range.0) / span).clamp(0.0, 1.0))
+                } else {
+                    WHITE
+                }
+            };
+            if *annotate {
+                // Few cells: rectangles with the value written in each (never rasterized,
+                // so that the text stays on top in the SVG).
+                ch.draw_series((0..*rows).flat_map(|r| {
+                    (0..*cols).map(move |c| {
+                        Rectangle::new([(c as f64, r as f64), (c as f64 + 1.0, r as f64 + 1.0)], color(r, c).filled())
+                    })
+                }))
+                .map_err(perr)?;
+                for (r, c) in (0..*rows).flat_map(|r| (0..*cols).map(move |c| (r, c))) {
+                    let v = values[r * cols + c];
+                    if !v.is_finite() {
+                        continue;
+                    }
+                    let dark = (v - range.0) / span > 0.55;
+                    let font = (FONT, LABEL_PX).into_font().color(if dark { &WHITE } else { &BLACK }).pos(
+                        plotters::style::text_anchor::Pos::new(
+                            plotters::style::text_anchor::HPos::Center,
+                            plotters::style::text_anchor::VPos::Center,
+                        ),
+                    );
+                    ch.draw_series(std::iter::once(Text::new(
+                        format!("{v:.2}"),
+                        (c as f64 + 0.5, r as f64 + 0.5),
+                        font,
+                    )))
+                    .map_err(perr)?;
+                }
+            } else if let Some(out) = rasters {
                 let pa = ch.plotting_area();
                 let ((x, y), (w, h)) = (pa.get_base_pixel(), pa.dim_in_pixel());
                 let rgb = (0..rows * cols).flat_map(|i| {
@@ -490,6 +571,56 @@ fn draw_panel<DB: DrawingBackend>(
                     })
                 }))
                 .map_err(perr)?;
+            }
+            colour_bar(area, *range)?;
+        }
+        PanelKind::Points { marks, x_range, y_range } => {
+            let mut ch = ChartBuilder::on(area)
+                .caption(&p.title, caption)
+                .margin(10)
+                .margin_right(20)
+                .x_label_area_size(40)
+                .y_label_area_size(52)
+                .build_cartesian_2d(x_range.0..x_range.1, y_range.0..y_range.1)
+                .map_err(perr)?;
+            ch.configure_mesh()
+                .x_desc(&p.x_label)
+                .y_desc(&p.y_label)
+                .label_style(label_style)
+                .light_line_style(RGBColor(238, 238, 238))
+                .x_label_formatter(&|x| tick_label(*x, x_range.1 - x_range.0))
+                .y_label_formatter(&|y| tick_label(*y, y_range.1 - y_range.0))
+                .draw()
+                .map_err(perr)?;
+            for m in marks {
+                let st = m.look.color.mix(0.8).stroke_width(1);
+                if m.x_err > 0.0 {
+                    ch.draw_series(std::iter::once(PathElement::new(
+                        vec![(m.x - m.x_err, m.y), (m.x + m.x_err, m.y)],
+                        st,
+                    )))
+                    .map_err(perr)?;
+                }
+                if m.y_err > 0.0 {
+                    ch.draw_series(std::iter::once(PathElement::new(
+                        vec![(m.x, m.y - m.y_err), (m.x, m.y + m.y_err)],
+                        st,
+                    )))
+                    .map_err(perr)?;
+                }
+            }
+            let pa = ch.plotting_area();
+            let flat = pa.strip_coord_spec();
+            let (bx, by) = pa.get_base_pixel();
+            for m in marks {
+                let (px, py) = pa.map_coordinate(&(m.x, m.y));
+                let look = Look {
+                    marker: if m.look.marker == Marker::None { Marker::Circle } else { m.look.marker },
+                    ..m.look
+                };
+                draw_marker(&flat, (px - bx, py - by), &look)?;
+                let font = (FONT, LABEL_PX).into_font().color(&m.look.color);
+                flat.draw(&Text::new(m.label.clone(), (px - bx + 7, py - by - 18), font)).map_err(perr)?;
             }
         }
         PanelKind::Scatter { clouds } => {
@@ -519,6 +650,34 @@ fn draw_panel<DB: DrawingBackend>(
             ch.draw_series(points.iter().map(|&(x, y, v)| Circle::new((x, y), 3, heat((v - lo) / span).filled())))
                 .map_err(perr)?;
         }
+    }
+    Ok(())
+}
+
+/// Pixels kept right of a heat map for its colour bar.
+const COLOUR_BAR_MARGIN: u32 = 64;
+
+/// The colour bar of a heat map: the scale from `range.0` (bottom) to `range.1` (top) in
+/// the right margin of the panel's area, labelled at both ends and the middle.
+fn colour_bar<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, range: (f64, f64)) -> std::result::Result<(), String> {
+    let (w, h) = area.dim_in_pixel();
+    let (x0, x1) = (w as i32 - COLOUR_BAR_MARGIN as i32 + 6, w as i32 - COLOUR_BAR_MARGIN as i32 + 18);
+    let (top, bottom) = (46, h as i32 - 46);
+    if bottom - top < 20 {
+        return Ok(());
+    }
+    let steps = 48;
+    for k in 0..steps {
+        let t = k as f64 / (steps - 1) as f64;
+        let y_hi = bottom - ((bottom - top) as f64 * (k + 1) as f64 / steps as f64).round() as i32;
+        let y_lo = bottom - ((bottom - top) as f64 * k as f64 / steps as f64).round() as i32;
+        area.draw(&Rectangle::new([(x0, y_hi), (x1, y_lo)], scale(t).filled())).map_err(perr)?;
+    }
+    area.draw(&Rectangle::new([(x0, top), (x1, bottom)], RGBColor(120, 120, 120).stroke_width(1))).map_err(perr)?;
+    let span = range.1 - range.0;
+    for (t, y) in [(0.0, bottom), (0.5, (top + bottom) / 2), (1.0, top)] {
+        let v = range.0 + t * span;
+        area.draw(&Text::new(tick_label(v, span.abs().max(1e-9)), (x1 + 4, y - 7), (FONT, 13))).map_err(perr)?;
     }
     Ok(())
 }
@@ -603,14 +762,15 @@ fn scale(t: f64) -> RGBColor {
     RGBColor(lerp(255.0, 8.0), lerp(255.0, 48.0), lerp(255.0, 107.0))
 }
 
-/// Red (0) → yellow (0.5) → green (1), for confidence maps.
+/// Okabe–Ito vermillion (0) → light grey (0.5) → Okabe–Ito blue (1), for confidence
+/// maps: a diverging scale that the common colour-vision deficiencies keep apart (it
+/// replaces a red → green one).
 pub fn heat(v: f64) -> RGBColor {
     let v = v.clamp(0.0, 1.0);
-    if v < 0.5 {
-        RGBColor(215, (48.0 + v * 2.0 * (200.0 - 48.0)) as u8, 39)
-    } else {
-        RGBColor((215.0 - (v - 0.5) * 2.0 * (215.0 - 26.0)) as u8, (200.0 - (v - 0.5) * 2.0 * 50.0) as u8, 39)
-    }
+    let (lo, mid, hi) = ((213.0, 94.0, 0.0), (221.0, 221.0, 221.0), (0.0, 114.0, 178.0));
+    let (a, b, t) = if v < 0.5 { (lo, mid, v * 2.0) } else { (mid, hi, (v - 0.5) * 2.0) };
+    let l = |x: f64, y: f64| (x + (y - x) * t).round() as u8;
+    RGBColor(l(a.0, b.0), l(a.1, b.1), l(a.2, b.2))
 }
 
 /// PNG bytes of a `w × h` RGB buffer, at the encoder's best compression (figures are
@@ -694,7 +854,14 @@ mod tests {
             title: "m".into(),
             x_label: "query".into(),
             y_label: "reference".into(),
-            kind: PanelKind::Heatmap { rows, cols, values: values.clone(), range: (0.0, 1.0) },
+            kind: PanelKind::Heatmap {
+                rows,
+                cols,
+                values: values.clone(),
+                range: (0.0, 1.0),
+                annotate: false,
+                names: None,
+            },
         };
         let chart = Chart {
             title: "t".into(),
@@ -718,7 +885,9 @@ mod tests {
         let images: Vec<_> = doc.descendants().filter(|n| n.has_tag_name("image")).collect();
         assert_eq!(images.len(), 2);
         let rects = doc.descendants().filter(|n| n.has_tag_name("rect")).count();
-        assert!(rects < 50, "{rects} rects: cells drawn as vectors");
+        // 1 500 cells a panel: far fewer rectangles than that (the frame, the colour bar's
+        // 48 steps and its outline a panel).
+        assert!(rects < 2 * 50 + 50, "{rects} rects: cells drawn as vectors");
         let (fw, fh) = chart.size();
         for (k, im) in images.iter().enumerate() {
             let num = |a: &str| im.attribute(a).unwrap().parse::<f64>().unwrap();

@@ -1,6 +1,6 @@
 //! A run directory read for the report: its CSVs, protocol facts and per-method looks, and
 //! the statistics over seeds every figure and table uses.
-use super::chart::Look;
+use super::chart::{Dash, Look, Marker};
 use crate::error::{Error, Result};
 use crate::metrics::mean_std;
 use crate::rundir::{read_csv, Csv};
@@ -9,40 +9,39 @@ use std::path::{Path, PathBuf};
 // A row's `label/variant` key: the one naming rule, `protocol::variant_key`.
 use crate::protocol::variant_key as key_of;
 
-/// Method variants and the index of their [`Look::nth`] look, chosen so that the methods
-/// that share a panel differ in colour, not only in stroke and marker: the learned methods
-/// (one panel) take the palette's eight colours with solid lines, the training-free
-/// baselines (another) six colours with dashed lines, and the BioSLAM ablations, drawn
-/// next to `bioslam` (blue), four colours other than blue with dotted lines. Every look of
-/// the table is distinct.
-pub(super) const KNOWN: &[(&str, usize)] = &[
-    ("bioslam", 0),
-    ("finetune", 1),
-    ("joint", 2),
-    ("si", 3),
-    ("ewc", 4),
-    ("gr", 5),
-    ("netvlad", 6),
-    ("regionvlad", 7),
-    ("bow", 8),
-    ("cohog", 9),
-    ("scan-context", 10),
-    ("raw", 11),
-    ("row-fft", 12),
-    ("sh-spectrum", 13),
-    ("bioslam/no-rex", 17),
-    ("bioslam/no-rin", 18),
-    ("bioslam/no-cluster", 19),
-    ("bioslam/no-decay", 20),
-];
+const fn look(r: u8, g: u8, b: u8, dash: Dash, marker: Marker) -> Look {
+    Look { color: plotters::style::RGBColor(r, g, b), dash, marker }
+}
 
-/// The look of `er`, the positive control: a ninth learned method beside the palette's
-/// eight, so a neutral grey (solid, crosses) that no palette look has.
-pub(super) const ER_LOOK: Look = Look {
-    color: plotters::style::RGBColor(110, 110, 110),
-    dash: super::chart::Dash::Solid,
-    marker: super::chart::Marker::Cross,
-};
+/// The look of every method the harness ships and of BioSLAM's ablations. Each method has
+/// a colour of its own across every figure of a report (the eight Okabe–Ito colours for
+/// the learned methods, a neutral grey for the positive control `er`, six further
+/// colour-blind-distinguishable colours from Paul Tol's palettes for the training-free
+/// baselines), and the stroke has one meaning each: solid a learned method, dashed a
+/// training-free one, dotted a variant drawn next to its method (the ablations, in colours
+/// other than BioSLAM's blue). Every look of the table is distinct.
+pub(super) const KNOWN: &[(&str, Look)] = &[
+    ("bioslam", look(0, 114, 178, Dash::Solid, Marker::Circle)),
+    ("finetune", look(230, 159, 0, Dash::Solid, Marker::Square)),
+    ("joint", look(0, 158, 115, Dash::Solid, Marker::Triangle)),
+    ("si", look(213, 94, 0, Dash::Solid, Marker::Diamond)),
+    ("ewc", look(86, 180, 233, Dash::Solid, Marker::Circle)),
+    ("gr", look(204, 121, 167, Dash::Solid, Marker::Square)),
+    ("netvlad", look(0, 0, 0, Dash::Solid, Marker::Triangle)),
+    ("regionvlad", look(181, 160, 0, Dash::Solid, Marker::Diamond)),
+    ("er", look(110, 110, 110, Dash::Solid, Marker::Cross)),
+    ("bow", look(136, 34, 85, Dash::Dashed, Marker::Circle)),
+    ("cohog", look(68, 170, 153, Dash::Dashed, Marker::Square)),
+    ("scan-context", look(153, 153, 51, Dash::Dashed, Marker::Triangle)),
+    ("raw", look(51, 34, 136, Dash::Dashed, Marker::Diamond)),
+    ("row-fft", look(140, 86, 75, Dash::Dashed, Marker::Circle)),
+    ("sh-spectrum", look(170, 68, 153, Dash::Dashed, Marker::Square)),
+    ("bioslam/no-rex", look(230, 159, 0, Dash::Dotted, Marker::Square)),
+    ("bioslam/no-rin", look(0, 158, 115, Dash::Dotted, Marker::Triangle)),
+    ("bioslam/no-cluster", look(213, 94, 0, Dash::Dotted, Marker::Diamond)),
+    ("bioslam/no-decay", look(204, 121, 167, Dash::Dotted, Marker::Cross)),
+    ("bioslam/no-replay", look(0, 0, 0, Dash::Dotted, Marker::Circle)),
+];
 
 /// Looks from [`Look::nth`] past every index of [`KNOWN`]: where unknown keys' looks start.
 const FIRST_FREE_LOOK: usize = 21;
@@ -58,11 +57,8 @@ pub(crate) fn synthetic_dataset(name: &str, kind: &str, miniature: bool) -> bool
 /// its entry in [`KNOWN`], else a stable hash, picks one of [`Look::nth`]'s looks, so a
 /// method looks the same in every figure and the known ones pairwise differ.
 pub fn look_of(key: &str) -> Look {
-    if key == "er" {
-        return ER_LOOK;
-    }
     match KNOWN.iter().find(|(k, _)| *k == key) {
-        Some((_, i)) => Look::nth(*i),
+        Some((_, l)) => *l,
         None => {
             // FNV-1a: stable across runs and platforms.
             let h = key.bytes().fold(0xcbf29ce484222325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100000001b3));
@@ -373,14 +369,26 @@ mod tests {
         // the BioSLAM variants next to the full method.
         let learned = ["bioslam", "finetune", "joint", "si", "ewc", "gr", "netvlad", "regionvlad", "er"];
         let free = ["bow", "cohog", "scan-context", "raw", "row-fft", "sh-spectrum"];
-        let variants = ["bioslam", "bioslam/no-rex", "bioslam/no-rin", "bioslam/no-cluster", "bioslam/no-decay"];
-        for group in [&learned[..], &free[..], &variants[..]] {
+        let variants = [
+            "bioslam",
+            "bioslam/no-rex",
+            "bioslam/no-rin",
+            "bioslam/no-cluster",
+            "bioslam/no-decay",
+            "bioslam/no-replay",
+        ];
+        // Every method its own colour, across the learned and training-free panels alike.
+        let all: Vec<&str> = learned.iter().chain(&free).copied().collect();
+        for group in [&all[..], &variants[..]] {
             let colours: BTreeSet<_> = group.iter().map(|k| rgb(k)).collect();
             assert_eq!(colours.len(), group.len(), "{group:?} share a colour");
         }
-        let mut looks: BTreeSet<_> = KNOWN.iter().map(|(k, _)| format!("{:?}", look_of(k))).collect();
-        looks.insert(format!("{:?}", look_of("er")));
-        assert_eq!(looks.len(), KNOWN.len() + 1);
+        let looks: BTreeSet<_> = KNOWN.iter().map(|(k, _)| format!("{:?}", look_of(k))).collect();
+        assert_eq!(looks.len(), KNOWN.len());
+        // One meaning per stroke: solid learned, dashed training-free, dotted a variant.
+        assert!(learned.iter().all(|k| look_of(k).dash == Dash::Solid));
+        assert!(free.iter().all(|k| look_of(k).dash == Dash::Dashed));
+        assert!(variants[1..].iter().all(|k| look_of(k).dash == Dash::Dotted));
         // An unknown key's look is stable and none of the known ones.
         assert_eq!(look_of("my-method/v2"), look_of("my-method/v2"));
         assert!(!looks.contains(&format!("{:?}", look_of("my-method/v2"))));

@@ -189,6 +189,9 @@ pub(super) fn wr_curves(data: &RunData, split: &str, lines: Lines, tag: &str) ->
     Some(domain_chart(data, &per, &keys, ("epoch", "weighted recall"), (0.0, max_epoch), &domain_switches(data), title))
 }
 
+/// The largest k the recall@k figure draws (recall_at_k.csv keeps every k to the protocol's).
+const RECALL_K_MAX: f64 = 10.0;
+
 pub(super) fn recall_curves(data: &RunData, lines: Lines, tag: &str) -> Option<Chart> {
     let per = by_key_domain(data, "recall_at_k.csv", "test", "k", "recall")?;
     let all: Vec<String> = data.keys_in("recall_at_k.csv").into_iter().filter(|k| per.contains_key(k)).collect();
@@ -196,8 +199,14 @@ pub(super) fn recall_curves(data: &RunData, lines: Lines, tag: &str) -> Option<C
     if keys.is_empty() {
         return None;
     }
-    let kmax = per.values().flat_map(|d| d.values().flatten()).map(|s| s.1).fold(1.0, f64::max);
-    let title = format!("{}: recall@k after the last domain, test split{}{tag}", data.name, lines_title(lines));
+    // k to 10: past it every curve saturates and the tail only compresses the differences.
+    let kmax = per.values().flat_map(|d| d.values().flatten()).map(|s| s.1).fold(1.0, f64::max).min(RECALL_K_MAX);
+    let per: BTreeMap<String, BTreeMap<String, Samples>> = per
+        .into_iter()
+        .map(|(k, d)| (k, d.into_iter().map(|(dn, s)| (dn, s.into_iter().filter(|p| p.1 <= kmax).collect())).collect()))
+        .collect();
+    let title =
+        format!("{}: recall@k (k ≤ {kmax:.0}) after the last domain, test split{}{tag}", data.name, lines_title(lines));
     Some(domain_chart(data, &per, &keys, ("k (top-k candidates)", "recall@k"), (1.0, kmax), &[], title))
 }
 
@@ -382,7 +391,14 @@ pub(super) fn memory_figure(data: &RunData, key: &str, tag: &str) -> Option<Char
             title: format!("{title} ({scale})"),
             x_label: format!("evaluation ({} points over {max_epoch:.0} epochs)", xs.len()),
             y_label: "trajectory, stream order".into(),
-            kind: PanelKind::Heatmap { rows: names.len(), cols: xs.len(), values, range: (0.0, hi) },
+            kind: PanelKind::Heatmap {
+                rows: names.len(),
+                cols: xs.len(),
+                values,
+                range: (0.0, hi),
+                annotate: false,
+                names: None,
+            },
         });
     }
     // Sizes: clusters alone (they sit at K_max, where the dynamic memory's 64 traces would
@@ -439,36 +455,48 @@ pub(super) fn stage_title(stage: &str) -> String {
     }
 }
 
+/// The stages a qualitative view of `key` draws: untrained and after each domain, or, for
+/// a training-free method (its descriptors do not change with the stream), the last one.
+fn stages_of(data: &RunData, key: &str) -> Vec<String> {
+    let all = view_stages(data);
+    if TRAINING_FREE.contains(&data.kind_of(key).as_str()) {
+        all.last().cloned().into_iter().collect()
+    } else {
+        all
+    }
+}
+
 pub(super) fn similarity_figure(data: &RunData, key: &str, seed: i64, tag: &str) -> Option<Chart> {
     let (label, variant) = key.split_once('/').unwrap_or((key, crate::protocol::DEFAULT_VARIANT));
     let mut mats = Vec::new();
-    for stage in view_stages(data) {
+    for stage in stages_of(data, key) {
         for d in &data.domains {
             let name = crate::rundir::similarity_file(label, variant, seed as u64, &stage, d);
             mats.push((stage.clone(), d.clone(), read_matrix(&data.dir.join("similarity").join(name))));
         }
     }
-    let all: Vec<f64> =
-        mats.iter().filter_map(|m| m.2.as_ref()).flat_map(|m| m.2.iter().copied()).filter(|v| v.is_finite()).collect();
-    if all.is_empty() {
+    if mats.iter().all(|m| m.2.is_none()) {
         return None;
     }
-    let lo = all.iter().copied().fold(f64::INFINITY, f64::min);
-    let hi = all.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    // Each panel on its own contrast (its own robust range, in its colour bar): an
+    // untrained network's matrix is not one flat colour on the trained ones' scale.
     let panels = mats
         .into_iter()
         .map(|(stage, d, m)| {
-            let (rows, cols, values) = m.unwrap_or((1, 1, vec![lo]));
+            let (rows, cols, values) = m.unwrap_or((1, 1, vec![f64::NAN]));
+            let finite: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+            let (lo, hi) = if finite.is_empty() { (0.0, 1.0) } else { robust_range(finite) };
+            let range = if hi > lo { (lo, hi) } else { (lo - 0.5, lo + 0.5) };
             Panel {
                 title: format!("{}: {d}", stage_title(&stage)),
                 x_label: "query frame (first query visit)".into(),
                 y_label: "reference frame".into(),
-                kind: PanelKind::Heatmap { rows, cols, values, range: (lo, hi) },
+                kind: PanelKind::Heatmap { rows, cols, values, range, annotate: false, names: None },
             }
         })
         .collect();
     Some(Chart {
-        title: format!("{}: {key} similarity matrices{tag}, cosine {lo:.2} (white) to {hi:.2} (dark blue)", data.name),
+        title: format!("{}: {key} similarity matrices{tag}, cosine; each panel's scale in its colour bar", data.name),
         columns: data.domains.len(),
         panel_size: (300, 300),
         legend: Vec::new(),
@@ -481,7 +509,7 @@ pub(super) fn pca_figure(data: &RunData, key: &str, seed: i64, tag: &str) -> Opt
     let (ca, cd, c1, c2) = (t.col("after_domain")?, t.col("eval_domain")?, t.col("pc1")?, t.col("pc2")?);
     let seed = seed.to_string();
     let mut panels = Vec::new();
-    for stage in view_stages(data) {
+    for stage in stages_of(data, key) {
         let clouds: Vec<chart::Cloud> = data
             .domains
             .iter()
@@ -536,7 +564,7 @@ pub(super) fn confidence_figure(data: &RunData, key: &str, seed: i64, tag: &str)
     );
     let seed = seed.to_string();
     let mut maps = Vec::new();
-    for stage in view_stages(data) {
+    for stage in stages_of(data, key) {
         for d in &data.domains {
             let points: Vec<(f64, f64, f64)> = t
                 .rows
@@ -772,7 +800,7 @@ pub(super) fn trajectory_r_figure(data: &RunData, tag: &str) -> Option<Chart> {
         if n < 2 {
             continue;
         }
-        let mut values = vec![0.0; n * n];
+        let mut values = vec![f64::NAN; n * n];
         for (i, j) in (0..n).flat_map(|i| (0..=i).map(move |j| (i, j))) {
             let v: Vec<f64> =
                 matrices.iter().filter_map(|(_, m)| (m.size() == n).then(|| m.get(i, j)).flatten()).collect();
@@ -784,7 +812,7 @@ pub(super) fn trajectory_r_figure(data: &RunData, tag: &str) -> Option<Chart> {
             title: key.clone(),
             x_label: "trajectory (stream order)".into(),
             y_label: "after trajectory".into(),
-            kind: PanelKind::Heatmap { rows: n, cols: n, values, range: (0.0, 1.0) },
+            kind: PanelKind::Heatmap { rows: n, cols: n, values, range: (0.0, 1.0), annotate: n <= 8, names: None },
         });
     }
     if panels.is_empty() {
@@ -792,7 +820,7 @@ pub(super) fn trajectory_r_figure(data: &RunData, tag: &str) -> Option<Chart> {
     }
     Some(Chart {
         title: format!(
-            "{}: trajectory-level R matrix (seen split, mean over seeds){tag}, WR 0 (white) to 1 (dark blue)",
+            "{}: trajectory-level R matrix (seen split, mean over seeds){tag}: WR, rows after each trajectory",
             data.name
         ),
         columns: panels.len().min(4),
@@ -800,4 +828,322 @@ pub(super) fn trajectory_r_figure(data: &RunData, tag: &str) -> Option<Chart> {
         legend: Vec::new(),
         panels,
     })
+}
+
+/// The domain-level R matrix of every method variant (`r_matrix.csv`, test split), mean
+/// over seeds, one annotated panel each: row i after training through the i-th domain,
+/// column j the WR on domain j.
+pub(super) fn r_matrix_figure(data: &RunData, tag: &str) -> Option<Chart> {
+    let t = data.table("r_matrix.csv")?;
+    let (cs, ca, ce, cw) = (t.col("split")?, t.col("after_domain")?, t.col("eval_domain")?, t.col("wr")?);
+    let n = data.domains.len();
+    let at = |d: &str| data.domains.iter().position(|x| x == d);
+    let mut panels = Vec::new();
+    for key in data.keys_in("r_matrix.csv") {
+        let mut cells: BTreeMap<(usize, usize), Vec<f64>> = BTreeMap::new();
+        for r in t.rows.iter().filter(|r| r[cs] == "test" && key_of(&r[0], &r[1]) == key) {
+            if let (Some(i), Some(j), Ok(v)) = (at(&r[ca]), at(&r[ce]), r[cw].parse::<f64>()) {
+                cells.entry((i, j)).or_default().push(v);
+            }
+        }
+        if cells.is_empty() {
+            continue;
+        }
+        let mut values = vec![f64::NAN; n * n];
+        for ((i, j), v) in &cells {
+            values[i * n + j] = mean_std(v).0;
+        }
+        panels.push(Panel {
+            title: key.clone(),
+            x_label: "eval domain".into(),
+            y_label: "after domain".into(),
+            kind: PanelKind::Heatmap {
+                rows: n,
+                cols: n,
+                values,
+                range: (0.0, 1.0),
+                annotate: n <= 8,
+                names: Some((data.domains.clone(), data.domains.clone())),
+            },
+        });
+    }
+    if panels.is_empty() {
+        return None;
+    }
+    Some(Chart {
+        title: format!("{}: R matrix per method (test split, mean over seeds){tag}", data.name),
+        columns: panels.len().min(5),
+        panel_size: (300, 300),
+        legend: Vec::new(),
+        panels,
+    })
+}
+
+/// Per method variant (the default lines of the run), mean ± std over seeds of two of
+/// `continual_metrics.csv`'s metrics on `split`.
+fn metric_marks(data: &RunData, split: &str, x: &str, y: &str) -> Vec<chart::Mark> {
+    let Some(t) = data.table("continual_metrics.csv") else { return Vec::new() };
+    let (Some(cs), Some(cm), Some(cv)) = (t.col("split"), t.col("metric"), t.col("value")) else { return Vec::new() };
+    let mut per: BTreeMap<String, (Vec<f64>, Vec<f64>)> = BTreeMap::new();
+    for r in t.rows.iter().filter(|r| r[cs] == split) {
+        let Ok(v) = r[cv].parse::<f64>() else { continue };
+        let e = per.entry(key_of(&r[0], &r[1])).or_default();
+        if r[cm] == x {
+            e.0.push(v);
+        } else if r[cm] == y {
+            e.1.push(v);
+        }
+    }
+    let keys = keys_for(&data.keys_in("continual_metrics.csv"), Lines::Defaults);
+    keys.iter()
+        .filter_map(|k| {
+            let (xs, ys) = per.get(k)?;
+            if xs.is_empty() || ys.is_empty() {
+                return None;
+            }
+            let ((mx, sx), (my, sy)) = (mean_std(xs), mean_std(ys));
+            Some(chart::Mark {
+                label: k.clone(),
+                look: look_of(k),
+                x: mx,
+                x_err: sx.unwrap_or(0.0),
+                y: my,
+                y_err: sy.unwrap_or(0.0),
+            })
+        })
+        .collect()
+}
+
+/// A range around `v` (with their error bars), padded by a tenth and at least `min_span`.
+fn padded(v: impl Iterator<Item = (f64, f64)>, min_span: f64) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for (m, e) in v {
+        lo = lo.min(m - e);
+        hi = hi.max(m + e);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.1).max((min_span - (hi - lo)).max(0.0) / 2.0).max(0.01);
+    (lo - pad, hi + pad)
+}
+
+/// The summary scatter: ACC against forgetting per method (mean ± std over seeds), on the
+/// test and the seen split; a method up and to the left keeps what it learned.
+pub(super) fn acc_forgetting_figure(data: &RunData, tag: &str) -> Option<Chart> {
+    let mut panels = Vec::new();
+    for split in ["test", "seen"] {
+        let marks = metric_marks(data, split, "forgetting", "acc");
+        if marks.len() < 2 {
+            continue;
+        }
+        let x_range = padded(marks.iter().map(|m| (m.x, m.x_err)), 0.2);
+        let y_range = padded(marks.iter().map(|m| (m.y, m.y_err)), 0.2);
+        panels.push(Panel {
+            title: format!("{split} split"),
+            x_label: "forgetting (mean drop from the best WR)".into(),
+            y_label: "ACC (mean final WR)".into(),
+            kind: PanelKind::Points { marks, x_range, y_range },
+        });
+    }
+    if panels.is_empty() {
+        return None;
+    }
+    Some(Chart {
+        title: format!("{}: ACC against forgetting, mean ± std over seeds{tag}", data.name),
+        columns: 2,
+        panel_size: (620, 460),
+        legend: Vec::new(),
+        panels,
+    })
+}
+
+/// Recall levels of the precision–recall curves.
+const PR_GRID: usize = 50;
+
+/// One evaluation's precision–recall curve from its queries' top-1 score and correctness
+/// (queries with a positive only; a query is accepted when its top-1 score is at least the
+/// threshold): the interpolated precision at recall r/PR_GRID (the best precision at that
+/// recall or more; none past the highest recall reached, where the curve ends) and the
+/// average precision, Σ over the correct accepted queries of the precision at their rank /
+/// the number of queries.
+pub(super) fn precision_recall(mut queries: Vec<(f64, bool)>) -> Option<(Vec<Option<f64>>, f64)> {
+    let n = queries.len();
+    if n == 0 {
+        return None;
+    }
+    queries.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let (mut tp, mut ap) = (0usize, 0.0);
+    let mut pts = Vec::with_capacity(n);
+    for (k, (_, ok)) in queries.iter().enumerate() {
+        if *ok {
+            tp += 1;
+            ap += tp as f64 / (k + 1) as f64;
+        }
+        pts.push((tp as f64 / n as f64, tp as f64 / (k + 1) as f64));
+    }
+    let grid = (0..=PR_GRID)
+        .map(|g| {
+            let r = g as f64 / PR_GRID as f64;
+            pts.iter().filter(|p| p.0 >= r - 1e-12).map(|p| p.1).reduce(f64::max)
+        })
+        .collect();
+    Some((grid, ap / n as f64))
+}
+
+/// The last evaluation of every (method key, seed) in `queries.csv`, per domain: its
+/// queries with a positive, as (top-1 score, correct).
+type FinalQueries = BTreeMap<String, BTreeMap<String, BTreeMap<String, Vec<(f64, bool)>>>>;
+
+fn final_queries(data: &RunData) -> Option<FinalQueries> {
+    let t = data.table("queries.csv")?;
+    let (ce, cd, csc, cc, cs) =
+        (t.col("epoch")?, t.col("eval_domain")?, t.col("scored")?, t.col("correct")?, t.col("top1_score")?);
+    let mut last: BTreeMap<(String, String), i64> = BTreeMap::new();
+    for r in &t.rows {
+        if let Ok(e) = r[ce].parse::<i64>() {
+            let l = last.entry((key_of(&r[0], &r[1]), r[2].clone())).or_insert(e);
+            *l = (*l).max(e);
+        }
+    }
+    let mut out: FinalQueries = BTreeMap::new();
+    for r in &t.rows {
+        let key = key_of(&r[0], &r[1]);
+        let (Ok(e), Ok(score)) = (r[ce].parse::<i64>(), r[cs].parse::<f64>()) else { continue };
+        if r[csc] != "1" || last.get(&(key.clone(), r[2].clone())) != Some(&e) || !score.is_finite() {
+            continue;
+        }
+        out.entry(key)
+            .or_default()
+            .entry(r[2].clone())
+            .or_default()
+            .entry(r[cd].clone())
+            .or_default()
+            .push((score, r[cc] == "1"));
+    }
+    (!out.is_empty()).then_some(out)
+}
+
+/// Precision–recall curves per domain after the last domain (test split, mean over the
+/// seeds whose queries the run holds), and the table of AUC-PR (average precision), mean
+/// ± std over those seeds.
+pub(super) fn pr_figure(data: &RunData, tag: &str) -> Option<(Chart, Table)> {
+    let q = final_queries(data)?;
+    let keys: Vec<String> =
+        keys_for(&data.keys_in("queries.csv"), Lines::Defaults).into_iter().filter(|k| q.contains_key(k)).collect();
+    let mut per: BTreeMap<String, BTreeMap<String, Samples>> = BTreeMap::new();
+    let mut ap: BTreeMap<(String, String), Vec<f64>> = BTreeMap::new();
+    let mut seeds_of: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for k in &keys {
+        for (seed, domains) in &q[k] {
+            for (d, qs) in domains {
+                let Some((grid, a)) = precision_recall(qs.clone()) else { continue };
+                ap.entry((k.clone(), d.clone())).or_default().push(a);
+                seeds_of.entry(k.clone()).or_default().insert(seed.clone());
+                let s = per.entry(k.clone()).or_default().entry(d.clone()).or_default();
+                s.extend(
+                    grid.iter().enumerate().filter_map(|(g, p)| Some((seed.clone(), g as f64 / PR_GRID as f64, (*p)?))),
+                );
+            }
+        }
+    }
+    if per.is_empty() {
+        return None;
+    }
+    let title =
+        format!("{}: precision–recall after the last domain, test split (top-1 score thresholds){tag}", data.name);
+    let mut chart = domain_chart(data, &per, &keys, ("recall", "precision"), (0.0, 1.0), &[], title);
+    // The mean over domains of precision curves is not a curve of any threshold: drop it.
+    let n = data.domains.len() + 1;
+    chart.panels = chart.panels.into_iter().enumerate().filter(|(i, _)| (i + 1) % n != 0).map(|(_, p)| p).collect();
+    chart.columns = data.domains.len().min(4);
+    let mut header = vec!["method".to_string(), "seeds".to_string()];
+    header.extend(data.domains.iter().map(|d| format!("AUC-PR {d}")));
+    let rows = keys
+        .iter()
+        .map(|k| {
+            let mut row = vec![k.clone(), seeds_of.get(k).map_or(0, |s| s.len()).to_string()];
+            for d in &data.domains {
+                row.push(match ap.get(&(k.clone(), d.clone())).map(|v| mean_std(v)) {
+                    Some((m, Some(s))) => format!("{m:.3} ± {s:.3}"),
+                    Some((m, None)) => format!("{m:.3}"),
+                    None => "—".into(),
+                });
+            }
+            row
+        })
+        .collect();
+    let caption = format!(
+        "{}: area under the precision–recall curve (average precision over the queries with a positive, accepted by their top-1 score) after the last domain, test split{tag}; mean ± std over the seeds whose per-query rows the run holds",
+        data.name
+    );
+    Some((chart, Table { caption, header, rows }))
+}
+
+/// Methods of the hero figure, in drawing order: the training-free floor, naive
+/// fine-tuning, a continual baseline, the positive control, BioSLAM and the upper bound.
+const HERO: &[&str] = &["raw", "finetune", "si", "er", "bioslam", "joint"];
+
+/// The figure for a first look: mean test WR over domains against the epoch for at most
+/// six methods that tell the story ([`HERO`]), readable at about 900 pixels wide.
+pub(super) fn hero_figure(data: &RunData, tag: &str) -> Option<Chart> {
+    let per = by_key_domain(data, "curves.csv", "test", "epoch", "wr")?;
+    let keys: Vec<String> = HERO.iter().map(|k| k.to_string()).filter(|k| per.contains_key(k)).collect();
+    if keys.len() < 2 {
+        return None;
+    }
+    let max_epoch = per.values().flat_map(|d| d.values().flatten()).map(|s| s.1).fold(0.0, f64::max).max(1.0);
+    let title = format!("{}: mean test WR over the domains{tag}", data.name);
+    let mut chart = domain_chart(
+        data,
+        &per,
+        &keys,
+        ("epoch", "mean weighted recall"),
+        (0.0, max_epoch),
+        &domain_switches(data),
+        title,
+    );
+    chart.panels = chart.panels.split_off(data.domains.len());
+    chart.panels[0].title = "mean over domains; grey rules: domain switches".into();
+    chart.columns = 1;
+    chart.panel_size = (640, 420);
+    Some(chart)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Four queries by falling top-1 score: right, wrong, right, wrong. Average precision
+    /// (1/1 + 2/3) / 4; the interpolated precision is 1 up to recall 1/4, 2/3 up to 1/2, and
+    /// the curve ends there (half the queries are never right).
+    #[test]
+    fn precision_recall_by_hand() {
+        let q = vec![(0.6, false), (0.9, true), (0.7, true), (0.8, false)];
+        let (grid, ap) = precision_recall(q).unwrap();
+        assert!((ap - (1.0 + 2.0 / 3.0) / 4.0).abs() < 1e-12, "{ap}");
+        assert_eq!(grid.len(), PR_GRID + 1);
+        let at = |r: f64| grid[(r * PR_GRID as f64).round() as usize];
+        assert_eq!(at(0.0), Some(1.0));
+        assert_eq!(at(0.24), Some(1.0));
+        assert!((at(0.26).unwrap() - 2.0 / 3.0).abs() < 1e-12);
+        assert!((at(0.5).unwrap() - 2.0 / 3.0).abs() < 1e-12);
+        assert_eq!(at(0.52), None);
+        assert!(grid.windows(2).all(|w| w[1].is_none() || w[0] >= w[1]), "non-increasing: {grid:?}");
+        // Every query right: precision 1 at every recall, AP 1; none: AP 0, no curve.
+        let (g, ap) = precision_recall(vec![(0.3, true), (0.1, true)]).unwrap();
+        assert_eq!((ap, g.iter().all(|p| *p == Some(1.0))), (1.0, true));
+        let (g, ap) = precision_recall(vec![(0.3, false)]).unwrap();
+        assert_eq!(ap, 0.0);
+        assert_eq!(g[0], Some(0.0));
+        assert!(g[1..].iter().all(Option::is_none));
+        assert!(precision_recall(Vec::new()).is_none());
+    }
+
+    #[test]
+    fn padded_ranges_hold_the_error_bars() {
+        let (lo, hi) = padded([(0.5, 0.1), (0.8, 0.0)].into_iter(), 0.2);
+        assert!(lo < 0.4 && hi > 0.8 && hi - lo >= 0.2, "{lo} {hi}");
+        assert_eq!(padded(std::iter::empty(), 0.2), (0.0, 1.0));
+    }
 }

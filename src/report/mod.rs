@@ -24,8 +24,8 @@ pub use compare::{compare, CompareSummary};
 pub(crate) use data::synthetic_dataset;
 pub use data::{look_of, RunData};
 use figures::{
-    ablation, confidence_figure, keys_for, memory_figure, pca_figure, recall_curves, runtime, similarity_figure,
-    trajectory_r_figure, wr_curves, Lines,
+    ablation, acc_forgetting_figure, confidence_figure, hero_figure, keys_for, memory_figure, pca_figure, pr_figure,
+    r_matrix_figure, recall_curves, runtime, similarity_figure, trajectory_r_figure, wr_curves, Lines,
 };
 use std::path::{Path, PathBuf};
 use tables::{claims_table, controls_table, final_table, resources_table, trajectory_table, Table};
@@ -129,6 +129,15 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
     }
     let tag = if data.synthetic() { " (synthetic)" } else { " (real)" };
 
+    if let Some(c) = hero_figure(&data, tag) {
+        w.figure(
+            &c,
+            "hero",
+            "At a glance: the mean test WR over the domains against the epoch for the training-free floor (`raw`), \
+             naive fine-tuning, a continual baseline (`si`), the positive control (`er`), BioSLAM and the upper \
+             bound (`joint`), those of them the run holds; mean over seeds, band ± one std.",
+        )?;
+    }
     w.md.push_str("## Weighted recall over training\n\n");
     for split in ["test", "seen"] {
         if let Some(c) = wr_curves(&data, split, Lines::Defaults, tag) {
@@ -137,8 +146,8 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
                 &c,
                 &format!("wr_{split}"),
                 &format!(
-                    "WR on {what} of every domain after each evaluation, and their mean; dashed lines mark the \
-                     domain switches. {}{}",
+                    "WR on {what} of every domain after each evaluation, and their mean; grey rules mark the \
+                     domain switches; solid lines are learned methods, dashed ones training-free. {}{}",
                     if split == "test" {
                         "A drop after a switch is forgetting."
                     } else {
@@ -158,7 +167,7 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
             w.figure(
                 &c,
                 &format!("wr_{split}_variants"),
-                "The same for the variants of the run's methods (dashed lines, e.g. BioSLAM's ablations), next to \
+                "The same for the variants of the run's methods (dotted lines, e.g. BioSLAM's ablations), next to \
                  their default variant (solid).",
             )?;
         }
@@ -175,6 +184,23 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
         )?;
     } else {
         w.missing.push("final WR table: no r_matrix.csv or continual_metrics.csv".into());
+    }
+    if let Some(c) = r_matrix_figure(&data, tag) {
+        w.figure(
+            &c,
+            "r_matrix",
+            "The R matrix of each method variant on the test split (mean over seeds): row i after training through \
+             the i-th domain, column j the WR on domain j; the diagonal is learning, a column that pales below it \
+             is forgetting, the cells above it are forward transfer.",
+        )?;
+    }
+    if let Some(c) = acc_forgetting_figure(&data, tag) {
+        w.figure(
+            &c,
+            "acc_forgetting",
+            "ACC against forgetting per method (mean ± std over seeds, error bars both ways), test and seen splits: \
+             up is more recognized at the end, left is less lost on the way.",
+        )?;
     }
     if let Some(t) = trajectory_table(&data, tag) {
         w.table(
@@ -219,13 +245,24 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
         w.figure(
             &c,
             "recall_at_k",
-            "Recall@k (k = 1…K) on the test split after the last domain, per domain and averaged.",
+            "Recall@k (k = 1…10; recall_at_k.csv holds every k of the protocol) on the test split after the last domain, per domain and averaged.",
         )?;
     } else {
         w.missing.push("recall@k figure: no recall_at_k.csv".into());
     }
     if let Some(c) = recall_curves(&data, Lines::Variants, tag) {
         w.figure(&c, "recall_at_k_variants", "The same for the variants of the run's methods, next to their default.")?;
+    }
+    if let Some((c, t)) = pr_figure(&data, tag) {
+        w.figure(
+            &c,
+            "precision_recall",
+            "Precision against recall on the test split after the last domain, per domain: a query is accepted when \
+             its top-1 similarity reaches the threshold, and counts as correct when that match is a positive; \
+             precision interpolated (the best at that recall or more), mean over the seeds whose per-query rows the \
+             run holds.",
+        )?;
+        w.table(&t, "auc_pr", "The area under each curve (average precision):")?;
     }
     w.md.push_str("## Ablations\n\n");
     match ablation(&data, tag) {
@@ -451,7 +488,7 @@ mod tests {
         ]);
         let chart = memory_figure(&data, "bioslam", "").unwrap();
         let heat = chart.panels.iter().find(|p| p.title.starts_with("dynamic-memory share per trajectory")).unwrap();
-        let PanelKind::Heatmap { rows, cols, values, range } = &heat.kind else { panic!("a heat map") };
+        let PanelKind::Heatmap { rows, cols, values, range, .. } = &heat.kind else { panic!("a heat map") };
         assert_eq!((*rows, *cols), (2, 6), "t1, t2 × epochs 1, 2, 2.5, 3, 4, 4.5");
         assert_eq!(&values[..6], &[0.0, 0.0, 1.0, 1.0, 1.0, 0.25]);
         assert_eq!(&values[6..], &[0.0, 0.0, 0.0, 0.0, 0.0, 0.75]);

@@ -162,7 +162,7 @@ fn validate_takes_the_datasets_file_as_run_does() {
     let s = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(s.contains("section1 → section2 → section3 → section4 → 8 segments"), "{s}");
-    assert!(s.contains("15 method variants × 3 seeds"), "{s}");
+    assert!(s.contains("14 method variants × 3 seeds") && s.contains("8 segments × 20 epochs"), "{s}");
     // A datasets file whose entry points at no data: the error names the missing folder.
     let empty = d.path().join("empty.toml");
     std::fs::write(&empty, "[nordland]\nkind = \"nordland\"\nroot = \"nowhere\"\n").unwrap();

@@ -67,7 +67,18 @@ fn an_example_copy_redraws_the_same_report() {
                 .map(|_| s)
         })
         .unwrap();
-    assert!(q.lines().skip(1).all(|l| l.split(',').nth(2) == Some("0")), "seed 0 rows only");
+    // Seed 0's rows, and the other seeds' rows of their cell's last evaluation only.
+    let rows: Vec<Vec<&str>> = q.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    let mut last: std::collections::BTreeMap<(&str, &str, &str), u64> = Default::default();
+    for r in &rows {
+        let e = last.entry((r[0], r[1], r[2])).or_insert(0);
+        *e = (*e).max(r[3].parse().unwrap());
+    }
+    assert!(rows.iter().any(|r| r[2] != "0"), "every seed's last evaluation is kept");
+    assert!(
+        rows.iter().all(|r| r[2] == "0" || r[3].parse::<u64>().unwrap() == last[&(r[0], r[1], r[2])]),
+        "of the other seeds, their last evaluation only"
+    );
     assert!(std::fs::read_to_string(copy.join("report.md")).unwrap().contains("## How this copy was made"));
 
     // Redrawn: the same tables and figures, byte for byte.

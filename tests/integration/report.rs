@@ -29,6 +29,9 @@ const FIGURES: &[&str] = &[
     "memory_bioslam",
     "memory_bioslam_no-rex",
     "runtime",
+    "hero",
+    "r_matrix",
+    "acc_forgetting",
 ];
 const TABLES: &[&str] = &["final_wr", "claims", "memory", "runtime"];
 

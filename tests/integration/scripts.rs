@@ -64,7 +64,8 @@ fn run_parts_stores_finished_parts_that_merge_into_the_whole_run() {
         }
         assert!(store.join(name).join("curves.csv").is_file() && store.join(name).join("queries.csv").is_file());
     }
-    // Similarity matrices (compressed) and per-query rows are kept for seed 0 only.
+    // Similarity matrices (compressed) and per-query rows are kept for seed 0 only, and of
+    // the other seeds the per-query rows of their last evaluation.
     let sims: Vec<String> = std::fs::read_dir(store.join("t-s0-finetune/similarity"))
         .unwrap()
         .flatten()
@@ -73,7 +74,10 @@ fn run_parts_stores_finished_parts_that_merge_into_the_whole_run() {
     assert!(!sims.is_empty() && sims.iter().all(|f| f.contains("__seed0__") && f.ends_with(".csv.gz")), "{sims:?}");
     assert!(!store.join("t-s1-finetune/similarity").exists());
     let queries = std::fs::read_to_string(store.join("t-s1-finetune/queries.csv")).unwrap();
-    assert_eq!(queries.lines().count(), 1, "seed 1's query rows stored");
+    let epochs: std::collections::BTreeSet<&str> =
+        queries.lines().skip(1).filter_map(|l| l.split(',').nth(3)).collect();
+    assert_eq!(epochs.len(), 1, "seed 1: its last evaluation's query rows only, {epochs:?}");
+    assert!(queries.lines().skip(1).all(|l| l.split(',').nth(2) == Some("1")));
     let queries = std::fs::read_to_string(store.join("t-s0-finetune/queries.csv")).unwrap();
     assert!(queries.lines().count() > 1 && queries.lines().skip(1).all(|l| l.split(',').nth(2) == Some("0")));
 
