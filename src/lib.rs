@@ -3,7 +3,6 @@
 //! Data flows one way: dataset → protocol (stream of segments) → runner → learner →
 //! descriptors → retrieval → metrics → CSV → report. See `ARCHITECTURE.md`.
 pub mod aggregate;
-pub mod bioslam;
 pub mod calibration;
 pub mod conformance;
 pub mod datasets;
@@ -26,6 +25,7 @@ pub mod registry;
 // The crates below the harness, under the paths the harness and its users name them by.
 /// The re-implemented baselines (the `baselines/` folder: crate `lifelong-baselines`).
 pub use lifelong_baselines as baselines;
+pub use lifelong_bioslam as bioslam;
 pub use lifelong_core::{data, error, gpl, learner, method, projection, resample};
 pub use lifelong_nn as nn;
 

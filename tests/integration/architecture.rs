@@ -1,8 +1,8 @@
 //! The architecture as `ARCHITECTURE.md` states it, checked against the code of the root
 //! crate (`src/`): no import cycle between its files, no module depending on what its
 //! code-map row says it must not depend on, and only the registry naming the baselines.
-//! (The crates below the root, `crates/nn`, `crates/core` and `baselines/`, cannot reach
-//! up: the compiler enforces their arrows.)
+//! (The crates below the root, `crates/nn`, `crates/core`, `baselines/` and `bioslam/`,
+//! cannot reach up: the compiler enforces their arrows.)
 //!
 //! References are read from the source text: every `crate::a::b` path (and every item of
 //! a `crate::{a, b::c}` group), every `super::` path resolved against the file's module,
@@ -317,7 +317,9 @@ fn the_reference_reader_resolves_groups_super_and_skips_comments_and_tests() {
 
 #[test]
 fn no_crate_of_the_workspace_has_an_import_cycle() {
-    for (dir, at_least) in [("src", 40), ("baselines", 10), ("crates/core/src", 8), ("crates/nn/src", 8)] {
+    for (dir, at_least) in
+        [("src", 36), ("baselines", 10), ("bioslam", 4), ("crates/core/src", 8), ("crates/nn/src", 8)]
+    {
         let (graph, _) = file_graph_of(dir);
         assert!(graph.len() >= at_least, "too few modules read in {dir}: {:?}", graph.keys());
         let found = cycles(&graph);
@@ -331,7 +333,7 @@ fn no_crate_of_the_workspace_has_an_import_cycle() {
 /// The top-level modules of `src/` and the code-map words that stand for several of them.
 fn expand(word: &str, top: &BTreeSet<String>) -> Vec<String> {
     match word {
-        "learners" => vec!["bioslam".into(), "external".into()],
+        "learners" => vec!["external".into()],
         w if top.contains(w) => vec![w.to_string()],
         _ => vec![],
     }
@@ -387,4 +389,24 @@ fn only_the_registry_names_the_baselines() {
         }
     }
     assert!(offenders.is_empty(), "files other than src/registry.rs that name a baseline: {offenders:?}");
+}
+
+/// BioSLAM is a crate beside the baselines: the harness names it in the registry, and in
+/// `bench bench-bioslam` (src/perf/bioslam.rs, which times its phases by name), nowhere else.
+#[test]
+fn only_the_registry_and_its_benchmark_name_bioslam() {
+    let src = root().join("src");
+    let mut offenders = Vec::new();
+    for f in rust_files(&src) {
+        let rel = f.strip_prefix(root()).unwrap().to_string_lossy().into_owned();
+        if ["src/registry.rs", "src/lib.rs", "src/perf/bioslam.rs"].contains(&rel.as_str()) {
+            continue;
+        }
+        let code = code_of(&std::fs::read_to_string(&f).unwrap());
+        if ["crate::bioslam", "lifelong_bench::bioslam", "lifelong_bioslam"].iter().any(|n| code.contains(n)) {
+            offenders.push(rel);
+        }
+    }
+    assert!(offenders.is_empty(), "files that name the bioslam crate: {offenders:?}");
+    assert!(!src.join("bioslam").exists() && root().join("bioslam/Cargo.toml").is_file());
 }

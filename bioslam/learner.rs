@@ -80,18 +80,18 @@
 use super::memory::{DynamicMemory, MemoryConfig, StaticMemory, StaticParts, Trace};
 pub use super::params::{BioslamParams, GanFakes, LocTuples, RewardUpdate, Rewards};
 use super::rewards;
-use crate::data::{Frame, FrameId, FrameMeta, FrameShape, Segment};
-use crate::error::{Error, Result};
-use crate::gpl::train::{
+use lifelong_core::data::{Frame, FrameId, FrameMeta, FrameShape, Segment};
+use lifelong_core::error::{Error, Result};
+use lifelong_core::gpl::train::{
     batch_tuples, disc_mask, discriminator_grads, keep_grads, make_batch, mined, nonfinite_loss, pixel_spread,
     plan_epoch, Batch, SegmentState, TermMeans, TrainConfig,
 };
-use crate::gpl::Gpl;
-use crate::learner::{Descriptors, EpochStats, Learner, MemoryActivity, MemoryQuantity, MemoryShare, TrainCtx};
-use crate::method::{BuildCtx, Method};
-use crate::nn::checkpoint;
-use crate::nn::optim::{add_grads, Adam, AdamConfig};
-use crate::nn::{Graph, Tensor, Tuple, Var};
+use lifelong_core::gpl::Gpl;
+use lifelong_core::learner::{Descriptors, EpochStats, Learner, MemoryActivity, MemoryQuantity, MemoryShare, TrainCtx};
+use lifelong_core::method::{BuildCtx, Method};
+use lifelong_nn::checkpoint;
+use lifelong_nn::optim::{add_grads, Adam, AdamConfig};
+use lifelong_nn::{Graph, Tensor, Tuple, Var};
 use rand_chacha::ChaCha8Rng;
 use std::collections::BTreeMap;
 
@@ -189,16 +189,16 @@ impl Method for Bioslam {
     /// the median over its five variants of the example reports' training time per cell
     /// relative to `finetune`'s (medians over seeds; City 3.2–5.0, Campus 3.9–5.2,
     /// docs/performance.md).
-    fn cost_prior(_params: &Self::Params) -> crate::method::CostPrior {
-        crate::method::CostPrior::times(4.2)
+    fn cost_prior(_params: &Self::Params) -> lifelong_core::method::CostPrior {
+        lifelong_core::method::CostPrior::times(4.2)
     }
     /// 2.5 × the GPL network's (G, D, their optimizers, the rewards' batches, a full static
     /// memory: measured 0.54 GiB beyond the shared part on Campus, against 0.22 for
     /// finetune); without clustering, every trace is kept: its code (channels[2] ×
     /// ⌈H/4⌉ × ⌈W/4⌉ values) and header per streamed frame, × 1.5 (the resident set was
     /// measured to grow by 1.2–1.6 × the codes, docs/performance.md).
-    fn memory_prior(params: &Self::Params, shape: FrameShape) -> crate::method::MemoryPrior {
-        let mut m = crate::method::MemoryPrior::learned(shape);
+    fn memory_prior(params: &Self::Params, shape: FrameShape) -> lifelong_core::method::MemoryPrior {
+        let mut m = lifelong_core::method::MemoryPrior::learned(shape);
         m.fixed = m.fixed * 5 / 2;
         if !params.clustering {
             let zdim = params.net.channels[2] * shape.height.div_ceil(4) * shape.width.div_ceil(4);
@@ -279,7 +279,7 @@ impl Bioslam {
         real_metas: Vec<&FrameMeta>,
         replay: Option<Replay>,
         ctx: &mut TrainCtx,
-    ) -> (Option<crate::nn::Grads>, StepLosses) {
+    ) -> (Option<lifelong_nn::Grads>, StepLosses) {
         let (pos_r, neg_r) = (ctx.positive_radius_m, ctx.negative_radius_m);
         let (w_image, w_latent, w_gan) = (self.params.w_image, self.params.w_latent, self.params.w_gan);
         let n_real = real.inputs.len();
@@ -613,7 +613,7 @@ impl Learner for Bioslam {
     }
 
     fn train_epoch(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<EpochStats> {
-        crate::learner::check_shapes(Self::NAME, "train_epoch", self.shape, &segment.frames)?;
+        lifelong_core::learner::check_shapes(Self::NAME, "train_epoch", self.shape, &segment.frames)?;
         if segment.frames.is_empty() {
             return Ok(EpochStats::default());
         }
@@ -645,7 +645,7 @@ impl Learner for Bioslam {
     }
 
     fn end_segment(&mut self, segment: &Segment, ctx: &mut TrainCtx) -> Result<()> {
-        crate::learner::check_shapes(Self::NAME, "end_segment", self.shape, &segment.frames)?;
+        lifelong_core::learner::check_shapes(Self::NAME, "end_segment", self.shape, &segment.frames)?;
         if segment.frames.is_empty() {
             return Ok(());
         }
@@ -724,7 +724,7 @@ impl Learner for Bioslam {
                     .map(|((kind, g), (e, i, n))| (kind.to_string(), g, e / n as f64, i / n as f64))
                     .collect(),
                 decoded_spread: again.decoded_spread.iter().map(|(d, v)| (d.clone(), *v as f64)).collect(),
-                real_spread: crate::gpl::train::pixel_spread(&real)
+                real_spread: lifelong_core::gpl::train::pixel_spread(&real)
                     .map(|v| vec![(segment.domain.clone(), v as f64)])
                     .unwrap_or_default(),
             };
@@ -769,7 +769,7 @@ impl Learner for Bioslam {
     }
 
     fn describe(&self, frames: &[Frame]) -> Result<Descriptors> {
-        crate::learner::check_shapes(Self::NAME, "describe", self.shape, frames)?;
+        lifelong_core::learner::check_shapes(Self::NAME, "describe", self.shape, frames)?;
         let refs: Vec<&[f32]> = frames.iter().map(|f| f.data.as_slice()).collect();
         Descriptors::from_vec(frames.len(), self.net.descriptor_dim(), self.net.descriptors(&refs))
     }
@@ -817,7 +817,7 @@ impl Learner for Bioslam {
     }
 
     fn save_state(&self) -> Result<Option<Vec<u8>>> {
-        crate::learner::state_bytes(self)
+        lifelong_core::learner::state_bytes(self)
     }
 
     /// Streams the network, Adam, both memories' traces (headers as JSON metadata, codes

@@ -20,7 +20,7 @@
 //!   M_d, so with γ = 0.9 every trace is retired (γ^47 ≈ 0.007) after one segment;
 //! - the feature-spatial code is c = [z/‖z‖, λ·p]: λ (per metre) weighs metres against a
 //!   unit-norm feature; a weight of 0 everywhere falls back to uniform sampling.
-use crate::nn::kmeans::kmeans;
+use lifelong_nn::kmeans::kmeans;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -778,7 +778,7 @@ impl StaticMemory {
     }
 }
 
-use crate::nn::kernels::sq_dist;
+use lifelong_nn::kernels::sq_dist;
 
 /// The closest pair (i < j) of centroids by Euclidean distance, ties to the lowest indices.
 pub fn closest_pair(clusters: &[Cluster]) -> Option<(usize, usize)> {

@@ -14,10 +14,10 @@
 //!   negative radius), all with the current E and G. A new trace's rewards stay those of
 //!   its real frame (eq. 10–11), so the two differ in scale by how well G decodes; the
 //!   learner logs both rewards' means per trajectory (`memory.csv`) to show it.
-use crate::data::{Frame, FrameMeta};
-use crate::gpl::train::{batch_tuples, Augment};
-use crate::gpl::Gpl;
-use crate::nn::Graph;
+use lifelong_core::data::{Frame, FrameMeta};
+use lifelong_core::gpl::train::{batch_tuples, Augment};
+use lifelong_core::gpl::Gpl;
+use lifelong_nn::Graph;
 use rand_chacha::ChaCha8Rng;
 
 /// R_ex of every frame: its hardest-pair L_loc over the other frames of `frames`, on the
@@ -37,12 +37,12 @@ pub fn external(
     let metas: Vec<&FrameMeta> = frames.iter().map(|f| &f.meta).collect();
     let tuples = batch_tuples(&metas, pos_r, neg_r);
     let mut g = Graph::new(false);
-    let x = g.input(crate::nn::Tensor::new(&[frames.len(), net.descriptor_dim()], desc));
+    let x = g.input(lifelong_nn::Tensor::new(&[frames.len(), net.descriptor_dim()], desc));
     let l = g.triplet(x, &tuples, margin, squared);
     g.value(l).data.clone()
 }
 
-pub use crate::learner::cosine;
+pub use lifelong_core::learner::cosine;
 
 /// Traces decoded per graph in [`of_traces`] (bounds its memory).
 const DECODE_CHUNK: usize = 64;
@@ -71,7 +71,7 @@ pub fn of_traces(
     margin: f32,
     squared: bool,
     rng: &mut ChaCha8Rng,
-) -> crate::error::Result<TraceRewards> {
+) -> lifelong_core::error::Result<TraceRewards> {
     let n = metas.len();
     if n == 0 {
         return Ok(TraceRewards::default());
@@ -83,7 +83,7 @@ pub fn of_traces(
     let mut decoded: Vec<f32> = Vec::with_capacity(n * flen);
     for chunk in codes.chunks(DECODE_CHUNK * zdim) {
         let mut g = Graph::new(false);
-        let z = g.input(crate::nn::Tensor::new(&[chunk.len() / zdim, c, h, w], chunk.to_vec()));
+        let z = g.input(lifelong_nn::Tensor::new(&[chunk.len() / zdim, c, h, w], chunk.to_vec()));
         let q = net.decode(&mut g, z)?;
         decoded.extend_from_slice(&g.value(q).data);
     }
@@ -95,7 +95,7 @@ pub fn of_traces(
     // Replay tuples: rows 0..n the decodings, n..2n their augmented copies.
     let mut desc = net.descriptors_of_codes(&zq);
     desc.extend(net.descriptors_of_codes(&za));
-    let tuples: Vec<crate::nn::Tuple> = (0..n)
+    let tuples: Vec<lifelong_nn::Tuple> = (0..n)
         .map(|i| {
             let mut positives = vec![n + i];
             let mut negatives = Vec::new();
@@ -107,11 +107,11 @@ pub fn of_traces(
                     negatives.push(j);
                 }
             }
-            crate::nn::Tuple { anchor: i, positives, negatives }
+            lifelong_nn::Tuple { anchor: i, positives, negatives }
         })
         .collect();
     let mut g = Graph::new(false);
-    let x = g.input(crate::nn::Tensor::new(&[2 * n, net.descriptor_dim()], desc));
+    let x = g.input(lifelong_nn::Tensor::new(&[2 * n, net.descriptor_dim()], desc));
     let l = g.triplet(x, &tuples, margin, squared);
     let r_ex = g.value(l).data.clone();
     let mut decoded_spread: Vec<(String, f32)> = Vec::new();
@@ -121,7 +121,7 @@ pub fn of_traces(
         }
         let rows: Vec<&[f32]> =
             images.iter().zip(metas).filter(|(_, k)| k.domain == m.domain).map(|(q, _)| *q).collect();
-        if let Some(s) = crate::gpl::train::pixel_spread(&rows) {
+        if let Some(s) = lifelong_core::gpl::train::pixel_spread(&rows) {
             decoded_spread.push((m.domain.clone(), s));
         }
     }
@@ -143,8 +143,8 @@ pub fn internal(net: &Gpl, frames: &[&Frame], aug: &Augment, rng: &mut ChaCha8Rn
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::data::{FrameId, FrameShape};
-    use crate::gpl::GplConfig;
+    use lifelong_core::data::{FrameId, FrameShape};
+    use lifelong_core::gpl::GplConfig;
     use rand::{Rng, SeedableRng};
 
     fn frame(i: usize, x: f64, rng: &mut ChaCha8Rng) -> Frame {

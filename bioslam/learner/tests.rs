@@ -1,14 +1,14 @@
 //! Unit tests of the `bioslam` learner.
 use super::*;
-use crate::gpl::GplParams;
+use lifelong_core::gpl::GplParams;
 
 fn segment(n: usize) -> Segment {
-    crate::data::test_segment(0, n, 9)
+    lifelong_core::data::test_segment(0, n, 9)
 }
 
 /// One step on the first 8 frames of `seg` with a replay drawn from M_D (which must
 /// hold traces): its gradients and losses, the update applied when `apply`.
-fn one_step(l: &mut Bioslam, seg: &Segment, apply: bool) -> (Option<crate::nn::Grads>, StepLosses) {
+fn one_step(l: &mut Bioslam, seg: &Segment, apply: bool) -> (Option<lifelong_nn::Grads>, StepLosses) {
     let frames: Vec<&Frame> = seg.frames.iter().collect();
     let mut ctx = TrainCtx::new(3, 1, 2, 1, 3.0, 10.0);
     let rows: Vec<usize> = (0..8).collect();
@@ -280,7 +280,7 @@ fn turnover_is_the_share_of_new_traces_at_each_refresh() {
 /// noise. Trajectory `t{index}`, at y = 100 · index.
 fn place_segment(index: usize, places: usize, seed: u64) -> Segment {
     use rand::{Rng, SeedableRng};
-    let mut s = crate::data::test_segment(index, 2 * places, seed);
+    let mut s = lifelong_core::data::test_segment(index, 2 * places, seed);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let shape = s.frames[0].shape;
     for k in 0..places {

@@ -3,9 +3,9 @@
 //! the rewards, the loss weights and learning rates, and the readings of the paper's
 //! steps it leaves open (see the learner's documentation).
 use super::memory::{DecayCount, MemoryConfig};
-use crate::gpl::{DecoderOutput, GplParams};
-use crate::method::MethodParams;
+use lifelong_core::gpl::{DecoderOutput, GplParams};
 use lifelong_core::gpl_docs;
+use lifelong_core::method::MethodParams;
 use serde::{Deserialize, Serialize};
 
 /// Which rewards make up R.
@@ -163,7 +163,7 @@ impl MethodParams for BioslamParams {
         ("gan_fakes", "what D judges as fake: `replay` (the replayed G(z') only, the paper's eq.; the generator loss never reaches E), `all` (also the reconstructions G(E(q)) of the real rows, reaching E) or `reconstruction` (the real rows' decodings G(E(q)) only, E(q) detached: fakes of the current domain like the reals)"),
         ("lr_generator", "Adam learning rate of G (0: `lr`)"),
         ("lr_discriminator", "Adam learning rate of D (0: `lr`)"),
-        crate::gpl::params::DECODER_OUTPUT_DOC,
+        lifelong_core::gpl::params::DECODER_OUTPUT_DOC,
     );
 
     fn check(&self) -> std::result::Result<(), String> {
@@ -171,8 +171,8 @@ impl MethodParams for BioslamParams {
         if self.memory_clusters == 0 || self.per_cluster == 0 || self.max_clusters == 0 {
             return Err("memory_clusters, per_cluster and max_clusters must be at least 1".into());
         }
-        crate::method::unit_interval(&[("gamma", self.gamma)])?;
-        crate::method::nonnegative(&[
+        lifelong_core::method::unit_interval(&[("gamma", self.gamma)])?;
+        lifelong_core::method::nonnegative(&[
             ("lambda", self.lambda),
             ("w_replay", self.w_replay),
             ("lr_generator", self.lr_generator),
