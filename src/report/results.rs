@@ -124,7 +124,7 @@ fn glance_table(runs: &[(RunInfo, Vec<ClaimRow>)]) -> String {
                 order.push(r.claim.clone());
             }
         }
-        let synthetic = if info.synthetic { "synthetic, " } else { "" };
+        let synthetic = if info.synthetic { "synthetic, " } else { "real, " };
         let builds = info.revisions.iter().map(|r| format!("`{r}`")).collect::<Vec<_>>().join(", ");
         let builds = if builds.is_empty() { "build unknown".to_string() } else { format!("build {builds}") };
         columns.push((format!("`{}` ({synthetic}{builds})", info.protocol), rows));
@@ -174,7 +174,7 @@ pub fn results_doc(runs: &[PathBuf], doc: &Path) -> Result<String> {
         let dir = std::fs::canonicalize(run).map_err(|e| Error::io(run, e))?;
         let info = read_info(&dir)?;
         let seeds: Vec<String> = info.seeds.iter().map(|s| s.to_string()).collect();
-        let label = if info.synthetic { " (synthetic)" } else { "" };
+        let label = if info.synthetic { " (synthetic)" } else { " (real)" };
         md.push_str(&format!("\n## Protocol `{}`{label}\n\n", info.protocol));
         md.push_str(&format!(
             "{}. Dataset `{}`, {} epochs per segment, seeds {}; cells computed by the build{} {}.\n",
@@ -187,6 +187,8 @@ pub fn results_doc(runs: &[PathBuf], doc: &Path) -> Result<String> {
         ));
         if info.synthetic {
             md.push_str("**All numbers of this section are synthetic**, not the paper's real-data results.\n");
+        } else {
+            md.push_str("**All numbers of this section are measured on real data** (the dataset named above, read from disk).\n");
         }
         let rel = relative_to(&dir, &doc_dir);
         md.push_str(&format!("The whole report: [{rel}/report.md]({rel}/report.md).\n"));
@@ -310,6 +312,13 @@ mod tests {
         assert!(md.contains("**All numbers of this section are synthetic**"));
         assert!(md.contains("](../r/report.md)"), "{md}");
         assert!(md.contains("## The claims at a glance") && md.contains("| x | holds: 0.1 [0.0, 0.2] |"), "{md}");
+        // A run on a real dataset is labelled real, in the glance table and its section.
+        let toml = std::fs::read_to_string(run.join("run.toml")).unwrap();
+        std::fs::write(run.join("run.toml"), format!("{toml}[dataset]\nkind = \"nordland\"\n")).unwrap();
+        let real = results_doc(std::slice::from_ref(&run), &doc).unwrap();
+        assert!(real.contains("`p` (real, build `abcdef0`)") && real.contains("## Protocol `p` (real)"), "{real}");
+        assert!(real.contains("measured on real data") && !real.contains("are synthetic"), "{real}");
+        std::fs::write(run.join("run.toml"), toml).unwrap();
         assert!(!md.contains("### The controls"), "no controls table, no controls section");
         std::fs::write(run.join("tables/controls.md"), "| control | verdict |\n|---|---|\n| c | met: above |\n")
             .unwrap();
