@@ -575,23 +575,7 @@ fn draw_panel<DB: DrawingBackend>(
             colour_bar(area, *range)?;
         }
         PanelKind::Points { marks, x_range, y_range } => {
-            let mut ch = ChartBuilder::on(area)
-                .caption(&p.title, caption)
-                .margin(10)
-                .margin_right(20)
-                .x_label_area_size(40)
-                .y_label_area_size(52)
-                .build_cartesian_2d(x_range.0..x_range.1, y_range.0..y_range.1)
-                .map_err(perr)?;
-            ch.configure_mesh()
-                .x_desc(&p.x_label)
-                .y_desc(&p.y_label)
-                .label_style(label_style)
-                .light_line_style(RGBColor(238, 238, 238))
-                .x_label_formatter(&|x| tick_label(*x, x_range.1 - x_range.0))
-                .y_label_formatter(&|y| tick_label(*y, y_range.1 - y_range.0))
-                .draw()
-                .map_err(perr)?;
+            let mut ch = point_chart(area, p, *x_range, *y_range, PointAxes::Summary)?;
             for m in marks {
                 let st = m.look.color.mix(0.8).stroke_width(1);
                 if m.x_err > 0.0 {
@@ -625,7 +609,7 @@ fn draw_panel<DB: DrawingBackend>(
         }
         PanelKind::Scatter { clouds } => {
             let (xr, yr) = bounds(clouds.iter().flat_map(|c| c.points.iter().copied()));
-            let mut ch = point_chart(area, p, xr, yr)?;
+            let mut ch = point_chart(area, p, xr, yr, PointAxes::Map)?;
             for c in clouds {
                 ch.draw_series(c.points.iter().map(|&pt| Circle::new(pt, 2, c.color.mix(0.7).filled())))
                     .map_err(perr)?;
@@ -642,7 +626,7 @@ fn draw_panel<DB: DrawingBackend>(
                 let c = (xr.0 + xr.1) / 2.0;
                 ((c - h / 2.0, c + h / 2.0), yr)
             };
-            let mut ch = point_chart(area, p, xr, yr)?;
+            let mut ch = point_chart(area, p, xr, yr, PointAxes::Map)?;
             // Colours span the figure's own range of values (in the legend), so that
             // differences show even when every value is high.
             let (lo, hi) = value_range;
@@ -682,34 +666,51 @@ fn colour_bar<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, range: (f64, f6
     Ok(())
 }
 
-/// Axes of a point panel (scatter, map): no fine grid, whole-number labels.
+/// The axes a point panel draws.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum PointAxes {
+    /// Scatter and map panels: small labels, about five ticks, no grid.
+    Map,
+    /// A summary of labelled points (e.g. ACC against forgetting): the line panels' text
+    /// sizes and light grid, and room on the right for the last point's label.
+    Summary,
+}
+
+/// Axes of a point panel over `xr` × `yr`, styled as `style` says.
 fn point_chart<'a, DB: DrawingBackend>(
     area: &'a DrawingArea<DB, Shift>,
     p: &Panel,
     xr: (f64, f64),
     yr: (f64, f64),
+    style: PointAxes,
 ) -> std::result::Result<
     ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>,
     String,
 > {
-    let mut ch = ChartBuilder::on(area)
-        .caption(&p.title, (FONT, 15))
+    let summary = style == PointAxes::Summary;
+    let mut builder = ChartBuilder::on(area);
+    builder
+        .caption(&p.title, (FONT, if summary { CAPTION_PX } else { 15 }))
         .margin(10)
-        .x_label_area_size(36)
-        .y_label_area_size(52)
-        .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
-        .map_err(perr)?;
-    ch.configure_mesh()
-        .x_desc(&p.x_label)
+        .x_label_area_size(if summary { 40 } else { 36 })
+        .y_label_area_size(52);
+    if summary {
+        builder.margin_right(20);
+    }
+    let mut ch = builder.build_cartesian_2d(xr.0..xr.1, yr.0..yr.1).map_err(perr)?;
+    let (x_fmt, y_fmt) = (|x: &f64| tick_label(*x, xr.1 - xr.0), |y: &f64| tick_label(*y, yr.1 - yr.0));
+    let mut mesh = ch.configure_mesh();
+    mesh.x_desc(&p.x_label)
         .y_desc(&p.y_label)
-        .label_style((FONT, 12))
-        .light_line_style(TRANSPARENT)
-        .x_labels(5)
-        .y_labels(5)
-        .x_label_formatter(&|x| tick_label(*x, xr.1 - xr.0))
-        .y_label_formatter(&|y| tick_label(*y, yr.1 - yr.0))
-        .draw()
-        .map_err(perr)?;
+        .label_style((FONT, if summary { LABEL_PX } else { 12 }))
+        .x_label_formatter(&x_fmt)
+        .y_label_formatter(&y_fmt);
+    if summary {
+        mesh.light_line_style(RGBColor(238, 238, 238));
+    } else {
+        mesh.light_line_style(TRANSPARENT).x_labels(5).y_labels(5);
+    }
+    mesh.draw().map_err(perr)?;
     Ok(ch)
 }
 

@@ -75,9 +75,22 @@ fn facets(data: &RunData, keys: &[String]) -> Vec<(String, Vec<String>)> {
     out
 }
 
-/// One panel per domain plus the mean over domains (per seed and x, over the domains that
-/// all have the point), one line per method key; a row of such panels per facet when the
-/// keys are more than a panel holds.
+/// Which panels a [`domain_chart`] draws.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(super) enum DomainPanels {
+    /// One per domain and the mean over domains.
+    All,
+    /// One per domain (e.g. precision–recall: a mean of precision curves is no curve of
+    /// any threshold).
+    Domains,
+    /// The mean over domains alone (the hero figure).
+    Mean,
+}
+
+/// One panel per domain and/or the mean over domains (per seed and x, over the domains
+/// that all have the point), as `which` says, one line per method key; a row of such
+/// panels per facet when the keys are more than a panel holds.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn domain_chart(
     data: &RunData,
     per: &BTreeMap<String, BTreeMap<String, Samples>>,
@@ -86,13 +99,19 @@ pub(super) fn domain_chart(
     x_range: (f64, f64),
     vlines: &[(f64, String)],
     title: String,
+    which: DomainPanels,
 ) -> Chart {
     let mut panels = Vec::new();
     let mut titles: Vec<String> = data.domains.clone();
     titles.push("mean over domains".into());
     let facets = facets(data, keys);
+    let drawn = |i: usize| match which {
+        DomainPanels::All => true,
+        DomainPanels::Domains => i < data.domains.len(),
+        DomainPanels::Mean => i == data.domains.len(),
+    };
     for (facet, fkeys) in &facets {
-        for (i, t) in titles.iter().enumerate() {
+        for (i, t) in titles.iter().enumerate().filter(|(i, _)| drawn(*i)) {
             let mut series = Vec::new();
             for k in fkeys {
                 let samples: Samples = if i < data.domains.len() {
@@ -128,9 +147,10 @@ pub(super) fn domain_chart(
     }
     // Faceted: one row of panels per facet; else the panels in two columns.
     let faceted = facets.len() > 1;
+    let per_row = (0..titles.len()).filter(|i| drawn(*i)).count();
     Chart {
         title,
-        columns: if faceted { titles.len() } else { 2 },
+        columns: if faceted { per_row } else { 2 },
         panel_size: if faceted { (470, 330) } else { (560, 360) },
         legend: keys.iter().map(|k| (k.clone(), look_of(k))).collect(),
         panels,
@@ -186,7 +206,16 @@ pub(super) fn wr_curves(data: &RunData, split: &str, lines: Lines, tag: &str) ->
     }
     let max_epoch = per.values().flat_map(|d| d.values().flatten()).map(|s| s.1).fold(0.0, f64::max).max(1.0);
     let title = format!("{}: weighted recall vs epoch, {split} split{}{tag}", data.name, lines_title(lines));
-    Some(domain_chart(data, &per, &keys, ("epoch", "weighted recall"), (0.0, max_epoch), &domain_switches(data), title))
+    Some(domain_chart(
+        data,
+        &per,
+        &keys,
+        ("epoch", "weighted recall"),
+        (0.0, max_epoch),
+        &domain_switches(data),
+        title,
+        DomainPanels::All,
+    ))
 }
 
 /// The largest k the recall@k figure draws (recall_at_k.csv keeps every k to the protocol's).
@@ -207,7 +236,16 @@ pub(super) fn recall_curves(data: &RunData, lines: Lines, tag: &str) -> Option<C
         .collect();
     let title =
         format!("{}: recall@k (k ≤ {kmax:.0}) after the last domain, test split{}{tag}", data.name, lines_title(lines));
-    Some(domain_chart(data, &per, &keys, ("k (top-k candidates)", "recall@k"), (1.0, kmax), &[], title))
+    Some(domain_chart(
+        data,
+        &per,
+        &keys,
+        ("k (top-k candidates)", "recall@k"),
+        (1.0, kmax),
+        &[],
+        title,
+        DomainPanels::All,
+    ))
 }
 
 pub(super) fn ablation(data: &RunData, tag: &str) -> Option<Chart> {
@@ -1052,10 +1090,8 @@ pub(super) fn pr_figure(data: &RunData, tag: &str) -> Option<(Chart, Table)> {
     }
     let title =
         format!("{}: precision–recall after the last domain, test split (top-1 score thresholds){tag}", data.name);
-    let mut chart = domain_chart(data, &per, &keys, ("recall", "precision"), (0.0, 1.0), &[], title);
-    // The mean over domains of precision curves is not a curve of any threshold: drop it.
-    let n = data.domains.len() + 1;
-    chart.panels = chart.panels.into_iter().enumerate().filter(|(i, _)| (i + 1) % n != 0).map(|(_, p)| p).collect();
+    let mut chart =
+        domain_chart(data, &per, &keys, ("recall", "precision"), (0.0, 1.0), &[], title, DomainPanels::Domains);
     chart.columns = data.domains.len().min(4);
     let mut header = vec!["method".to_string(), "seeds".to_string()];
     header.extend(data.domains.iter().map(|d| format!("AUC-PR {d}")));
@@ -1102,8 +1138,8 @@ pub(super) fn hero_figure(data: &RunData, tag: &str) -> Option<Chart> {
         (0.0, max_epoch),
         &domain_switches(data),
         title,
+        DomainPanels::Mean,
     );
-    chart.panels = chart.panels.split_off(data.domains.len());
     chart.panels[0].title = "mean over domains; grey rules: domain switches".into();
     chart.columns = 1;
     chart.panel_size = (640, 420);
