@@ -31,6 +31,41 @@ pub fn lock_dir(dir: &Path, what: &str, quiet: bool) -> Option<File> {
     }
 }
 
+/// Whether a process holds `dir`'s lock ([`lock_dir`], [`try_lock_dir`]) now: `Some(true)`
+/// held, `Some(false)` free (its last holder exited, however it exited), `None` when it
+/// cannot be told (no lock file yet, or a file system that cannot lock). Never waits.
+pub fn dir_locked(dir: &Path) -> Option<bool> {
+    let path = dir.join(".lock");
+    if !path.is_file() {
+        return None;
+    }
+    let file = std::fs::OpenOptions::new().write(true).open(path).ok()?;
+    match file.try_lock() {
+        Ok(()) => Some(false),
+        Err(std::fs::TryLockError::WouldBlock) => Some(true),
+        Err(std::fs::TryLockError::Error(_)) => None,
+    }
+}
+
+/// The exclusive lock of `dir` ([`lock_dir`]) without waiting for another holder beyond a
+/// moment (a reader testing it with [`dir_locked`] holds it for microseconds): `Ok(Some)`
+/// taken, `Ok(None)` when the file system cannot lock (go on without it), `Err(())` when
+/// another process holds it.
+#[allow(clippy::result_unit_err)]
+pub fn try_lock_dir(dir: &Path) -> std::result::Result<Option<File>, ()> {
+    let Ok(file) = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(dir.join(".lock")) else {
+        return Ok(None);
+    };
+    for _ in 0..20 {
+        match file.try_lock() {
+            Ok(()) => return Ok(Some(file)),
+            Err(std::fs::TryLockError::WouldBlock) => std::thread::sleep(std::time::Duration::from_millis(50)),
+            Err(std::fs::TryLockError::Error(_)) => return Ok(None),
+        }
+    }
+    Err(())
+}
+
 /// Writes `bytes` to `path` atomically (temp file in the same directory, fsync, rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomic_with(path, |w| w.write_all(bytes).map_err(|e| Error::io(path, e)))

@@ -389,6 +389,13 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
         path: dir.clone(),
         message: format!("cannot create the run directory ({e}); choose a writable --out"),
     })?;
+    // Held while this process runs the directory: `bench status` tells a live run from
+    // an interrupted one by it, and a second process (e.g. two lanes resuming the same
+    // run) is refused instead of writing the same checkpoints.
+    let _lock = crate::output::try_lock_dir(&dir).map_err(|()| Error::Run {
+        path: dir.clone(),
+        message: "another process is running this run directory (it holds its .lock); wait for it to end, or choose another --out".into(),
+    })?;
     outputs::write_run_toml(&ctx, &dir, "running")?;
 
     let cache = EvalCache::new(&ctx);

@@ -1,6 +1,7 @@
 //! `bench status`: how far a run directory has got (running, interrupted or complete), cell
-//! by cell, from its `run.toml` and the checkpoints in `.cells/` alone; it never opens the
-//! dataset or starts anything. For the shards of a cluster run, one line per shard's cell.
+//! by cell, from its `run.toml`, the checkpoints in `.cells/` and whether a process holds
+//! the directory's lock (`.lock`, taken by the runner); it never opens the dataset or
+//! starts anything. For the shards of a cluster run, one line per shard's cell.
 use super::cell::CellId;
 use super::{cells_of, utc_civil, Shard};
 use crate::error::{Error, Result};
@@ -36,7 +37,10 @@ pub struct CellStatus {
 pub struct RunStatus {
     pub dir: PathBuf,
     pub name: String,
-    /// `running` (also an interrupted run) or `complete`, from `run.toml`.
+    /// `complete`, or for a run whose `run.toml` says `running`: `running` while a process
+    /// holds the directory's lock, `interrupted` once none does (continue it with
+    /// `--resume`), `running or interrupted` when the lock cannot tell (a run written
+    /// before the lock existed, or a file system that cannot lock).
     pub status: String,
     pub shard: Option<Shard>,
     /// Segments of the stream each cell trains on.
@@ -70,7 +74,14 @@ pub fn status(dir: &Path) -> Result<RunStatus> {
     };
     let methods: Vec<(String, String)> = rec.methods().into_iter().map(|(key, _)| key).collect();
     let seeds: Vec<u64> = rec.seeds().into_iter().filter_map(|s| u64::try_from(s).ok()).collect();
-    let status = rec.str("status").to_string();
+    let status = match rec.str("status") {
+        "running" if aggregate_of == 0 => match crate::output::dir_locked(dir) {
+            Some(true) => "running".to_string(),
+            Some(false) => "interrupted (continue it with the same command and --resume)".to_string(),
+            None => "running or interrupted".to_string(),
+        },
+        s => s.to_string(),
+    };
     // Seed-independent method variants (`label` or `label/variant`) and the seed they run for.
     let independent: Vec<&str> = rec
         .run
@@ -233,7 +244,19 @@ variant = "x"
         assert_eq!(got, vec![("a".into(), 1, CellState::Done), ("b".into(), 1, CellState::NotStarted)]);
         assert!(st.cells[0].updated.is_some() && st.cells[1].updated.is_none());
         let text = st.to_string();
-        assert!(text.contains("shard 2/3, running; 2 cells: 1 done, 0 in progress, 1 not started"), "{text}");
+        // No lock file (a run written before the runner took one): the lock cannot tell.
+        assert!(
+            text.contains("shard 2/3, running or interrupted; 2 cells: 1 done, 0 in progress, 1 not started"),
+            "{text}"
+        );
+        // While a process holds the directory's lock the run is running; once the holder
+        // is gone (here: dropped, as when a killed process's descriptors close) it is
+        // interrupted. The runner's own lock refuses a second holder meanwhile.
+        let held = crate::output::try_lock_dir(dir.path()).unwrap().expect("this file system locks");
+        assert_eq!(status(dir.path()).unwrap().status, "running");
+        assert!(crate::output::try_lock_dir(dir.path()).is_err(), "a second holder is refused");
+        drop(held);
+        assert!(status(dir.path()).unwrap().to_string().contains("shard 2/3, interrupted (continue it"), "released");
 
         std::fs::write(cell("b__x__seed1").join("state.json"), r#"{"progress": {"segments_done": 3}}"#).unwrap();
         let st = status(dir.path()).unwrap();

@@ -208,7 +208,12 @@ fn smoke_protocol_is_byte_identical_across_runs_and_after_resume() {
     assert!(String::from_utf8_lossy(&halted.stderr).contains("--resume"));
     let st = bench().arg("status").arg(&c).output().unwrap();
     let text = String::from_utf8_lossy(&st.stdout);
-    assert!(st.status.success() && text.contains("running;") && text.contains(" 0 done, "), "{text}");
+    assert!(
+        st.status.success()
+            && text.contains("interrupted (continue it with the same command and --resume);")
+            && text.contains(" 0 done, "),
+        "{text}"
+    );
     let resumed = run(&c, &["--resume"]);
     assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
     let mut files: Vec<String> = [

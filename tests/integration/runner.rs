@@ -128,8 +128,9 @@ fn same_seed_gives_byte_identical_csvs_and_resume_continues_identically() {
     // `bench status` of the halted run: 2 methods × seeds 3, 4, each checkpointed after one
     // segment, but raw's seed 4, a copy of its seed 3 written when the run ends (shown as such); a
     // complete run's cells are all done.
+    // The halted process let go of the directory's lock: interrupted, not running.
     let st = runner::status::status(&c).unwrap();
-    assert_eq!(st.status, "running");
+    assert!(st.status.starts_with("interrupted"), "{}", st.status);
     let cells: Vec<(String, u64, CellState)> =
         st.cells.iter().map(|x| (x.id.label.clone(), x.id.seed, x.state.clone())).collect();
     let one = CellState::InProgress { segments_done: 1 };
