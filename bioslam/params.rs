@@ -100,7 +100,7 @@ impl Default for BioslamParams {
             memory_clusters: 16,
             per_cluster: 8,
             max_clusters: 64,
-            dynamic: 64,
+            dynamic: 128,
             gamma: 0.9,
             decay_count: DecayCount::Revisit,
             lambda: 0.01,
