@@ -596,15 +596,24 @@ fn draw_panel<DB: DrawingBackend>(
             let pa = ch.plotting_area();
             let flat = pa.strip_coord_spec();
             let (bx, by) = pa.get_base_pixel();
-            for m in marks {
-                let (px, py) = pa.map_coordinate(&(m.x, m.y));
+            let (w, h) = flat.dim_in_pixel();
+            let at: Vec<(i32, i32)> = marks
+                .iter()
+                .map(|m| {
+                    let (px, py) = pa.map_coordinate(&(m.x, m.y));
+                    (px - bx, py - by)
+                })
+                .collect();
+            let widths: Vec<i32> = marks.iter().map(|m| label_width(&m.label)).collect();
+            let placed = place_labels(&at, &widths, LABEL_PX as i32 + 2, (w as i32, h as i32));
+            for ((m, &p), &l) in marks.iter().zip(&at).zip(&placed) {
                 let look = Look {
                     marker: if m.look.marker == Marker::None { Marker::Circle } else { m.look.marker },
                     ..m.look
                 };
-                draw_marker(&flat, (px - bx, py - by), &look)?;
+                draw_marker(&flat, p, &look)?;
                 let font = (FONT, LABEL_PX).into_font().color(&m.look.color);
-                flat.draw(&Text::new(m.label.clone(), (px - bx + 7, py - by - 18), font)).map_err(perr)?;
+                flat.draw(&Text::new(m.label.clone(), l, font)).map_err(perr)?;
             }
         }
         PanelKind::Scatter { clouds } => {
@@ -712,6 +721,50 @@ fn point_chart<'a, DB: DrawingBackend>(
     }
     mesh.draw().map_err(perr)?;
     Ok(ch)
+}
+
+/// The width in pixels of a point label at [`LABEL_PX`] (an estimate: 0.6 em a character).
+fn label_width(text: &str) -> i32 {
+    (text.chars().count() as f64 * LABEL_PX as f64 * 0.6).ceil() as i32
+}
+
+/// Top-left corners of the labels of points `at` (pixels in a `size` area), each label
+/// `widths[i]` × `height`: in order, each label takes the first of eight places around
+/// its point (right above, as it used to be, then right below, left above, left below,
+/// then the same farther out) whose box stays inside the area and overlaps neither a
+/// label placed before nor any point's marker; if none does, the first place. Fixed
+/// order, so the same figure is drawn the same way every time.
+fn place_labels(at: &[(i32, i32)], widths: &[i32], height: i32, size: (i32, i32)) -> Vec<(i32, i32)> {
+    const MARK: i32 = 6;
+    let overlaps = |a: (i32, i32, i32, i32), b: (i32, i32, i32, i32)| a.0 < b.2 && b.0 < a.2 && a.1 < b.3 && b.1 < a.3;
+    let marks: Vec<(i32, i32, i32, i32)> = at.iter().map(|&(x, y)| (x - MARK, y - MARK, x + MARK, y + MARK)).collect();
+    let mut boxes: Vec<(i32, i32, i32, i32)> = Vec::new();
+    let mut out = Vec::with_capacity(at.len());
+    for (i, (&(x, y), &w)) in at.iter().zip(widths).enumerate() {
+        let candidates = [
+            (x + 7, y - height - 4),
+            (x + 7, y + 4),
+            (x - 7 - w, y - height - 4),
+            (x - 7 - w, y + 4),
+            (x + 7, y - 2 * height - 6),
+            (x + 7, y + height + 6),
+            (x - 7 - w, y - 2 * height - 6),
+            (x - 7 - w, y + height + 6),
+        ];
+        let fits = |&(lx, ly): &(i32, i32)| {
+            let b = (lx, ly, lx + w, ly + height);
+            b.0 >= 0
+                && b.1 >= 0
+                && b.2 <= size.0
+                && b.3 <= size.1
+                && !boxes.iter().any(|&o| overlaps(b, o))
+                && !marks.iter().enumerate().any(|(j, &m)| j != i && overlaps(b, m))
+        };
+        let (lx, ly) = candidates.iter().copied().find(|c| fits(c)).unwrap_or(candidates[0]);
+        boxes.push((lx, ly, lx + w, ly + height));
+        out.push((lx, ly));
+    }
+    out
 }
 
 /// A tick label on an axis spanning `span` with about five ticks: as many decimals as tell
@@ -833,6 +886,30 @@ pub fn save(chart: &Chart, dir: &Path, name: &str) -> Result<Vec<PathBuf>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Labels of points at one spot, or crowded together, are placed without overlapping
+    /// each other or another point's marker, inside the area; a lone point keeps the
+    /// place right above it.
+    #[test]
+    fn point_labels_do_not_overlap() {
+        let at = [(100, 100), (100, 100), (104, 102), (300, 200)];
+        let widths = [40, 60, 50, 30];
+        let h = 17;
+        let placed = place_labels(&at, &widths, h, (400, 300));
+        let boxes: Vec<(i32, i32, i32, i32)> =
+            placed.iter().zip(&widths).map(|(&(x, y), &w)| (x, y, x + w, y + h)).collect();
+        for (a, ba) in boxes.iter().enumerate() {
+            assert!(ba.0 >= 0 && ba.1 >= 0 && ba.2 <= 400 && ba.3 <= 300, "label {a} inside: {ba:?}");
+            for (b, bb) in boxes.iter().enumerate().filter(|(b, _)| *b != a) {
+                let apart = ba.2 <= bb.0 || bb.2 <= ba.0 || ba.3 <= bb.1 || bb.3 <= ba.1;
+                assert!(apart, "labels {a} and {b} overlap: {ba:?} {bb:?}");
+            }
+        }
+        assert_eq!(placed[3], (307, 200 - h - 4), "a lone point's label sits right above it");
+        // At the right edge the label goes left of its point.
+        let edge = place_labels(&[(395, 100)], &[40], h, (400, 300));
+        assert_eq!(edge[0], (395 - 7 - 40, 100 - h - 4));
+    }
 
     #[test]
     fn tick_labels_tell_neighbouring_ticks_apart_and_never_read_minus_zero() {
