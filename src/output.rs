@@ -18,7 +18,7 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
 /// it exits. Waits for another holder (saying so on stderr unless `quiet`, as `what:
 /// waiting ...`); `None` when the file system cannot lock: the caller goes on without it.
 pub fn lock_dir(dir: &Path, what: &str, quiet: bool) -> Option<File> {
-    let file = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(dir.join(".lock")).ok()?;
+    let file = lock_file(dir, true)?;
     match file.try_lock() {
         Ok(()) => Some(file),
         Err(std::fs::TryLockError::WouldBlock) => {
@@ -35,11 +35,7 @@ pub fn lock_dir(dir: &Path, what: &str, quiet: bool) -> Option<File> {
 /// held, `Some(false)` free (its last holder exited, however it exited), `None` when it
 /// cannot be told (no lock file yet, or a file system that cannot lock). Never waits.
 pub fn dir_locked(dir: &Path) -> Option<bool> {
-    let path = dir.join(".lock");
-    if !path.is_file() {
-        return None;
-    }
-    let file = std::fs::OpenOptions::new().write(true).open(path).ok()?;
+    let file = lock_file(dir, false)?;
     match file.try_lock() {
         Ok(()) => Some(false),
         Err(std::fs::TryLockError::WouldBlock) => Some(true),
@@ -53,7 +49,7 @@ pub fn dir_locked(dir: &Path) -> Option<bool> {
 /// another process holds it.
 #[allow(clippy::result_unit_err)]
 pub fn try_lock_dir(dir: &Path) -> std::result::Result<Option<File>, ()> {
-    let Ok(file) = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(dir.join(".lock")) else {
+    let Some(file) = lock_file(dir, true) else {
         return Ok(None);
     };
     for _ in 0..20 {
@@ -64,6 +60,12 @@ pub fn try_lock_dir(dir: &Path) -> std::result::Result<Option<File>, ()> {
         }
     }
     Err(())
+}
+
+/// `dir/.lock`, the file every lock of `dir` is taken on, opened for locking (created when
+/// `create`; never truncated); `None` when it cannot be opened (or is absent).
+fn lock_file(dir: &Path, create: bool) -> Option<File> {
+    std::fs::OpenOptions::new().create(create).truncate(false).write(true).open(dir.join(".lock")).ok()
 }
 
 /// Writes `bytes` to `path` atomically (temp file in the same directory, fsync, rename).
