@@ -1,8 +1,11 @@
 //! The committed documents point at files that exist: every relative link and image of the
 //! README, ARCHITECTURE.md, reports/README.md and the committed example reports resolves, and
-//! every example report says its data is synthetic.
+//! every example report says whether its data is synthetic or real.
 
 use std::path::{Path, PathBuf};
+
+/// The committed example reports `bench results` summarizes (docs/results.md), in its order.
+const EXAMPLES: [&str; 3] = ["reports/examples/city", "reports/examples/campus", "reports/examples/nordland"];
 
 /// The targets of `[text](target)` and `![alt](target)` in Markdown, without `#anchors`;
 /// absolute URLs and pure anchors are left out. Inline code spans are skipped.
@@ -109,11 +112,17 @@ fn every_relative_link_of_the_committed_documents_resolves() {
 }
 
 #[test]
-fn the_example_reports_are_labelled_synthetic_and_hold_their_tables() {
+fn the_example_reports_are_labelled_synthetic_or_real_and_hold_their_tables() {
     for doc in documents().into_iter().filter(|d| d.to_string_lossy().contains("reports/examples/")) {
         let text = std::fs::read_to_string(&doc).unwrap();
         let dir = doc.parent().unwrap();
-        assert!(text.contains("**Synthetic data**"), "{} is not labelled synthetic", doc.display());
+        // Nordland's example is computed on real data; every other one on a built-in world.
+        let (label, other) = if dir.ends_with("nordland") {
+            ("**Real data**", "**Synthetic data**")
+        } else {
+            ("**Synthetic data**", "**Real data**")
+        };
+        assert!(text.contains(label) && !text.contains(other), "{} is not labelled {label}", doc.display());
         for needed in ["run.toml", "tables/final_wr.md", "tables/final_wr.tex", "figures/wr_test.png"] {
             assert!(dir.join(needed).is_file(), "{}: {needed} missing", dir.display());
         }
@@ -177,14 +186,14 @@ fn no_file_points_outside_the_repository_at_the_design_brief() {
 fn the_results_summary_is_regenerated_from_the_example_reports() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let runs: Vec<PathBuf> =
-        ["reports/examples/city", "reports/examples/campus"].iter().map(|r| root.join(r)).collect();
+        EXAMPLES.iter().map(|r| root.join(r)).collect();
     let doc = root.join("docs/results.md");
     let expected = lifelong_bench::report::results::results_doc(&runs, &doc).unwrap();
     let committed = std::fs::read_to_string(&doc).unwrap();
     assert!(
         committed == expected,
         "docs/results.md differs from the example reports' tables: run \
-         `bench results reports/examples/city reports/examples/campus --out docs/results.md`"
+         `bench results reports/examples/city reports/examples/campus reports/examples/nordland --out docs/results.md`"
     );
 }
 
@@ -194,7 +203,7 @@ fn the_results_summary_is_regenerated_from_the_example_reports() {
 fn the_readme_quotes_the_claims_table_of_the_example_reports() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let runs: Vec<PathBuf> =
-        ["reports/examples/city", "reports/examples/campus"].iter().map(|r| root.join(r)).collect();
+        EXAMPLES.iter().map(|r| root.join(r)).collect();
     let glance = lifelong_bench::report::results::claims_glance(&runs).unwrap();
     let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
     assert!(
