@@ -738,8 +738,7 @@ fn place_labels(at: &[(i32, i32)], widths: &[i32], height: i32, size: (i32, i32)
     const MARK: i32 = 6;
     let overlaps = |a: (i32, i32, i32, i32), b: (i32, i32, i32, i32)| a.0 < b.2 && b.0 < a.2 && a.1 < b.3 && b.1 < a.3;
     let marks: Vec<(i32, i32, i32, i32)> = at.iter().map(|&(x, y)| (x - MARK, y - MARK, x + MARK, y + MARK)).collect();
-    let mut boxes: Vec<(i32, i32, i32, i32)> = Vec::new();
-    let mut out = Vec::with_capacity(at.len());
+    let mut boxes: Vec<(i32, i32, i32, i32)> = Vec::with_capacity(at.len());
     for (i, (&(x, y), &w)) in at.iter().zip(widths).enumerate() {
         let candidates = [
             (x + 7, y - height - 4),
@@ -762,9 +761,8 @@ fn place_labels(at: &[(i32, i32)], widths: &[i32], height: i32, size: (i32, i32)
         };
         let (lx, ly) = candidates.iter().copied().find(|c| fits(c)).unwrap_or(candidates[0]);
         boxes.push((lx, ly, lx + w, ly + height));
-        out.push((lx, ly));
     }
-    out
+    boxes.iter().map(|b| (b.0, b.1)).collect()
 }
 
 /// A tick label on an axis spanning `span` with about five ticks: as many decimals as tell

@@ -5,7 +5,13 @@
 use std::path::{Path, PathBuf};
 
 /// The committed example reports `bench results` summarizes (docs/results.md), in its order.
-const EXAMPLES: [&str; 3] = ["reports/examples/city", "reports/examples/campus", "reports/examples/nordland"];
+fn example_runs() -> Vec<PathBuf> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    ["reports/examples/city", "reports/examples/campus", "reports/examples/nordland"]
+        .iter()
+        .map(|r| root.join(r))
+        .collect()
+}
 
 /// The targets of `[text](target)` and `![alt](target)` in Markdown, without `#anchors`;
 /// absolute URLs and pure anchors are left out. Inline code spans are skipped.
@@ -185,7 +191,7 @@ fn no_file_points_outside_the_repository_at_the_design_brief() {
 #[test]
 fn the_results_summary_is_regenerated_from_the_example_reports() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let runs: Vec<PathBuf> = EXAMPLES.iter().map(|r| root.join(r)).collect();
+    let runs = example_runs();
     let doc = root.join("docs/results.md");
     let expected = lifelong_bench::report::results::results_doc(&runs, &doc).unwrap();
     let committed = std::fs::read_to_string(&doc).unwrap();
@@ -201,7 +207,7 @@ fn the_results_summary_is_regenerated_from_the_example_reports() {
 #[test]
 fn the_readme_quotes_the_claims_table_of_the_example_reports() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let runs: Vec<PathBuf> = EXAMPLES.iter().map(|r| root.join(r)).collect();
+    let runs = example_runs();
     let glance = lifelong_bench::report::results::claims_glance(&runs).unwrap();
     let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
     assert!(
