@@ -331,10 +331,7 @@ fn expected_share(l: &Bioslam, a: &str, b: &str) -> f64 {
 /// the higher reward; and a trajectory whose stored rewards are higher gets a larger
 /// expected share of the refreshed dynamic memory. With `once` the rewards stay what they
 /// were when the traces were made. R = R_ex (`rewards = "external"`): the reward is the
-/// loss. (Not an end-to-end forgotten trajectory: on this small network the decodings'
-/// descriptors collapse, every trace's R_ex is ≈ the margin, and no change of the network
-/// moves one trajectory's alone: the collapse the development protocol measures in
-/// docs/experiments/bioslam-deviations.md.)
+/// loss. The end-to-end case (a trajectory the training forgets) is the next test.
 #[test]
 fn stored_rewards_follow_the_current_loss_and_steer_the_dynamic_memory() {
     use rand::SeedableRng;
@@ -398,4 +395,91 @@ fn stored_rewards_follow_the_current_loss_and_steer_the_dynamic_memory() {
         }
         assert!(q.iter().any(|x| x.quantity == "decoded_spread" && x.group == "a"));
     }
+}
+
+/// The paper's feedback end to end: a trajectory the network forgets gets a higher reward
+/// and a larger share of the dynamic memory at the next segment end. Trained on t0, then
+/// on t1 (another trajectory of other places): t0 is forgotten, which is measured
+/// independently on its real frames (their mean R_ex, the hardest-pair L_loc over t0's own
+/// frames, rises; so does the replay-tuple loss of t0's stored traces, decoded by G). At
+/// t1's segment end, with `reward_update = "segment-end"`, t0's stored
+/// traces are rewarded again with the network as it is then: their mean reward rises above
+/// what it was when they were made, and t0's expected share of M_D is larger than in the
+/// same learner with `once` (identical until that segment end: the rewards only steer
+/// what is drawn after it), where t0's rewards stay frozen.
+#[test]
+fn a_forgotten_trajectory_gets_a_higher_reward_and_share_at_the_next_segment_end() {
+    let (s0, s1) = (place_segment(0, 12, 9), place_segment(1, 12, 10));
+    let shape = s0.frames[0].shape;
+    let mean_reward = |l: &Bioslam, t: &str| {
+        let v: Vec<f32> = l.statics.iter().filter(|x| x.trajectory == t).map(|x| x.reward).collect();
+        assert!(!v.is_empty(), "{t} has traces");
+        v.iter().sum::<f32>() / v.len() as f32
+    };
+    // t0's loss on its real frames with the network as it is.
+    let real_loss = |l: &Bioslam| {
+        use rand::SeedableRng;
+        let frames: Vec<&Frame> = s0.frames.iter().collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let (_, codes) = rewards::internal(&l.net, &frames, &l.train.augment, &mut rng);
+        let r = rewards::external(&l.net, &frames, &codes, 3.0, 10.0, l.train.margin, false);
+        r.iter().sum::<f32>() / r.len() as f32
+    };
+    // The mean replay-tuple loss of t0's stored traces alone (decoded by G, described by E).
+    let decoded_loss = |l: &Bioslam| {
+        use rand::SeedableRng;
+        let t0: Vec<_> = l.statics.iter().filter(|t| t.trajectory == "t0").collect();
+        let metas: Vec<FrameMeta> = t0.iter().map(|t| trace_meta(t.domain, t.trajectory, t.p)).collect();
+        let flat: Vec<f32> = t0.iter().flat_map(|t| t.z.iter().copied()).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let r = rewards::of_traces(&l.net, &flat, &metas, &l.train.augment, 3.0, 10.0, l.train.margin, false, &mut rng)
+            .unwrap();
+        r.r_ex.iter().sum::<f32>() / r.r_ex.len() as f32
+    };
+    let mut at_end = Vec::new();
+    for update in [RewardUpdate::SegmentEnd, RewardUpdate::Once] {
+        let p = BioslamParams {
+            net: GplParams { clusters: 4, batch: 8, lr: 3e-3, ..GplParams::default() },
+            gamma: 1.0,
+            dynamic: 24,
+            reward_update: update,
+            rewards: Rewards::External,
+            ..BioslamParams::default()
+        };
+        let mut l = Bioslam::build(p, &BuildCtx { seed: 3, shape }).unwrap();
+        let (mut learned, mut made, mut decoded0) = (0.0, 0.0, 0.0);
+        for (i, seg) in [&s0, &s1].into_iter().enumerate() {
+            for e in 1..=8 {
+                l.train_epoch(seg, &mut TrainCtx::new(3, i, (i * 100) as u64 + e as u64, e, 3.0, 10.0)).unwrap();
+            }
+            if i == 1 {
+                // Forgotten: t0's real loss rose while the network learned t1.
+                let (real, decoded) = (real_loss(&l), decoded_loss(&l));
+                assert!(real > 1.2 * learned, "t0's real loss {learned} → {real}");
+                assert!(decoded > 1.15 * decoded0, "t0's decoded loss {decoded0} → {decoded}");
+            }
+            l.end_segment(seg, &mut TrainCtx::new(3, i, (i * 100 + 99) as u64, 0, 3.0, 10.0)).unwrap();
+            if i == 0 {
+                learned = real_loss(&l);
+                made = mean_reward(&l, "t0");
+                decoded0 = decoded_loss(&l);
+            }
+        }
+        let now = mean_reward(&l, "t0");
+        match update {
+            RewardUpdate::SegmentEnd => assert!(
+                now > 1.5 * made && now > 1.15 * decoded0,
+                "t0's mean reward {made} (decoded {decoded0}) → {now}"
+            ),
+            RewardUpdate::Once => assert_eq!(now, made, "frozen"),
+        }
+        at_end.push((now, mean_reward(&l, "t1"), expected_share(&l, "t0", "t1")));
+    }
+    let [(_, t1_updated, share_updated), (_, t1_once, share_once)] = at_end[..] else { unreachable!() };
+    // t1's traces were rewarded when they were made, at that same segment end, in both.
+    assert!((t1_updated - t1_once).abs() < 1e-6, "{t1_updated} vs {t1_once}");
+    assert!(
+        share_updated > share_once + 0.1,
+        "t0's expected share of M_D: frozen {share_once}, updated {share_updated}"
+    );
 }
