@@ -670,7 +670,7 @@ fn colour_bar<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, range: (f64, f6
     let span = range.1 - range.0;
     for (t, y) in [(0.0, bottom), (0.5, (top + bottom) / 2), (1.0, top)] {
         let v = range.0 + t * span;
-        area.draw(&Text::new(tick_label(v, span.abs().max(1e-9)), (x1 + 4, y - 7), (FONT, 13))).map_err(perr)?;
+        area.draw(&Text::new(tick_label(v, span.abs().max(1e-9), 5), (x1 + 4, y - 7), (FONT, 13))).map_err(perr)?;
     }
     Ok(())
 }
@@ -707,17 +707,21 @@ fn point_chart<'a, DB: DrawingBackend>(
         builder.margin_right(20);
     }
     let mut ch = builder.build_cartesian_2d(xr.0..xr.1, yr.0..yr.1).map_err(perr)?;
-    let (x_fmt, y_fmt) = (|x: &f64| tick_label(*x, xr.1 - xr.0), |y: &f64| tick_label(*y, yr.1 - yr.0));
+    // Summary panels keep plotters' ten labels per axis (a light grid between), maps five.
+    let ticks = if summary { 10 } else { 5 };
+    let (x_fmt, y_fmt) = (|x: &f64| tick_label(*x, xr.1 - xr.0, ticks), |y: &f64| tick_label(*y, yr.1 - yr.0, ticks));
     let mut mesh = ch.configure_mesh();
     mesh.x_desc(&p.x_label)
         .y_desc(&p.y_label)
         .label_style((FONT, if summary { LABEL_PX } else { 12 }))
         .x_label_formatter(&x_fmt)
-        .y_label_formatter(&y_fmt);
+        .y_label_formatter(&y_fmt)
+        .x_labels(ticks)
+        .y_labels(ticks);
     if summary {
         mesh.light_line_style(RGBColor(238, 238, 238));
     } else {
-        mesh.light_line_style(TRANSPARENT).x_labels(5).y_labels(5);
+        mesh.light_line_style(TRANSPARENT);
     }
     mesh.draw().map_err(perr)?;
     Ok(ch)
@@ -765,10 +769,11 @@ fn place_labels(at: &[(i32, i32)], widths: &[i32], height: i32, size: (i32, i32)
     boxes.iter().map(|b| (b.0, b.1)).collect()
 }
 
-/// A tick label on an axis spanning `span` with about five ticks: as many decimals as tell
+/// A tick label on an axis spanning `span` with at most `ticks` ticks (the mesh's label
+/// count: its steps are never finer than span / ticks): as many decimals as tell
 /// neighbouring ticks apart (none from a step of 1 up), and no "-0".
-pub(crate) fn tick_label(v: f64, span: f64) -> String {
-    let step = (span.abs() / 5.0).max(1e-12);
+pub(crate) fn tick_label(v: f64, span: f64, ticks: usize) -> String {
+    let step = (span.abs() / ticks.max(1) as f64).max(1e-12);
     let decimals = if step >= 1.0 { 0 } else { (-step.log10() - 1e-9).ceil() as usize };
     let s = format!("{v:.decimals$}");
     match s.strip_prefix('-') {
@@ -912,16 +917,40 @@ mod tests {
     #[test]
     fn tick_labels_tell_neighbouring_ticks_apart_and_never_read_minus_zero() {
         // Metres on a map: whole numbers.
-        assert_eq!(tick_label(250.0, 300.0), "250");
-        assert_eq!(tick_label(5.0, 5.0), "5");
-        // PCA coordinates spanning 0.5: steps of 0.1, one decimal.
-        assert_eq!(tick_label(0.2, 0.5), "0.2");
-        assert_eq!(tick_label(-0.25, 0.5), "-0.2");
+        assert_eq!(tick_label(250.0, 300.0, 5), "250");
+        assert_eq!(tick_label(5.0, 5.0, 5), "5");
+        // PCA coordinates spanning 0.5 in 5 ticks: steps of 0.1, one decimal.
+        assert_eq!(tick_label(0.2, 0.5, 5), "0.2");
         // Spanning 0.02: steps of 0.004, three decimals.
-        assert_eq!(tick_label(-0.004, 0.02), "-0.004");
+        assert_eq!(tick_label(-0.004, 0.02, 5), "-0.004");
         // A tiny negative rounded away reads 0.
-        assert_eq!(tick_label(-0.0001, 0.5), "0.0");
-        assert_eq!(tick_label(-0.3, 300.0), "0");
+        assert_eq!(tick_label(-0.0001, 0.5, 5), "0.0");
+        assert_eq!(tick_label(-0.3, 300.0, 5), "0");
+        // ACC spanning 0.45 in up to 10 ticks: steps of 0.05, two decimals (one decimal
+        // read "0.1, 0.1, 0.2, 0.2").
+        assert_eq!(tick_label(0.15, 0.45, 10), "0.15");
+    }
+
+    /// Over spans and label counts, the ticks a mesh draws (a step of 1, 2 or 5 × 10^k, the
+    /// finest not finer than span / ticks) have pairwise distinct labels.
+    #[test]
+    fn tick_labels_of_every_nice_step_are_distinct() {
+        for ticks in [5, 10] {
+            for k in 0..400 {
+                let span = 10f64.powf(-3.0 + 6.0 * k as f64 / 400.0);
+                let min = span / ticks as f64;
+                let mag = 10f64.powf(min.log10().floor());
+                let step = [1.0, 2.0, 5.0, 10.0].iter().map(|m| m * mag).find(|s| *s >= min * (1.0 - 1e-12)).unwrap();
+                let start = (-span / 2.0 / step).ceil() * step;
+                let labels: Vec<String> = (0..=ticks + 1)
+                    .map(|i| start + i as f64 * step)
+                    .filter(|v| *v <= span / 2.0 + 1e-12)
+                    .map(|v| tick_label(v, span, ticks))
+                    .collect();
+                let distinct: std::collections::BTreeSet<&String> = labels.iter().collect();
+                assert_eq!(distinct.len(), labels.len(), "span {span}, {ticks} ticks: {labels:?}");
+            }
+        }
     }
 
     fn heatmap(rows: usize, cols: usize) -> (Chart, Vec<f64>) {

@@ -172,7 +172,10 @@ pub fn learns(learned: &[String], diag: &Diagonal, floor: &str, domains: &[Strin
         } else {
             let list = below
                 .iter()
-                .map(|p| format!("{}, seed {}: {:.3} vs {:.3}", p.1, p.0, p.2, p.3))
+                .map(|p| {
+                    let (x, y) = apart(p.2, p.3);
+                    format!("{}, seed {}: {x} vs {y}", p.1, p.0)
+                })
                 .collect::<Vec<_>>()
                 .join("; ");
             format!("not met: {} of {n} pairs at or above {floor} (below: {list})", n - below.len())
@@ -194,6 +197,26 @@ pub fn learns(learned: &[String], diag: &Diagonal, floor: &str, domains: &[Strin
     out
 }
 
+/// `a` and `b` with 3 decimals, or with as many more (up to 6) as it takes to show that they
+/// differ: a pair below the floor never reads "0.141 vs 0.141".
+fn apart(a: f64, b: f64) -> (String, String) {
+    let mut d = 3;
+    while d < 6 && a != b && format!("{a:.d$}") == format!("{b:.d$}") {
+        d += 1;
+    }
+    (format!("{a:.d$}"), format!("{b:.d$}"))
+}
+
+/// `x` with 3 decimals, or with as many more (up to 6) as it takes not to read 0 (nor
+/// "-0.000") when it is not.
+fn nonzero(x: f64) -> String {
+    let mut d = 3;
+    while d < 6 && x != 0.0 && format!("{:.d$}", x.abs()).trim_start_matches(['0', '.']).is_empty() {
+        d += 1;
+    }
+    format!("{x:.d$}")
+}
+
 /// Rows of the controls table: control, cell, quantity, seeds, values, mean difference,
 /// 95 % t interval (upper bound) or the smallest difference (learning), verdict.
 pub fn table_rows(controls: &[Control]) -> (Vec<String>, Vec<Vec<String>>) {
@@ -206,7 +229,7 @@ pub fn table_rows(controls: &[Control]) -> (Vec<String>, Vec<Vec<String>>) {
             let spread = match c.interval {
                 Some(i) if i.lo.is_finite() => format!("95 % t [{:.3}, {:.3}]", i.lo, i.hi),
                 Some(_) => "– (one seed)".into(),
-                None => format!("min {:.3}", c.diffs.iter().copied().fold(f64::INFINITY, f64::min)),
+                None => format!("min {}", nonzero(c.diffs.iter().copied().fold(f64::INFINITY, f64::min))),
             };
             vec![
                 c.control.clone(),
@@ -338,6 +361,15 @@ mod tests {
         // finetune's differences 0.4, 0.3, 0.3, 0.2: mean 0.3, minimum 0.2.
         assert_eq!(rows[0][5], "0.300");
         assert_eq!(rows[0][6], "min 0.200");
+        // A pair below the floor by less than the third decimal shows the digits that
+        // tell them apart; so does a minimum that rounds to zero.
+        let close = diag(&[("raw", &[[0.14102, 0.4]]), ("er", &[[0.14098, 0.5]])]);
+        let c = learns(&keys(&["er"]), &close, "raw", &domains);
+        assert_eq!(c[0].verdict, "not met: 1 of 2 pairs at or above raw (below: a, seed 0: 0.14098 vs 0.14102)");
+        assert_eq!(table_rows(&c).1[0][6], "min -0.00004");
+        assert_eq!(apart(0.25, 0.25), ("0.250".to_string(), "0.250".to_string()));
+        assert_eq!(nonzero(0.0), "0.000");
+        assert_eq!(nonzero(-0.2), "-0.200");
         // No floor cell in the run: no learning control.
         assert!(learns(&keys(&["finetune"]), &d, "absent", &domains).is_empty());
     }
