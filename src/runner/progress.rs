@@ -16,10 +16,13 @@
 pub use crate::method::CostPrior;
 use std::collections::BTreeMap;
 
-/// Seconds of a `finetune` training epoch per frame of 3 × 64 × 64 values on one core (the
-/// development protocol's finetune cells: 71–76 s of training for 45 epochs of 420–810
-/// frames, ≈ 0.003 s).
-pub const TRAIN_SECONDS_PER_FRAME: f64 = 0.003;
+/// Seconds of a `finetune` training epoch per frame of 3 × 64 × 64 values on one core,
+/// with a run on the other core beside it (how the example reports ran): `finetune`,
+/// `joint` and `si` of the three example reports' seed 0 (their `timings.csv` training
+/// phase over `train.csv`'s samples) took 3.4–3.6 ms per frame on Campus, 4.4–4.7 on City
+/// and 3.7–5.6 on Nordland; ≈ 0.0045 s. (0.003 s, the development protocol's cells
+/// alone on the machine, made the expected totals of City and Nordland ≈ 1.5× low.)
+pub const TRAIN_SECONDS_PER_FRAME: f64 = 0.0045;
 /// Seconds for `finetune`'s network to describe a frame of 3 × 64 × 64 values and rank it,
 /// per evaluation (the same cells: 77 s of inference over 10 evaluations).
 pub const DESCRIBE_SECONDS_PER_FRAME: f64 = 0.003;
