@@ -2,6 +2,8 @@
 # Runs one shard of a protocol as a Slurm job-array task; N tasks run every cell once.
 #
 #   cargo build --release                       # once, on a login node
+#   target/release/bench validate protocols/paper/city.toml --shards 8   # each task's expected
+#                                               # core-minutes: set --time (below) above the largest
 #   sbatch --array=1-8 scripts/slurm/run_array.sh protocols/paper/city.toml reports/paper-city
 #   # when every task is done (or: sbatch --dependency=afterok:<jobid> ... aggregate):
 #   target/release/bench aggregate reports/paper-city/shard-* --out reports/paper-city/all

@@ -330,6 +330,72 @@ fn run_dir(ctx: &RunCtx) -> Result<PathBuf> {
     Ok(p.output_dir.join(format!("{}-{}", p.name, utc_stamp())))
 }
 
+/// The progress display's plan of the cells `work` of `cells` (the ones that run, copies
+/// cost nothing): each epoch's expected seconds by the methods' cost priors.
+fn cell_plans(ctx: &RunCtx, cells: &[CellId], work: &[usize], cache: &EvalCache) -> Vec<progress::CellPlan> {
+    let p = &ctx.protocol;
+    // One evaluation describes every domain's test set and a seen set of about as many
+    // frames (the seen sets grow with the stream; twice the test sets is the estimate).
+    let test_frames: usize = cache.tests().iter().map(|t| t.references.len() + t.queries.len()).sum();
+    let schedule = progress::Schedule {
+        frames: ctx.stream.iter().map(|s| s.frames.len()).collect(),
+        epochs_per_segment: p.epochs_per_segment as usize,
+        eval_every: p.eval_every as usize,
+        eval_frames: 2 * test_frames,
+        frame_values: ctx.dataset.frame_shape().len(),
+    };
+    work.iter()
+        .map(|&i| {
+            let id = &cells[i];
+            let m = &p.methods[id.method_index];
+            let prior = ctx.registry.get(&m.kind).map(|s| s.cost_prior(&m.params)).unwrap_or_default();
+            let key = m.key();
+            let name = format!("{key} seed {}", id.seed);
+            progress::CellPlan::new(&key, &name, prior, &schedule)
+        })
+        .collect()
+}
+
+/// What a protocol is expected to cost before it runs, by the cost priors (`bench
+/// validate`): one core per cell.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExpectedCost {
+    /// Per method variant (`label/variant`), in protocol order: expected core-minutes of
+    /// one cell, and the cells that run (seed-independent methods run one seed's cell).
+    pub variants: Vec<(String, f64, usize)>,
+    /// Core-minutes of the whole protocol.
+    pub total: f64,
+    /// Core-minutes of each shard of `--shard i/n` (empty without shards): a shard runs
+    /// the first seed's cell of a seed-independent method it holds a copy of, if that cell
+    /// is another shard's.
+    pub shards: Vec<f64>,
+}
+
+/// The [`ExpectedCost`] of `ctx`'s protocol, split into `shards` shards (0: none).
+pub fn expected_cost(ctx: &RunCtx, shards: usize) -> ExpectedCost {
+    let cache = EvalCache::new(ctx);
+    let minutes_of = |shard: Option<Shard>| {
+        let cells = protocol_cells(&ctx.protocol, shard);
+        let work: Vec<usize> = (0..cells.len()).filter(|&i| copy_source(ctx, &cells, &cells[i]).is_none()).collect();
+        let plans = cell_plans(ctx, &cells, &work, &cache);
+        let keys: Vec<String> = work.iter().map(|&i| ctx.protocol.methods[cells[i].method_index].key()).collect();
+        (keys, plans.iter().map(|c| c.epochs.iter().map(|e| e.1).sum::<f64>() / 60.0).collect::<Vec<f64>>())
+    };
+    let (keys, minutes) = minutes_of(None);
+    let variants = ctx
+        .protocol
+        .methods
+        .iter()
+        .filter_map(|m| {
+            let key = m.key();
+            let mine: Vec<f64> = keys.iter().zip(&minutes).filter(|(k, _)| **k == key).map(|(_, &v)| v).collect();
+            (!mine.is_empty()).then(|| (key, mine[0], mine.len()))
+        })
+        .collect();
+    let shards = (1..=shards).map(|index| minutes_of(Some(Shard { index, count: shards })).1.iter().sum()).collect();
+    ExpectedCost { variants, total: minutes.iter().sum(), shards }
+}
+
 /// Runs every cell of the protocol and writes the run directory.
 pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
     let dir = run_dir(&ctx)?;
@@ -417,27 +483,7 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
             })
             .collect()
     };
-    // One evaluation describes every domain's test set and a seen set of about as many
-    // frames (the seen sets grow with the stream; twice the test sets is the estimate).
-    let test_frames: usize = cache.tests().iter().map(|t| t.references.len() + t.queries.len()).sum();
-    let schedule = progress::Schedule {
-        frames: ctx.stream.iter().map(|s| s.frames.len()).collect(),
-        epochs_per_segment: p.epochs_per_segment as usize,
-        eval_every: p.eval_every as usize,
-        eval_frames: 2 * test_frames,
-        frame_values: ctx.dataset.frame_shape().len(),
-    };
-    let plans: Vec<progress::CellPlan> = work
-        .iter()
-        .map(|&i| {
-            let id = &cells[i];
-            let m = &p.methods[id.method_index];
-            let prior = ctx.registry.get(&m.kind).map(|s| s.cost_prior(&m.params)).unwrap_or_default();
-            let key = m.key();
-            let name = format!("{key} seed {}", id.seed);
-            progress::CellPlan::new(&key, &name, prior, &schedule)
-        })
-        .collect();
+    let plans = cell_plans(&ctx, &cells, &work, &cache);
     let bar = progress::Progress::new(progress::Estimator::new(plans, jobs), ctx.options.quiet);
     bar.announce(work.len(), jobs);
     let next = std::sync::atomic::AtomicUsize::new(0);

@@ -24,8 +24,10 @@ use std::collections::BTreeMap;
 /// alone on the machine, made the expected totals of City and Nordland ≈ 1.5× low.)
 pub const TRAIN_SECONDS_PER_FRAME: f64 = 0.0045;
 /// Seconds for `finetune`'s network to describe a frame of 3 × 64 × 64 values and rank it,
-/// per evaluation (the same cells: 77 s of inference over 10 evaluations).
-pub const DESCRIBE_SECONDS_PER_FRAME: f64 = 0.003;
+/// per evaluation. 0.003 s (the development protocol's cells alone on the machine: 77 s of
+/// inference over 10 evaluations) expected 1.5–2× the inference the example reports'
+/// `finetune` cells measured (City 4.5 min of seed 0, Campus 5.2, Nordland 1.1); ≈ 0.002 s.
+pub const DESCRIBE_SECONDS_PER_FRAME: f64 = 0.002;
 /// Values per frame the constants above are given for.
 pub const REFERENCE_FRAME_VALUES: f64 = (3 * 64 * 64) as f64;
 

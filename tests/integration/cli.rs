@@ -49,7 +49,14 @@ fn good_protocol_validates_and_runs() {
     let p = protocol(dir.path(), GOOD);
     let v = bench().arg("validate").arg(&p).output().unwrap();
     assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
-    assert!(String::from_utf8_lossy(&v.stdout).contains("area1 → area2"));
+    let said = String::from_utf8_lossy(&v.stdout);
+    assert!(said.contains("area1 → area2"), "{said}");
+    // The expected cost: raw is seed-independent, one cell; and the same total `run` prints.
+    assert!(said.contains("raw/default (raw): ≈ ") && said.contains(" × 1 cell(s)"), "{said}");
+    let expected = said.lines().find(|l| l.contains("expected ≈ ")).unwrap_or_default().to_string();
+    assert!(expected.contains("core-minutes over 1 cells"), "{said}");
+    let s = bench().arg("validate").arg(&p).args(["--shards", "0"]).output().unwrap();
+    assert!(!s.status.success() && String::from_utf8_lossy(&s.stderr).contains("--shards 0"));
     let out = dir.path().join("out");
     // Not --quiet, stderr a pipe: the expected total first, then one line per finished
     // cell (raw is seed-independent: one cell runs).

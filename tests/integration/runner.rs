@@ -541,3 +541,27 @@ fn shards_aggregate_to_the_unsharded_run() {
     assert!(e.contains("holds no cell") && e.contains("6 cell(s)"), "{e}");
     assert!(!dir.path().join("empty").exists());
 }
+
+/// `bench validate`'s expected cost by the cost priors: a seed-independent method runs
+/// one cell, a learned one a cell per seed; the whole is the sum of its cells, and a shard
+/// that holds only a copy of a seed-independent cell runs that cell itself (the toy
+/// protocol's cells in order raw 3, raw 4, finetune 3, finetune 4: shard 1 of 2 holds raw 3
+/// and finetune 3, shard 2 raw 4, run, and finetune 4).
+#[test]
+fn expected_cost_counts_cells_as_the_runner_runs_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write_protocol(dir.path(), "[methods.raw]\n[methods.finetune]\n");
+    let ctx = runner::prepare(&p, registry(), RunOptions { quiet: true, ..Default::default() }).unwrap();
+    let c = runner::expected_cost(&ctx, 2);
+    let (raw, ft) = (&c.variants[0], &c.variants[1]);
+    assert_eq!((raw.0.as_str(), raw.2, ft.0.as_str(), ft.2), ("raw", 1, "finetune", 2), "{c:?}");
+    assert!(ft.1 > 10.0 * raw.1 && raw.1 > 0.0, "training costs more than describing: {c:?}");
+    assert!((c.total - (raw.1 + 2.0 * ft.1)).abs() < 1e-9);
+    assert_eq!(c.shards.len(), 2);
+    for s in &c.shards {
+        assert!((s - (raw.1 + ft.1)).abs() < 1e-9, "{c:?}");
+    }
+    // One shard is the whole; no shards, none listed.
+    assert_eq!(runner::expected_cost(&ctx, 1).shards, vec![c.total]);
+    assert!(runner::expected_cost(&ctx, 0).shards.is_empty());
+}

@@ -99,12 +99,16 @@ pub enum Command {
         #[arg(required = true)]
         runs: Vec<PathBuf>,
     },
-    /// Check a protocol (dataset, domains, methods, parameters, output dir) without running it.
+    /// Check a protocol (dataset, domains, methods, parameters, output dir) without running it, and print what it is expected to cost.
     Validate {
         protocol: PathBuf,
         /// Datasets file to use instead of the protocol's `datasets_file` (as `bench run` takes it).
         #[arg(long)]
         datasets: Option<PathBuf>,
+        /// Also print the expected core-minutes of each shard of `--shard i/N` (e.g. a job
+        /// array's N tasks: the largest is the time to ask each task for, on one core).
+        #[arg(long)]
+        shards: Option<usize>,
     },
     /// List every method with its parameters and defaults.
     Methods,

@@ -76,7 +76,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 Err(RunStop::Failed(e)) => Err(e.into()),
             }
         }
-        Command::Validate { protocol, datasets } => {
+        Command::Validate { protocol, datasets, shards } => {
             let ctx = runner::prepare(
                 &protocol,
                 registry,
@@ -100,9 +100,35 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 p.epochs_per_segment,
                 p.eval_every
             );
-            println!("  {} method variants × {} seeds:", p.methods.len(), p.seeds.len());
+            if shards == Some(0) {
+                anyhow::bail!("--shards 0: give the number of shards (1 or more)");
+            }
+            let cost = runner::expected_cost(&ctx, shards.unwrap_or(0));
+            println!(
+                "  {} method variants × {} seeds, expected time of a cell on one core:",
+                p.methods.len(),
+                p.seeds.len()
+            );
             for m in &p.methods {
-                println!("    {}/{} ({})", m.label, m.variant, m.kind);
+                let c = cost.variants.iter().find(|v| v.0 == m.key());
+                let (minutes, cells) = c.map(|c| (c.1, c.2)).unwrap_or((0.0, 0));
+                let each = lifelong_bench::runner::progress::duration(minutes * 60.0);
+                println!("    {}/{} ({}): ≈ {each} × {cells} cell(s)", m.label, m.variant, m.kind);
+            }
+            let cells: usize = cost.variants.iter().map(|v| v.2).sum();
+            println!(
+                "  expected ≈ {:.0} core-minutes over {cells} cells (the methods' cost priors, one core per cell; the example reports' learned cells took 0.6–1.7× theirs; `bench run` corrects them as cells run)",
+                cost.total
+            );
+            if !cost.shards.is_empty() {
+                let n = cost.shards.len();
+                let list: Vec<String> = cost.shards.iter().map(|&m| format!("{m:.0}")).collect();
+                let most = cost.shards.iter().copied().fold(0.0, f64::max);
+                println!(
+                    "  --shard i/{n}: ≈ {} core-minutes (i = 1..{n}); the largest, ≈ {}, at one core per cell",
+                    list.join(", "),
+                    lifelong_bench::runner::progress::duration(most * 60.0)
+                );
             }
             Ok(ExitCode::SUCCESS)
         }
