@@ -379,7 +379,7 @@ pub fn expected_cost(ctx: &RunCtx, shards: usize) -> ExpectedCost {
         let work: Vec<usize> = (0..cells.len()).filter(|&i| copy_source(ctx, &cells, &cells[i]).is_none()).collect();
         let plans = cell_plans(ctx, &cells, &work, &cache);
         let keys: Vec<String> = work.iter().map(|&i| ctx.protocol.methods[cells[i].method_index].key()).collect();
-        (keys, plans.iter().map(|c| c.epochs.iter().map(|e| e.1).sum::<f64>() / 60.0).collect::<Vec<f64>>())
+        (keys, plans.iter().map(|c| c.total() / 60.0).collect::<Vec<f64>>())
     };
     let (keys, minutes) = minutes_of(None);
     let variants = ctx

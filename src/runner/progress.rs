@@ -84,7 +84,8 @@ impl CellPlan {
         CellPlan { key: key.to_string(), name: name.to_string(), epochs, paces_others: prior.per_epoch >= 0.5 }
     }
 
-    fn total(&self) -> f64 {
+    /// Expected seconds of the whole cell.
+    pub fn total(&self) -> f64 {
         self.epochs.iter().map(|e| e.1).sum()
     }
 }
