@@ -320,7 +320,7 @@ fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     rasters: Option<&mut Vec<Raster>>,
 ) -> std::result::Result<(), String> {
-    let caption = (FONT, CAPTION_PX);
+    let caption = (FONT, caption_px(area, &p.title, CAPTION_PX, (10, 10)));
     let label_style = (FONT, LABEL_PX);
     match &p.kind {
         PanelKind::Lines { series, vlines, x_range, y_range } => {
@@ -480,6 +480,7 @@ fn draw_panel<DB: DrawingBackend>(
         }
         PanelKind::Heatmap { rows, cols, values, range, annotate, names } => {
             let y_area = if names.is_some() { 70 } else { 44 };
+            let caption = (FONT, caption_px(area, &p.title, CAPTION_PX, (10, COLOUR_BAR_MARGIN)));
             let mut ch = ChartBuilder::on(area)
                 .caption(&p.title, caption)
                 .margin(10)
@@ -493,7 +494,8 @@ fn draw_panel<DB: DrawingBackend>(
             if names.is_some() {
                 mesh.x_labels(0).y_labels(0);
             } else {
-                mesh.x_label_formatter(&|x| format!("{x:.0}")).y_label_formatter(&|y| format!("{y:.0}"));
+                // At most 6 labels across (10 ran together, "90100", on a narrow panel).
+                mesh.x_labels(6).x_label_formatter(&|x| format!("{x:.0}")).y_label_formatter(&|y| format!("{y:.0}"));
             }
             mesh.draw().map_err(perr)?;
             if let Some((row_names, col_names)) = names {
@@ -651,7 +653,8 @@ fn draw_panel<DB: DrawingBackend>(
 const COLOUR_BAR_MARGIN: u32 = 64;
 
 /// The colour bar of a heat map: the scale from `range.0` (bottom) to `range.1` (top) in
-/// the right margin of the panel's area, labelled at both ends and the middle.
+/// the right margin of the panel's area, labelled at both ends and the middle (with about
+/// two significant decimals of the span: the ends are the data's, not round ticks).
 fn colour_bar<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, range: (f64, f64)) -> std::result::Result<(), String> {
     let (w, h) = area.dim_in_pixel();
     let (x0, x1) = (w as i32 - COLOUR_BAR_MARGIN as i32 + 6, w as i32 - COLOUR_BAR_MARGIN as i32 + 18);
@@ -670,7 +673,7 @@ fn colour_bar<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, range: (f64, f6
     let span = range.1 - range.0;
     for (t, y) in [(0.0, bottom), (0.5, (top + bottom) / 2), (1.0, top)] {
         let v = range.0 + t * span;
-        area.draw(&Text::new(tick_label(v, span.abs().max(1e-9), 5), (x1 + 4, y - 7), (FONT, 13))).map_err(perr)?;
+        area.draw(&Text::new(tick_label(v, span.abs().max(1e-9), 20), (x1 + 4, y - 7), (FONT, 13))).map_err(perr)?;
     }
     Ok(())
 }
@@ -699,7 +702,13 @@ fn point_chart<'a, DB: DrawingBackend>(
     let summary = style == PointAxes::Summary;
     let mut builder = ChartBuilder::on(area);
     builder
-        .caption(&p.title, (FONT, if summary { CAPTION_PX } else { 15 }))
+        .caption(
+            &p.title,
+            (
+                FONT,
+                caption_px(area, &p.title, if summary { CAPTION_PX } else { 15 }, (10, if summary { 20 } else { 10 })),
+            ),
+        )
         .margin(10)
         .x_label_area_size(if summary { 40 } else { 36 })
         .y_label_area_size(52);
@@ -730,6 +739,22 @@ fn point_chart<'a, DB: DrawingBackend>(
 /// The width in pixels of a point label at [`LABEL_PX`] (an estimate: 0.6 em a character).
 fn label_width(text: &str) -> i32 {
     (text.chars().count() as f64 * LABEL_PX as f64 * 0.6).ceil() as i32
+}
+
+/// The font size of a panel's caption on `area`: `px`, or the largest smaller size (not
+/// below 10) at which the title, as the backend measures it, fits. plotters centres a
+/// caption over the area inside its `margins` (left, right), so the title must fit twice
+/// the distance from that centre to the nearer edge of the area (wider, it is cut).
+fn caption_px<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, px: u32, margins: (u32, u32)) -> u32 {
+    let w = area.dim_in_pixel().0;
+    let centre = margins.0 + w.saturating_sub(margins.0 + margins.1) / 2;
+    let room = (2 * centre.min(w.saturating_sub(centre))).saturating_sub(8);
+    (10..=px.max(10))
+        .rev()
+        .find(|&size| {
+            area.estimate_text_size(title, &(FONT, size).into_text_style(area)).is_ok_and(|(tw, _)| tw <= room)
+        })
+        .unwrap_or(10)
 }
 
 /// Top-left corners of the labels of points `at` (pixels in a `size` area), each label
@@ -929,6 +954,28 @@ mod tests {
         // ACC spanning 0.45 in up to 10 ticks: steps of 0.05, two decimals (one decimal
         // read "0.1, 0.1, 0.2, 0.2").
         assert_eq!(tick_label(0.15, 0.45, 10), "0.15");
+    }
+
+    /// A caption keeps its size when it fits its panel, and shrinks to fit when it does
+    /// not (the memory figure's heat-map titles were cut at both ends).
+    #[test]
+    fn captions_shrink_to_fit_their_panel() {
+        register_font();
+        let mut svg = String::new();
+        {
+            let root = SVGBackend::with_string(&mut svg, (520, 300)).into_drawing_area();
+            let long = "dynamic-memory share per trajectory (darkest ≥ 0.66, max 1.00)";
+            let width = |px: u32| root.estimate_text_size(long, &(FONT, px).into_text_style(&root)).unwrap().0;
+            assert_eq!(caption_px(&root, "short", 18, (10, 10)), 18);
+            // Centred over 10..456 (a heat map's colour-bar margin on the right): the title
+            // may be 2 × 233 − 8 = 458 pixels wide, not the area's 520.
+            let px = caption_px(&root, long, 18, (10, 64));
+            assert!(width(18) > 458, "the case: {}", width(18));
+            assert!(width(px) <= 458 && width(px + 1) > 458, "the largest size that fits: {px}");
+            assert!(caption_px(&root, long, 18, (10, 10)) > px, "equal margins leave more room");
+            let narrow = root.shrink((0, 0), (60, 300));
+            assert_eq!(caption_px(&narrow, long, 18, (10, 10)), 10, "never below 10");
+        }
     }
 
     /// Over spans and label counts, the ticks a mesh draws (a step of 1, 2 or 5 × 10^k, the
