@@ -334,13 +334,18 @@ fn draw_panel<DB: DrawingBackend>(
             // Whole numbers on the x axis when it counts epochs or k, and on the y axis
             // when its span is a count (traces, clusters: "500", not "500.0").
             let integral = x_range.1 - x_range.0 >= 4.0;
-            let x_fmt = |x: &f64| if integral { whole(x) } else { format!("{x:.2}") };
+            let x_span = x_range.1 - x_range.0;
+            let x_fmt = |x: &f64| if integral { whole(x) } else { tick_label(*x, x_span, 10) };
             let mut mesh = ch.configure_mesh();
             mesh.x_desc(&p.x_label)
                 .y_desc(&p.y_label)
                 .x_label_formatter(&x_fmt)
                 .label_style(label_style)
                 .light_line_style(RGBColor(238, 238, 238));
+            if !integral {
+                // At most ten ticks, the count `tick_label` is told.
+                mesh.x_labels(10);
+            }
             if y_range.1 - y_range.0 >= WHOLE_SPAN {
                 mesh.y_label_formatter(&whole);
             }
