@@ -544,13 +544,15 @@ fn draw_panel<DB: DrawingBackend>(
                     })
                 }))
                 .map_err(perr)?;
+                // The values at the largest size (≤ the labels', ≥ 8 px) that fits a cell's
+                // width; none when not even that fits (they would run together).
+                let cell = ch.plotting_area().dim_in_pixel().0 / (*cols).max(1) as u32;
+                let px = fitting_px(area, "0.00", (8, LABEL_PX), cell.saturating_sub(4));
                 for (r, c) in (0..*rows).flat_map(|r| (0..*cols).map(move |c| (r, c))) {
                     let v = values[r * cols + c];
-                    if !v.is_finite() {
-                        continue;
-                    }
+                    let Some(px) = px.filter(|_| v.is_finite()) else { continue };
                     let dark = (v - range.0) / span > 0.55;
-                    let font = (FONT, LABEL_PX).into_font().color(if dark { &WHITE } else { &BLACK }).pos(
+                    let font = (FONT, px).into_font().color(if dark { &WHITE } else { &BLACK }).pos(
                         plotters::style::text_anchor::Pos::new(
                             plotters::style::text_anchor::HPos::Center,
                             plotters::style::text_anchor::VPos::Center,
@@ -754,12 +756,21 @@ fn caption_px<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, px
     let w = area.dim_in_pixel().0;
     let centre = margins.0 + w.saturating_sub(margins.0 + margins.1) / 2;
     let room = (2 * centre.min(w.saturating_sub(centre))).saturating_sub(8);
-    (10..=px.max(10))
-        .rev()
-        .find(|&size| {
-            area.estimate_text_size(title, &(FONT, size).into_text_style(area)).is_ok_and(|(tw, _)| tw <= room)
-        })
-        .unwrap_or(10)
+    fitting_px(area, title, (10, px), room).unwrap_or(10)
+}
+
+/// The largest font size in `sizes` (smallest, largest) at which `text`, as the backend
+/// of `area` measures it, is at most `room` pixels wide; `None` when not even the
+/// smallest fits.
+fn fitting_px<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    text: &str,
+    sizes: (u32, u32),
+    room: u32,
+) -> Option<u32> {
+    (sizes.0..=sizes.1.max(sizes.0)).rev().find(|&size| {
+        area.estimate_text_size(text, &(FONT, size).into_text_style(area)).is_ok_and(|(tw, _)| tw <= room)
+    })
 }
 
 /// Top-left corners of the labels of points `at` (pixels in a `size` area), each label
@@ -1061,6 +1072,41 @@ mod tests {
                 assert_eq!(img.get_pixel(c as u32, r as u32).0, [er, eg, eb], "cell ({r}, {c})");
             }
         }
+    }
+
+    /// Annotated heat maps write each value at the largest size that fits its cell (the
+    /// trajectory R matrix's 8 × 8 values ran together at the labels' size), and none
+    /// where not even 8 pixels fit.
+    #[test]
+    fn heatmap_values_are_written_only_where_they_fit() {
+        // (values written, their largest font size) of an annotated rows × cols map.
+        let written = |rows: usize, cols: usize| {
+            let (mut chart, values) = heatmap(rows, cols);
+            for p in &mut chart.panels {
+                if let PanelKind::Heatmap { annotate, .. } = &mut p.kind {
+                    *annotate = true;
+                }
+            }
+            let text = svg(&chart, "t").unwrap();
+            let doc = roxmltree::Document::parse(&text).unwrap();
+            let cells: Vec<(String, f64)> = doc
+                .descendants()
+                .filter(|n| n.has_tag_name("text"))
+                .filter_map(|n| Some((n.text()?.trim().to_string(), n.attribute("font-size")?.parse().ok()?)))
+                .filter(|(t, _)| values.iter().any(|v| format!("{v:.2}") == *t))
+                .collect();
+            (cells.len(), cells.iter().map(|c| c.1).fold(0.0, f64::max))
+        };
+        // (The colour bars' three labels a panel may match a value too: at most 6 more.)
+        // 3 × 3 in a 300-pixel panel: every value of both panels, at the labels' size.
+        let (n3, px3) = written(3, 3);
+        assert!((18..=24).contains(&n3), "{n3}");
+        // 8 × 8: every value, smaller.
+        let (n8, px8) = written(8, 8);
+        assert!((128..=134).contains(&n8), "{n8}");
+        assert!(px8 < px3, "{px8} vs {px3}");
+        // 30 × 30: cells of ≈ 6 pixels, no value (of 1 800).
+        assert!(written(30, 30).0 <= 6);
     }
 
     /// The PNG still draws the cells: the centre of a cell of the first panel has its colour.
