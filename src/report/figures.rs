@@ -57,7 +57,8 @@ pub(super) const TRAINING_FREE: &[&str] = &["raw", "row-fft", "sh-spectrum", "bo
 
 /// The facets of `keys` (protocol order): one when they fit a panel; else the
 /// training-free and place-recognition baselines, then the learned and continual
-/// methods, each cut into pieces of at most [`MAX_LINES_PER_PANEL`].
+/// methods, each cut into the fewest pieces of at most [`MAX_LINES_PER_PANEL`], of sizes
+/// as even as they go (9 learned methods are 5 and 4, not 8 and one alone).
 fn facets(data: &RunData, keys: &[String]) -> Vec<(String, Vec<String>)> {
     if keys.len() <= MAX_LINES_PER_PANEL {
         return vec![(String::new(), keys.to_vec())];
@@ -66,13 +67,27 @@ fn facets(data: &RunData, keys: &[String]) -> Vec<(String, Vec<String>)> {
         keys.iter().cloned().partition(|k| TRAINING_FREE.contains(&data.kind_of(k).as_str()));
     let mut out = Vec::new();
     for (name, group) in [("baselines", free), ("learned", learned)] {
-        let pieces = group.len().div_ceil(MAX_LINES_PER_PANEL);
-        for (i, chunk) in group.chunks(MAX_LINES_PER_PANEL).enumerate() {
-            let label = if pieces > 1 { format!("{name} {}", i + 1) } else { name.to_string() };
-            out.push((label, chunk.to_vec()));
+        let pieces = even_pieces(group.len(), MAX_LINES_PER_PANEL);
+        for (i, r) in pieces.iter().enumerate() {
+            let label = if pieces.len() > 1 { format!("{name} {}", i + 1) } else { name.to_string() };
+            out.push((label, group[r.clone()].to_vec()));
         }
     }
     out
+}
+
+/// `n` items cut into the fewest consecutive pieces of at most `max`, their sizes as even
+/// as they go (the first ones one larger where they cannot all be equal).
+fn even_pieces(n: usize, max: usize) -> Vec<std::ops::Range<usize>> {
+    let pieces = n.div_ceil(max.max(1));
+    let mut start = 0;
+    (0..pieces)
+        .map(|i| {
+            let len = n / pieces + usize::from(i < n % pieces);
+            start += len;
+            start - len..start
+        })
+        .collect()
 }
 
 /// Which panels a [`domain_chart`] draws.
@@ -1149,6 +1164,18 @@ pub(super) fn hero_figure(data: &RunData, tag: &str) -> Option<Chart> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Facets: the fewest pieces of at most 8 lines, as even as they go.
+    #[test]
+    fn facets_are_cut_into_even_pieces() {
+        let sizes = |n| even_pieces(n, 8).iter().map(|r| r.len()).collect::<Vec<_>>();
+        assert_eq!(sizes(9), [5, 4]);
+        assert_eq!(sizes(8), [8]);
+        assert_eq!(sizes(16), [8, 8]);
+        assert_eq!(sizes(17), [6, 6, 5]);
+        assert!(sizes(0).is_empty());
+        assert_eq!(even_pieces(9, 8), [0..5, 5..9]);
+    }
 
     /// Four queries by falling top-1 score: right, wrong, right, wrong. Average precision
     /// (1/1 + 2/3) / 4; the interpolated precision is 1 up to recall 1/4, 2/3 up to 1/2, and
