@@ -324,6 +324,30 @@ fn expected_share(l: &Bioslam, a: &str, b: &str) -> f64 {
     sum / 200.0
 }
 
+/// The reward tests' learner: a small network, R = R_ex, no decay, M_D of 24 traces.
+fn reward_params(update: RewardUpdate) -> BioslamParams {
+    BioslamParams {
+        net: GplParams { clusters: 4, batch: 8, lr: 3e-3, ..GplParams::default() },
+        gamma: 1.0,
+        dynamic: 24,
+        reward_update: update,
+        rewards: Rewards::External,
+        ..BioslamParams::default()
+    }
+}
+
+/// `epochs` training epochs of `l` on `seg`, the `index`th segment of the stream.
+fn train_on(l: &mut Bioslam, seg: &Segment, index: usize, epochs: u32) {
+    for e in 1..=epochs {
+        l.train_epoch(seg, &mut TrainCtx::new(3, index, (index * 100) as u64 + e as u64, e, 3.0, 10.0)).unwrap();
+    }
+}
+
+/// The end of segment `index` (`seg`) for `l`.
+fn end_of(l: &mut Bioslam, seg: &Segment, index: usize) {
+    l.end_segment(seg, &mut TrainCtx::new(3, index, (index * 100 + 99) as u64, 0, 3.0, 10.0)).unwrap();
+}
+
 /// Rewards that follow what the network forgets (`reward_update = "segment-end"`), tested
 /// as a coupling: at a segment end every stored trace's reward becomes its replay tuple's
 /// loss R_ex with the network as it is then (computed here independently, with the same
@@ -336,30 +360,14 @@ fn expected_share(l: &Bioslam, a: &str, b: &str) -> f64 {
 fn stored_rewards_follow_the_current_loss_and_steer_the_dynamic_memory() {
     use rand::SeedableRng;
     let (s0, s1, fresh) = (place_segment(0, 12, 9), place_segment(1, 12, 10), place_segment(2, 12, 12));
-    let p = |update: RewardUpdate| BioslamParams {
-        net: GplParams { clusters: 4, batch: 8, lr: 3e-3, ..GplParams::default() },
-        gamma: 1.0,
-        dynamic: 24,
-        reward_update: update,
-        rewards: Rewards::External,
-        ..BioslamParams::default()
-    };
     let shape = s0.frames[0].shape;
-    let train = |l: &mut Bioslam, seg: &Segment, index: usize, epochs: u32| {
-        for e in 1..=epochs {
-            l.train_epoch(seg, &mut TrainCtx::new(3, index, (index * 100) as u64 + e as u64, e, 3.0, 10.0)).unwrap();
-        }
-    };
-    let end = |l: &mut Bioslam, seg: &Segment, index: usize| {
-        l.end_segment(seg, &mut TrainCtx::new(3, index, (index * 100 + 99) as u64, 0, 3.0, 10.0)).unwrap();
-    };
     for update in [RewardUpdate::SegmentEnd, RewardUpdate::Once] {
-        let mut l = Bioslam::build(p(update), &BuildCtx { seed: 3, shape }).unwrap();
+        let mut l = Bioslam::build(reward_params(update), &BuildCtx { seed: 3, shape }).unwrap();
         for (i, seg) in [&s0, &s1].into_iter().enumerate() {
-            train(&mut l, seg, i, 6);
-            end(&mut l, seg, i);
+            train_on(&mut l, seg, i, 6);
+            end_of(&mut l, seg, i);
         }
-        train(&mut l, &fresh, 2, 6);
+        train_on(&mut l, &fresh, 2, 6);
         // What the segment end will find: each stored trace's replay-tuple loss now, with
         // the generator the learner seeds for segment 2.
         let before: Vec<(u64, f32)> = l.statics.iter().map(|t| (t.id, t.reward)).collect();
@@ -368,7 +376,7 @@ fn stored_rewards_follow_the_current_loss_and_steer_the_dynamic_memory() {
         let mut own = ChaCha8Rng::seed_from_u64(3 ^ 3u64.wrapping_mul(0x9E37_79B9_7F4A_7C15));
         let (aug, m) = (l.train.augment.clone(), l.train.margin);
         let expected = rewards::of_traces(&l.net, &flat, &metas, &aug, 3.0, 10.0, m, false, &mut own).unwrap();
-        end(&mut l, &fresh, 2);
+        end_of(&mut l, &fresh, 2);
         let after: BTreeMap<u64, f32> = l.statics.iter().map(|t| (t.id, t.reward)).collect();
         for ((id, old), new_loss) in before.iter().zip(&expected.r_ex) {
             // Traces the consolidation forgot are gone; the others carry the loss.
@@ -438,27 +446,17 @@ fn a_forgotten_trajectory_gets_a_higher_reward_and_share_at_the_next_segment_end
     };
     let mut at_end = Vec::new();
     for update in [RewardUpdate::SegmentEnd, RewardUpdate::Once] {
-        let p = BioslamParams {
-            net: GplParams { clusters: 4, batch: 8, lr: 3e-3, ..GplParams::default() },
-            gamma: 1.0,
-            dynamic: 24,
-            reward_update: update,
-            rewards: Rewards::External,
-            ..BioslamParams::default()
-        };
-        let mut l = Bioslam::build(p, &BuildCtx { seed: 3, shape }).unwrap();
+        let mut l = Bioslam::build(reward_params(update), &BuildCtx { seed: 3, shape }).unwrap();
         let (mut learned, mut made, mut decoded0) = (0.0, 0.0, 0.0);
         for (i, seg) in [&s0, &s1].into_iter().enumerate() {
-            for e in 1..=8 {
-                l.train_epoch(seg, &mut TrainCtx::new(3, i, (i * 100) as u64 + e as u64, e, 3.0, 10.0)).unwrap();
-            }
+            train_on(&mut l, seg, i, 8);
             if i == 1 {
                 // Forgotten: t0's real loss rose while the network learned t1.
                 let (real, decoded) = (real_loss(&l), decoded_loss(&l));
                 assert!(real > 1.2 * learned, "t0's real loss {learned} → {real}");
                 assert!(decoded > 1.15 * decoded0, "t0's decoded loss {decoded0} → {decoded}");
             }
-            l.end_segment(seg, &mut TrainCtx::new(3, i, (i * 100 + 99) as u64, 0, 3.0, 10.0)).unwrap();
+            end_of(&mut l, seg, i);
             if i == 0 {
                 learned = real_loss(&l);
                 made = mean_reward(&l, "t0");
