@@ -278,14 +278,14 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path) -> Result<AggregateSummary> {
     run.insert("status".into(), toml::Value::String("complete".into()));
     run.insert("kind".into(), toml::Value::String("aggregate".into()));
     run.insert("shard".into(), toml::Value::String("merged".into()));
-    for k in ["command", "protocol_hash", "git_revision"] {
+    for k in ["command", "protocol_hash", "git_revision", "shard_cells"] {
         run.remove(k);
     }
     let mut sources = Vec::new();
     for r in &runs {
         let mut t = toml::Table::new();
         t.insert("dir".into(), toml::Value::String(r.dir.display().to_string()));
-        for k in ["id", "shard", "git_revision", "command", "protocol_hash", "seed_independent"] {
+        for k in ["id", "shard", "shard_cells", "git_revision", "command", "protocol_hash", "seed_independent"] {
             if let Some(v) = r.run.get(k) {
                 t.insert(k.into(), v.clone());
             }

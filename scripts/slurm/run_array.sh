@@ -8,8 +8,10 @@
 #   # when every task is done (or: sbatch --dependency=afterok:<jobid> ... aggregate):
 #   target/release/bench aggregate reports/paper-city/shard-* --out reports/paper-city/all
 #
-# Task i of N runs the cells k with k mod N = i − 1 (`bench run --shard i/N`), in
-# <out>/shard-<i>; a requeued or restarted task resumes where its checkpoint left off.
+# Task i of N runs the i-th of N parts of the cells (`bench run --shard i/N`), dealt out
+# by the cost priors so that the parts take about the same time (run.toml's shard_cells
+# lists them), in <out>/shard-<i>; a requeued or restarted task resumes where its
+# checkpoint left off, with the cells it started with.
 # `bench aggregate` merges the shards into the CSVs of the unsharded run and reports on
 # them. Any batch scheduler works the same way: set SLURM_ARRAY_TASK_ID (1-based) and
 # SHARDS yourself.

@@ -32,6 +32,12 @@ impl CellId {
         };
         format!("{}__{}__seed{}", clean(&self.label), clean(&self.variant), self.seed)
     }
+
+    /// `label/variant seed N` (`label seed N` for the default variant): how `run.toml`'s
+    /// `shard_cells` names the cell.
+    pub fn name(&self) -> String {
+        format!("{} seed {}", crate::protocol::variant_key(&self.label, &self.variant), self.seed)
+    }
 }
 
 /// One evaluation: a point of the curves.

@@ -54,10 +54,12 @@ pub struct RunOptions {
     pub memory_limit: Option<u64>,
 }
 
-/// One of `count` disjoint parts of a protocol's cells (`--shard index/count`, 1-based):
-/// cell k of the protocol's order (methods in file order, variants, then seeds) belongs to
-/// shard `k mod count + 1`, so a batch scheduler's array of `count` jobs runs every cell
-/// exactly once, and `bench aggregate` merges their run directories.
+/// One of `count` disjoint parts of a protocol's cells (`--shard index/count`, 1-based), so
+/// that a batch scheduler's array of `count` jobs runs every cell exactly once and `bench
+/// aggregate` merges their run directories. The parts are balanced by the cost priors
+/// ([`shard_cells`]); the run records the cells its shard holds (`shard_cells` in
+/// `run.toml`), and a run recorded before that (cells round-robin: cell k of the protocol's
+/// order in shard `k mod count + 1`, [`Shard::holds`]) resumes as it started.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Shard {
     pub index: usize,
@@ -77,7 +79,8 @@ impl Shard {
         Ok(Shard { index, count })
     }
 
-    /// Whether the k-th cell (0-based, protocol order) belongs to this shard.
+    /// Whether the k-th cell (0-based, protocol order) belongs to this shard under the
+    /// round-robin partition of runs recorded without `shard_cells`.
     pub fn holds(&self, k: usize) -> bool {
         k % self.count + 1 == self.index
     }
@@ -114,6 +117,68 @@ pub fn cells_of(methods: &[(String, String)], seeds: &[u64], shard: Option<Shard
         .filter(|(k, _)| shard.is_none_or(|sh| sh.holds(*k)))
         .map(|(_, c)| c)
         .collect()
+}
+
+/// The shard (0-based) of each of `costs.len()` units of work over `count` shards, by
+/// longest processing time first: units in decreasing cost (ties in order) each go to the
+/// shard with the least cost so far (ties: fewer units, then the lower index). Every
+/// shard's total is at most the mean total plus the largest unit's cost, and no shard is
+/// empty while there are at least `count` units.
+pub fn balance(costs: &[f64], count: usize) -> Vec<usize> {
+    let count = count.max(1);
+    let mut order: Vec<usize> = (0..costs.len()).collect();
+    order.sort_by(|&a, &b| costs[b].total_cmp(&costs[a]).then(a.cmp(&b)));
+    let (mut load, mut held) = (vec![0.0f64; count], vec![0usize; count]);
+    let mut owner = vec![0usize; costs.len()];
+    for u in order {
+        let s = (0..count)
+            .min_by(|&x, &y| load[x].total_cmp(&load[y]).then(held[x].cmp(&held[y])).then(x.cmp(&y)))
+            .expect("at least one shard");
+        owner[u] = s;
+        load[s] += costs[u];
+        held[s] += 1;
+    }
+    owner
+}
+
+/// The units of work `--shard` deals out: each cell that runs, with the copies of a
+/// seed-independent method variant's first-seed cell going with it. Returns, per cell of
+/// `cells` (the whole protocol), the index of its unit's running cell.
+fn unit_heads(ctx: &RunCtx, cells: &[CellId]) -> Vec<usize> {
+    (0..cells.len()).map(|i| copy_source(ctx, cells, &cells[i]).unwrap_or(i)).collect()
+}
+
+/// The cells of `shard` (all of the protocol's without one) in protocol order: the units of
+/// work ([`unit_heads`]) are dealt out by [`balance`] on their expected cost (the cost
+/// priors of `bench validate`), so the shards of a job array take about the same time. The
+/// partition depends only on the protocol, the dataset and the build's priors: every task
+/// of an array computes the same one.
+pub fn shard_cells(ctx: &RunCtx, cache: &EvalCache, shard: Option<Shard>) -> Vec<CellId> {
+    let all = protocol_cells(&ctx.protocol, None);
+    let Some(sh) = shard.filter(|s| s.count > 1) else { return all };
+    let head = unit_heads(ctx, &all);
+    let heads: Vec<usize> = (0..all.len()).filter(|&i| head[i] == i).collect();
+    let costs: Vec<f64> = cell_plans(ctx, &all, &heads, cache).iter().map(|c| c.total()).collect();
+    let owner = balance(&costs, sh.count);
+    let mut shard_of = vec![usize::MAX; all.len()];
+    for (u, &i) in heads.iter().enumerate() {
+        shard_of[i] = owner[u];
+    }
+    all.into_iter().enumerate().filter(|(i, _)| shard_of[head[*i]] + 1 == sh.index).map(|(_, c)| c).collect()
+}
+
+/// The cells a resumed run holds: those its `run.toml` lists in `shard_cells`, or, for a
+/// sharded run recorded before that list, the round-robin shard's.
+fn recorded_cells(p: &Protocol, run_toml: &str, shard: Option<Shard>) -> Option<Vec<CellId>> {
+    let doc: toml::Table = run_toml.parse().ok()?;
+    let all = protocol_cells(p, None);
+    match doc.get("run").and_then(|r| r.get("shard_cells")).and_then(|v| v.as_array()) {
+        Some(names) => {
+            let names: Vec<&str> = names.iter().filter_map(|v| v.as_str()).collect();
+            Some(all.into_iter().filter(|c| names.contains(&c.name().as_str())).collect())
+        }
+        None => shard.filter(|s| s.count > 1).map(|_| protocol_cells(p, shard)),
+    }
 }
 
 /// Everything a run needs, prepared and checked (also what `bench validate` checks).
@@ -375,7 +440,7 @@ pub struct ExpectedCost {
 pub fn expected_cost(ctx: &RunCtx, shards: usize) -> ExpectedCost {
     let cache = EvalCache::new(ctx);
     let minutes_of = |shard: Option<Shard>| {
-        let cells = protocol_cells(&ctx.protocol, shard);
+        let cells = shard_cells(ctx, &cache, shard);
         let work: Vec<usize> = (0..cells.len()).filter(|&i| copy_source(ctx, &cells, &cells[i]).is_none()).collect();
         let plans = cell_plans(ctx, &cells, &work, &cache);
         let keys: Vec<String> = work.iter().map(|&i| ctx.protocol.methods[cells[i].method_index].key()).collect();
@@ -400,18 +465,7 @@ pub fn expected_cost(ctx: &RunCtx, shards: usize) -> ExpectedCost {
 pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
     let dir = run_dir(&ctx)?;
     let p = &ctx.protocol;
-    let cells = protocol_cells(p, ctx.options.shard);
-    if cells.is_empty() {
-        return Err(Error::Run {
-            path: dir.clone(),
-            message: format!(
-                "shard {} holds no cell: the protocol has only {} cell(s); use at most that many shards",
-                ctx.options.shard.map(|s| s.to_string()).unwrap_or_default(),
-                protocol_cells(p, None).len()
-            ),
-        }
-        .into());
-    }
+    let mut recorded = None;
     if ctx.options.resume {
         let text = std::fs::read_to_string(dir.join("run.toml")).map_err(|e| Error::Run {
             path: dir.clone(),
@@ -419,9 +473,9 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
         })?;
         let shard = ctx.options.shard.map(|s| s.to_string()).unwrap_or_else(|| "1/1".into());
         // Runs recorded before sharding existed hold no shard: they are whole (1/1).
-        let recorded =
+        let same_shard =
             if text.contains("\nshard = ") { text.contains(&format!("\nshard = \"{shard}\"")) } else { shard == "1/1" };
-        if !recorded {
+        if !same_shard {
             return Err(Error::Run {
                 path: dir.clone(),
                 message: format!(
@@ -437,10 +491,27 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
             }
             .into());
         }
+        // A resumed shard keeps the cells it started with, whatever this build's priors.
+        recorded = recorded_cells(p, &text, ctx.options.shard);
     } else if dir.join("run.toml").exists() {
         return Err(Error::Run {
             path: dir.clone(),
             message: "already holds a run; use --resume to continue it or choose another --out".into(),
+        }
+        .into());
+    }
+    let cache = EvalCache::new(&ctx);
+    let cells = recorded.unwrap_or_else(|| shard_cells(&ctx, &cache, ctx.options.shard));
+    if cells.is_empty() {
+        let all = protocol_cells(p, None);
+        let units = unit_heads(&ctx, &all).iter().enumerate().filter(|(i, h)| i == *h).count();
+        return Err(Error::Run {
+            path: dir.clone(),
+            message: format!(
+                "shard {} holds no cell: the protocol's {} cell(s) are {units} unit(s) of work (a seed-independent method's copies go with its cell); use at most {units} shards",
+                ctx.options.shard.map(|s| s.to_string()).unwrap_or_default(),
+                all.len()
+            ),
         }
         .into());
     }
@@ -462,9 +533,8 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
         path: dir.clone(),
         message: "another process is running this run directory (it holds its .lock); wait for it to end, or choose another --out".into(),
     })?;
-    outputs::write_run_toml(&ctx, &dir, "running")?;
+    outputs::write_run_toml(&ctx, &dir, &cells, "running")?;
 
-    let cache = EvalCache::new(&ctx);
     // Cells run on `jobs` plain threads taking cells from a shared counter; the learners'
     // own parallel kernels run on rayon's global pool. (Cells as rayon tasks in the same
     // pool nest: a worker waiting inside one cell's kernel steals another whole cell and
@@ -535,7 +605,7 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
         return Err(RunStop::Halted { dir, segments: ctx.options.halt_after_segments.unwrap_or(0) });
     }
     let files = outputs::write_csvs(&ctx, &dir, &done)?;
-    outputs::write_run_toml(&ctx, &dir, "complete")?;
+    outputs::write_run_toml(&ctx, &dir, &cells, "complete")?;
     Ok(RunSummary { dir, cells: done.len(), files })
 }
 
@@ -735,9 +805,49 @@ mod tests {
         assert_eq!(none, Some(1));
     }
 
+    /// Longest processing time first, by hand: 5 and 4 open the two shards, then each 3
+    /// goes to the lighter one (4 → 7, 5 → 8, 7 → 10): loads 8 and 10 (the best is 9).
+    #[test]
+    fn balance_deals_the_largest_units_first_to_the_lightest_shard() {
+        assert_eq!(balance(&[3.0, 5.0, 3.0, 4.0, 3.0], 2), [1, 0, 0, 1, 1]);
+        // Equal costs go round: ties break by fewer units, then the lower index.
+        assert_eq!(balance(&[1.0; 5], 3), [0, 1, 2, 0, 1]);
+        // Zero-cost units still fill every shard.
+        assert_eq!(balance(&[0.0; 3], 3), [0, 1, 2]);
+        assert_eq!(balance(&[2.0], 1), [0]);
+        assert!(balance(&[], 4).is_empty());
+    }
+
     proptest! {
-        /// The n shards partition the cells: every cell is in exactly one, and shard sizes
-        /// differ by at most one.
+        /// Over random costs: every unit has one shard in range, no shard is empty while
+        /// there are at least as many units as shards, and every shard's total is within
+        /// the largest unit of the mean (list scheduling's bound).
+        #[test]
+        fn balance_is_within_the_largest_unit_of_the_mean(
+            costs in proptest::collection::vec(0.0f64..100.0, 0..40),
+            n in 1usize..10,
+        ) {
+            let owner = balance(&costs, n);
+            prop_assert_eq!(owner.len(), costs.len());
+            let mut load = vec![0.0; n];
+            let mut held = vec![0usize; n];
+            for (u, &s) in owner.iter().enumerate() {
+                prop_assert!(s < n);
+                load[s] += costs[u];
+                held[s] += 1;
+            }
+            if costs.len() >= n {
+                prop_assert!(held.iter().all(|&h| h > 0), "{:?}", held);
+            }
+            let mean = costs.iter().sum::<f64>() / n as f64;
+            let largest = costs.iter().cloned().fold(0.0, f64::max);
+            for l in load {
+                prop_assert!(l <= mean + largest + 1e-9, "{} > {} + {}", l, mean, largest);
+            }
+        }
+
+        /// The round-robin shards of runs recorded before `shard_cells` partition the
+        /// cells: every cell is in exactly one, and shard sizes differ by at most one.
         #[test]
         fn shards_partition_the_cells(cells in 0usize..60, n in 1usize..12) {
             let mut owner = vec![0usize; cells];

@@ -15,7 +15,8 @@ pub const CRATE_VERSION: &str = env!("CARGO_PKG_VERSION");
 pub const GIT_REVISION: &str = env!("BENCH_GIT_REV");
 
 /// Writes `run.toml`: the resolved protocol, dataset entry and hash, versions, status.
-pub fn write_run_toml(ctx: &RunCtx, dir: &Path, status: &str) -> Result<()> {
+/// A sharded run also lists the cells its shard holds (`shard_cells`).
+pub fn write_run_toml(ctx: &RunCtx, dir: &Path, cells: &[CellId], status: &str) -> Result<()> {
     let p = &ctx.protocol;
     let mut run = toml::Table::new();
     let s = |v: &str| toml::Value::String(v.to_string());
@@ -27,6 +28,9 @@ pub fn write_run_toml(ctx: &RunCtx, dir: &Path, status: &str) -> Result<()> {
     run.insert("protocol_file".into(), s(&ctx.protocol_path.display().to_string()));
     run.insert("protocol_hash".into(), s(&p.hash()));
     run.insert("shard".into(), s(&ctx.options.shard.map(|s| s.to_string()).unwrap_or_else(|| "1/1".into())));
+    if ctx.options.shard.is_some_and(|s| s.count > 1) {
+        run.insert("shard_cells".into(), toml::Value::Array(cells.iter().map(|c| s(&c.name())).collect()));
+    }
     run.insert("datasets_file".into(), s(&ctx.datasets_file.path().display().to_string()));
     run.insert("dataset".into(), s(&p.dataset));
     run.insert("dataset_manifest_hash".into(), s(&ctx.dataset.manifest_hash()));

@@ -93,7 +93,19 @@ pub fn status(dir: &Path) -> Result<RunStatus> {
         rec.run.get("seed_independent_source").and_then(|v| v.as_integer()).and_then(|s| u64::try_from(s).ok());
     let mut cells = Vec::new();
     if aggregate_of == 0 {
-        let ids = cells_of(&methods, &seeds, shard);
+        // The cells the run recorded for its shard; a sharded run recorded before that
+        // list held the round-robin shard's.
+        let recorded: Option<Vec<&str>> = rec
+            .run
+            .get("shard_cells")
+            .and_then(|v| v.as_array())
+            .map(|a| a.iter().filter_map(|v| v.as_str()).collect());
+        let ids: Vec<CellId> = match &recorded {
+            Some(names) => {
+                cells_of(&methods, &seeds, None).into_iter().filter(|c| names.contains(&c.name().as_str())).collect()
+            }
+            None => cells_of(&methods, &seeds, shard),
+        };
         // As the runner decides: a copy when this run (shard) holds the source seed's cell.
         let copy_of = |id: &CellId| {
             let key = if id.variant == "default" { id.label.clone() } else { format!("{}/{}", id.label, id.variant) };
@@ -262,6 +274,15 @@ variant = "x"
         let st = status(dir.path()).unwrap();
         assert_eq!(st.cells[1].state, CellState::InProgress { segments_done: 3 });
         assert!(st.to_string().contains("  b/x        seed 1   3/4 segments  (last written 20"), "{st}");
+
+        // A run that lists its shard's cells holds those, whatever the round robin says.
+        let listed =
+            RUN.replace("shard = \"2/3\"\n", "shard = \"2/3\"\nshard_cells = [\"a seed 0\", \"b/x seed 2\"]\n");
+        std::fs::write(dir.path().join("run.toml"), &listed).unwrap();
+        let st = status(dir.path()).unwrap();
+        let got: Vec<(String, u64)> = st.cells.iter().map(|c| (c.id.label.clone(), c.id.seed)).collect();
+        assert_eq!(got, vec![("a".into(), 0), ("b".into(), 2)]);
+        std::fs::write(dir.path().join("run.toml"), RUN).unwrap();
 
         std::fs::write(cell("b__x__seed1").join("state.json"), "{").unwrap();
         let e = status(dir.path()).unwrap_err().to_string();

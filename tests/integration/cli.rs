@@ -300,19 +300,20 @@ fn slurm_array_script_runs_every_shard_and_they_aggregate() {
     let body = GOOD.replace("[methods.raw]\n", "seeds = [0, 1]\n[methods.raw]\n[methods.row-fft]\nharmonics = 4\n");
     let p = protocol(dir.path(), &body);
     let out = dir.path().join("arr");
-    for i in 1..=3 {
+    // Two units of work (raw's and row-fft's cells, each a run and a copy): two tasks.
+    for i in 1..=2 {
         let o = Command::new("bash")
             .arg(repo().join("scripts/slurm/run_array.sh"))
             .arg(&p)
             .arg(&out)
             .env("SLURM_ARRAY_TASK_ID", i.to_string())
-            .env("SHARDS", "3")
+            .env("SHARDS", "2")
             .env("BENCH", env!("CARGO_BIN_EXE_bench"))
             .output()
             .unwrap();
         assert!(o.status.success(), "task {i}: {}", String::from_utf8_lossy(&o.stderr));
         let run = std::fs::read_to_string(out.join(format!("shard-{i}/run.toml"))).unwrap();
-        assert!(run.contains(&format!("shard = \"{i}/3\"")) && run.contains("status = \"complete\""), "{run}");
+        assert!(run.contains(&format!("shard = \"{i}/2\"")) && run.contains("status = \"complete\""), "{run}");
     }
     // A restarted task resumes (its cells are done) instead of refusing the directory.
     let again = Command::new("bash")
@@ -320,7 +321,7 @@ fn slurm_array_script_runs_every_shard_and_they_aggregate() {
         .arg(&p)
         .arg(&out)
         .env("SLURM_ARRAY_TASK_ID", "2")
-        .env("SHARDS", "3")
+        .env("SHARDS", "2")
         .env("BENCH", env!("CARGO_BIN_EXE_bench"))
         .output()
         .unwrap();
@@ -328,7 +329,7 @@ fn slurm_array_script_runs_every_shard_and_they_aggregate() {
     let all = dir.path().join("all");
     let o = bench()
         .arg("aggregate")
-        .args((1..=3).map(|i| out.join(format!("shard-{i}"))))
+        .args((1..=2).map(|i| out.join(format!("shard-{i}"))))
         .arg("--out")
         .arg(&all)
         .output()

@@ -461,20 +461,41 @@ fn run_shard(protocol: &Path, out: &Path, shard: &str) {
 fn shards_aggregate_to_the_unsharded_run() {
     use lifelong_bench::aggregate::aggregate;
     let dir = tempfile::tempdir().unwrap();
-    // 3 methods × 2 seeds = 6 cells over 4 shards (sizes 2, 2, 1, 1).
+    // 3 methods × 2 seeds = 6 cells, 4 units of work over 4 shards: mean-sub's two cells
+    // apart, and each seed-independent method's two cells (one run, one copy) together.
     let p = write_protocol(dir.path(), "[methods.mean-sub]\n[methods.raw]\n[methods.row-fft]\nharmonics = 4\n");
     let whole = dir.path().join("whole");
     run(&p, &whole, false, None).unwrap();
     let shards: Vec<PathBuf> = (1..=4).map(|i| dir.path().join(format!("shard{i}"))).collect();
+    let mut held: Vec<Vec<String>> = Vec::new();
     for (i, s) in shards.iter().enumerate() {
         run_shard(&p, s, &format!("{}/4", i + 1));
         let text = std::fs::read_to_string(s.join("run.toml")).unwrap();
         assert!(text.contains(&format!("shard = \"{}/4\"", i + 1)), "{text}");
+        let res = std::fs::read_to_string(s.join("resources.csv")).unwrap();
+        let cells: Vec<String> =
+            res.lines().skip(1).map(|l| l.split(',').take(3).collect::<Vec<_>>().join("/")).collect();
+        // run.toml names the cells its shard holds, as resources.csv rows them.
+        let named: Vec<String> = cells
+            .iter()
+            .map(|c| {
+                let f: Vec<&str> = c.split('/').collect();
+                format!("\"{} seed {}\"", f[0], f[2])
+            })
+            .collect();
+        assert!(text.contains(&format!("shard_cells = [{}]", named.join(", "))), "{text}");
+        held.push(cells);
     }
-    // Shard 1 holds cells 0 and 4 of the protocol's order: mean-sub seed 3, row-fft seed 3.
-    let res = std::fs::read_to_string(shards[0].join("resources.csv")).unwrap();
-    let cells: Vec<String> = res.lines().skip(1).map(|l| l.split(',').take(3).collect::<Vec<_>>().join("/")).collect();
-    assert_eq!(cells, ["mean-sub/default/3", "row-fft/default/3"]);
+    held.sort();
+    assert_eq!(
+        held,
+        [
+            vec!["mean-sub/default/3"],
+            vec!["mean-sub/default/4"],
+            vec!["raw/default/3", "raw/default/4"],
+            vec!["row-fft/default/3", "row-fft/default/4"],
+        ]
+    );
 
     let (a, b) = (dir.path().join("agg-whole"), dir.path().join("agg-shards"));
     aggregate(std::slice::from_ref(&whole), &a).unwrap();
@@ -538,15 +559,46 @@ fn shards_aggregate_to_the_unsharded_run() {
         ..Default::default()
     };
     let e = runner::run(runner::prepare(&p, registry(), opts).unwrap()).unwrap_err().to_string();
-    assert!(e.contains("holds no cell") && e.contains("6 cell(s)"), "{e}");
+    assert!(e.contains("holds no cell") && e.contains("6 cell(s) are 4 unit(s)"), "{e}");
     assert!(!dir.path().join("empty").exists());
 }
 
+/// A sharded run recorded before `run.toml` listed its shard's cells held the round-robin
+/// shard's (cell k of the protocol's order in shard k mod n + 1): resumed by this build it
+/// finishes those cells, not the balanced shard's.
+#[test]
+fn a_shard_recorded_round_robin_resumes_with_its_own_cells() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write_protocol(dir.path(), "[methods.mean-sub]\n[methods.raw]\n[methods.row-fft]\nharmonics = 4\n");
+    let out = dir.path().join("old");
+    let opts = |resume: bool, halt: Option<usize>| RunOptions {
+        out_dir: Some(out.clone()),
+        quiet: true,
+        resume,
+        halt_after_segments: halt,
+        shard: Some(runner::Shard::parse("1/4").unwrap()),
+        ..Default::default()
+    };
+    assert!(runner::run(runner::prepare(&p, registry(), opts(false, Some(1))).unwrap()).is_err(), "halted");
+    let toml_path = out.join("run.toml");
+    let text = std::fs::read_to_string(&toml_path).unwrap();
+    let line =
+        text.lines().find(|l| l.starts_with("shard_cells = ")).expect("a sharded run lists its cells").to_string();
+    std::fs::write(&toml_path, text.replace(&format!("{line}\n"), "")).unwrap();
+    runner::run(runner::prepare(&p, registry(), opts(true, None)).unwrap()).unwrap();
+    // Round-robin shard 1 of 4 holds cells 0 and 4: mean-sub seed 3, row-fft seed 3.
+    let res = std::fs::read_to_string(out.join("resources.csv")).unwrap();
+    let cells: Vec<String> = res.lines().skip(1).map(|l| l.split(',').take(3).collect::<Vec<_>>().join("/")).collect();
+    assert_eq!(cells, ["mean-sub/default/3", "row-fft/default/3"]);
+    let text = std::fs::read_to_string(&toml_path).unwrap();
+    assert!(text.contains("shard_cells = [\"mean-sub seed 3\", \"row-fft seed 3\"]"), "{text}");
+}
+
 /// `bench validate`'s expected cost by the cost priors: a seed-independent method runs
-/// one cell, a learned one a cell per seed; the whole is the sum of its cells, and a shard
-/// that holds only a copy of a seed-independent cell runs that cell itself (the toy
-/// protocol's cells in order raw 3, raw 4, finetune 3, finetune 4: shard 1 of 2 holds raw 3
-/// and finetune 3, shard 2 raw 4, run, and finetune 4).
+/// one cell, a learned one a cell per seed; the whole is the sum of its cells, and so is
+/// the sum of the shards (the toy protocol's units of work are raw (seed 3 and its copy),
+/// finetune 3 and finetune 4: the two finetune cells open the two shards, raw joins the
+/// first, as ties go to the lower index).
 #[test]
 fn expected_cost_counts_cells_as_the_runner_runs_them() {
     let dir = tempfile::tempdir().unwrap();
@@ -558,9 +610,8 @@ fn expected_cost_counts_cells_as_the_runner_runs_them() {
     assert!(ft.1 > 10.0 * raw.1 && raw.1 > 0.0, "training costs more than describing: {c:?}");
     assert!((c.total - (raw.1 + 2.0 * ft.1)).abs() < 1e-9);
     assert_eq!(c.shards.len(), 2);
-    for s in &c.shards {
-        assert!((s - (raw.1 + ft.1)).abs() < 1e-9, "{c:?}");
-    }
+    assert!((c.shards[0] - (raw.1 + ft.1)).abs() < 1e-9 && (c.shards[1] - ft.1).abs() < 1e-9, "{c:?}");
+    assert!((c.shards.iter().sum::<f64>() - c.total).abs() < 1e-9);
     // One shard is the whole; no shards, none listed.
     assert_eq!(runner::expected_cost(&ctx, 1).shards, vec![c.total]);
     assert!(runner::expected_cost(&ctx, 0).shards.is_empty());
