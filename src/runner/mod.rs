@@ -457,7 +457,10 @@ pub fn expected_cost(ctx: &RunCtx, shards: usize) -> ExpectedCost {
             (!mine.is_empty()).then(|| (key, mine[0], mine.len()))
         })
         .collect();
-    let shards = (1..=shards).map(|index| minutes_of(Some(Shard { index, count: shards })).1.iter().sum()).collect();
+    // (+ 0.0: an empty shard's sum is −0.0.)
+    let shards = (1..=shards)
+        .map(|index| minutes_of(Some(Shard { index, count: shards })).1.iter().sum::<f64>() + 0.0)
+        .collect();
     ExpectedCost { variants, total: minutes.iter().sum(), shards }
 }
 

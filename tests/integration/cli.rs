@@ -57,6 +57,11 @@ fn good_protocol_validates_and_runs() {
     assert!(expected.contains("core-minutes over 1 cells"), "{said}");
     let s = bench().arg("validate").arg(&p).args(["--shards", "0"]).output().unwrap();
     assert!(!s.status.success() && String::from_utf8_lossy(&s.stderr).contains("--shards 0"));
+    // One cell in three shards: the second and third would be empty, and say so.
+    let s = bench().arg("validate").arg(&p).args(["--shards", "3"]).output().unwrap();
+    let said = String::from_utf8_lossy(&s.stdout);
+    assert!(s.status.success() && said.contains("--shard i/3: ≈ ") && !said.contains("-0"), "{said}");
+    assert!(said.contains("shards 2..3 would hold no cell (`bench run` refuses them): use at most 1 shards"), "{said}");
     let out = dir.path().join("out");
     // Not --quiet, stderr a pipe: the expected total first, then one line per finished
     // cell (raw is seed-independent: one cell runs).

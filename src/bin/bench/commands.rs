@@ -129,6 +129,13 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                     list.join(", "),
                     lifelong_bench::runner::progress::duration(most * 60.0)
                 );
+                if n > cells {
+                    // Balanced shards fill in order: only the last ones can be empty.
+                    println!(
+                        "  shards {}..{n} would hold no cell (`bench run` refuses them): use at most {cells} shards",
+                        cells + 1
+                    );
+                }
             }
             Ok(ExitCode::SUCCESS)
         }
