@@ -153,10 +153,13 @@ pub enum PanelKind {
         clouds: Vec<Cloud>,
     },
     /// Points (x, y, value) coloured vermillion → grey → blue over `value_range`
-    /// (confidence maps; see [`heat`]).
+    /// (confidence maps; see [`heat`]), on equal scales (a top-down map) or, with a
+    /// `y_range`, x over the panel's data and y over that range (a route along one line:
+    /// position against value, on the figure's common scale).
     ValueMap {
         points: Vec<(f64, f64, f64)>,
         value_range: (f64, f64),
+        y_range: Option<(f64, f64)>,
     },
 }
 
@@ -633,11 +636,13 @@ fn draw_panel<DB: DrawingBackend>(
                     .map_err(perr)?;
             }
         }
-        PanelKind::ValueMap { points, value_range } => {
+        PanelKind::ValueMap { points, value_range, y_range } => {
             let (xr, yr) = bounds(points.iter().map(|&(x, y, _)| (x, y)));
             // Equal scales on both axes (a map): widen the shorter range.
             let (w, h) = (xr.1 - xr.0, yr.1 - yr.0);
-            let (xr, yr) = if w > h {
+            let (xr, yr) = if let Some(yr) = *y_range {
+                (xr, yr)
+            } else if w > h {
                 let c = (yr.0 + yr.1) / 2.0;
                 (xr, (c - w / 2.0, c + w / 2.0))
             } else {

@@ -636,20 +636,39 @@ pub(super) fn confidence_figure(data: &RunData, key: &str, seed: i64, tag: &str)
     if values.is_empty() {
         return None;
     }
-    let (lo, hi) = robust_range(values);
+    let (lo, hi) = robust_range(values.clone());
+    // Queries along one line (a railway's places, e.g. Nordland's): a top-down map is a
+    // line of dots, so each panel plots the cosine against the position along the line.
+    let along = route_direction(maps.iter().flat_map(|m| m.1.iter().map(|p| (p.0, p.1))));
+    // Every panel of a route on one cosine scale, so that panels compare.
+    let (vmin, vmax) = values.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let pad = ((vmax - vmin) * 0.05).max(1e-3);
+    let route_y = (vmin - pad, vmax + pad);
     let panels = maps
         .into_iter()
-        .map(|(title, points)| Panel {
-            title,
-            x_label: "x (m)".into(),
-            y_label: "y (m)".into(),
-            kind: PanelKind::ValueMap { points, value_range: (lo, hi) },
+        .map(|(title, points)| match along {
+            Some((ux, uy)) => Panel {
+                title,
+                x_label: "position along the route (m)".into(),
+                y_label: "cosine to the nearest reference".into(),
+                kind: PanelKind::ValueMap {
+                    points: points.iter().map(|&(x, y, v)| (x * ux + y * uy, v, v)).collect(),
+                    value_range: (lo, hi),
+                    y_range: Some(route_y),
+                },
+            },
+            None => Panel {
+                title,
+                x_label: "x (m)".into(),
+                y_label: "y (m)".into(),
+                kind: PanelKind::ValueMap { points, value_range: (lo, hi), y_range: None },
+            },
         })
         .collect();
     Some(Chart {
         title: format!("{}: {key} confidence maps of the test queries{tag}", data.name),
         columns: data.domains.len(),
-        panel_size: (320, 320),
+        panel_size: if along.is_some() { (360, 240) } else { (320, 320) },
         legend: (0..=4)
             .map(|i| {
                 let t = i as f64 / 4.0;
@@ -663,6 +682,39 @@ pub(super) fn confidence_figure(data: &RunData, key: &str, seed: i64, tag: &str)
             .collect(),
         panels,
     })
+}
+
+/// The unit direction of the line the points lie on, when they do: the principal axis of
+/// their scatter, if the spread across it is at most 1 % (in standard deviation) of the
+/// spread along it; its sign makes its larger component positive (a route along x keeps x
+/// as its position). None for a 2-D layout, or fewer than two distinct points.
+pub(super) fn route_direction(points: impl Iterator<Item = (f64, f64)>) -> Option<(f64, f64)> {
+    let pts: Vec<(f64, f64)> = points.filter(|(x, y)| x.is_finite() && y.is_finite()).collect();
+    let n = pts.len() as f64;
+    let (mx, my) = (pts.iter().map(|p| p.0).sum::<f64>() / n, pts.iter().map(|p| p.1).sum::<f64>() / n);
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for &(x, y) in &pts {
+        let (dx, dy) = (x - mx, y - my);
+        sxx += dx * dx;
+        sxy += dx * dy;
+        syy += dy * dy;
+    }
+    // Eigenvalues of [[sxx, sxy], [sxy, syy]].
+    let (half_trace, det) = ((sxx + syy) / 2.0, sxx * syy - sxy * sxy);
+    let root = (half_trace * half_trace - det).max(0.0).sqrt();
+    let (major, minor) = (half_trace + root, (half_trace - root).max(0.0));
+    if pts.len() < 2 || major <= 0.0 || minor > 1e-4 * major {
+        return None;
+    }
+    // The major axis's eigenvector: (sxy, major − sxx), or (major − syy, sxy).
+    let (a, b) = if (major - sxx).abs() + sxy.abs() > (major - syy).abs() + sxy.abs() {
+        (sxy, major - sxx)
+    } else {
+        (major - syy, sxy)
+    };
+    let norm = (a * a + b * b).sqrt();
+    let (ux, uy) = (a / norm, b / norm);
+    Some(if ux.abs() >= uy.abs() { (ux.signum() * ux, ux.signum() * uy) } else { (uy.signum() * ux, uy.signum() * uy) })
 }
 
 /// The q-quantile of `sorted` (ascending) by the nearest rank round((n − 1)·q); none when empty.
@@ -1164,6 +1216,86 @@ pub(super) fn hero_figure(data: &RunData, tag: &str) -> Option<Chart> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Points on a line give its direction (larger component positive), from any angle
+    /// and offset; a scatter wider than 1 % across, a single place or nothing give none.
+    #[test]
+    fn a_route_along_one_line_has_a_direction() {
+        let on_x: Vec<(f64, f64)> = (0..50).map(|i| (600.0 + 3.0 * i as f64, 0.0)).collect();
+        assert_eq!(route_direction(on_x.iter().copied()), Some((1.0, 0.0)));
+        let on_y: Vec<(f64, f64)> = (0..50).map(|i| (-4.0, 100.0 - 2.0 * i as f64)).collect();
+        assert_eq!(route_direction(on_y.iter().copied()), Some((0.0, 1.0)));
+        for deg in [10.0f64, 45.0, 100.0, 200.0, 300.0] {
+            let (c, s) = (deg.to_radians().cos(), deg.to_radians().sin());
+            let line: Vec<(f64, f64)> = (0..30).map(|i| (5.0 + c * i as f64, -7.0 + s * i as f64)).collect();
+            let (ux, uy) = route_direction(line.into_iter()).unwrap();
+            assert!((ux * ux + uy * uy - 1.0).abs() < 1e-9 && (ux * s - uy * c).abs() < 1e-9, "{deg}°: ({ux}, {uy})");
+            assert!(ux.abs().max(uy.abs()) == ux.max(uy), "{deg}°: larger component positive");
+        }
+        // 2 % across (standard deviations): a map, not a route.
+        let wide: Vec<(f64, f64)> = (0..100).map(|i| (i as f64, if i % 2 == 0 { 0.58 } else { -0.58 })).collect();
+        assert_eq!(route_direction(wide.into_iter()), None);
+        assert_eq!(route_direction([(1.0, 2.0), (1.0, 2.0)].into_iter()), None);
+        assert_eq!(route_direction(std::iter::empty()), None);
+    }
+
+    /// One method's queries over two domains: a route along x (y = 0) or a 2-D layout.
+    fn queries_run(y_of: impl Fn(f64) -> f64) -> RunData {
+        let header = "method,variant,seed,after_domain,eval_domain,x,y,scored,confidence";
+        let mut rows = Vec::new();
+        for (k, stage) in ["none", "a", "b"].iter().enumerate() {
+            for d in ["a", "b"] {
+                for i in 0..5 {
+                    let x = if d == "a" { 100.0 } else { 200.0 } + 10.0 * i as f64;
+                    let v = 0.9 - 0.1 * k as f64 - 0.01 * i as f64;
+                    rows.push(format!("finetune,default,0,{stage},{d},{x},{},1,{v}", y_of(x)));
+                }
+            }
+        }
+        // An unscored query is not drawn.
+        rows.push("finetune,default,0,a,a,500,0,0,0.1".into());
+        let csv = crate::rundir::Csv {
+            header: header.split(',').map(String::from).collect(),
+            rows: rows.iter().map(|r| r.split(',').map(String::from).collect()).collect(),
+        };
+        RunData {
+            dir: std::path::PathBuf::from("."),
+            name: "t".into(),
+            dataset: "d".into(),
+            dataset_kind: "synthetic".into(),
+            dataset_miniature: false,
+            domains: vec!["a".into(), "b".into()],
+            segments: 2,
+            epochs_per_segment: 1,
+            methods: vec![("finetune".into(), "finetune".into())],
+            seeds: vec![0],
+            revisions: Vec::new(),
+            seed_independent: (Vec::new(), None),
+            not_run: Vec::new(),
+            aggregate_of: 0,
+            tables: BTreeMap::from([("queries.csv", csv)]),
+        }
+    }
+
+    /// Queries along one line are drawn as cosine against position, every panel on the
+    /// figure's cosine range (0.66–0.90, padded by 5 % of 0.24); a 2-D layout stays a top-down map.
+    #[test]
+    fn confidence_of_a_route_is_drawn_against_its_position() {
+        let chart = confidence_figure(&queries_run(|_| 0.0), "finetune", 0, "").unwrap();
+        assert_eq!(chart.panels.len(), 6, "untrained, after a, after b × a, b");
+        let p = &chart.panels[2];
+        assert_eq!((p.title.as_str(), p.x_label.as_str()), ("after a: a", "position along the route (m)"));
+        let PanelKind::ValueMap { points, y_range: Some((y0, y1)), .. } = &p.kind else { panic!("a route panel") };
+        assert_eq!(points.len(), 5, "the unscored query is left out");
+        assert_eq!(points[1], (110.0, 0.79, 0.79));
+        assert!((y0 - (0.66 - 0.012)).abs() < 1e-9 && (y1 - (0.9 + 0.012)).abs() < 1e-9, "{y0} {y1}");
+
+        let chart = confidence_figure(&queries_run(|x| (x * 0.37).sin() * 40.0), "finetune", 0, "").unwrap();
+        let p = &chart.panels[2];
+        assert_eq!((p.x_label.as_str(), p.y_label.as_str()), ("x (m)", "y (m)"));
+        let PanelKind::ValueMap { points, y_range: None, .. } = &p.kind else { panic!("a map panel") };
+        assert_eq!(points[0], (100.0, (100.0f64 * 0.37).sin() * 40.0, 0.8));
+    }
 
     /// Facets: the fewest pieces of at most 8 lines, as even as they go.
     #[test]

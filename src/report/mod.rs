@@ -364,8 +364,9 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
                 &c,
                 &format!("confidence_{file}"),
                 "Confidence map: every test query at its position (top-down, metres), coloured by the cosine between \
-                 its descriptor and that of the reference frame nearest to it (red: the lowest of the figure, green: \
-                 the highest; values in the legend), untrained and after each domain.",
+                 its descriptor and that of the reference frame nearest to it (vermillion: the lowest of the figure, \
+                 blue: the highest; values in the legend), untrained and after each domain. Queries along one line (a \
+                 route such as Nordland's railway) are drawn at their position along it, the cosine as height.",
             )?;
         }
     }
