@@ -52,21 +52,34 @@ part_lines() { grep -v -e '^[[:space:]]*$' -e '^[[:space:]]*#' "$PARTS" || true;
 finished() { grep -qs '^status = "complete"' "$1/run.toml"; }
 
 # `status` in place of the lane: one line per part (stored, finished, started, taken by a
-# lane, or to do) and the expected minutes of what is not finished.
+# lane, or to do), then per protocol and in all the expected minutes of what is not
+# finished (LANES, default 2, turns them into wall time).
 if [ "$LANE" = status ]; then
     done_n=0 todo_n=0 left=0
+    declare -A proto_left=() proto_todo=()
+    order=()
     while read -r protocol seeds methods name minutes rest; do
+        [ -n "${proto_left[$protocol]+x}" ] || { proto_left[$protocol]=0; proto_todo[$protocol]=0; order+=("$protocol"); }
         if [ -n "$STORE" ] && finished "$STORE/$name"; then state=stored
         elif finished "$WORK/$name"; then state=finished
         else
             if [ -f "$WORK/$name/run.toml" ]; then state=started; else state="to do"; fi
             [ -d "$WORK/.lock-$name" ] && state="$state, taken"
             left=$((left + ${minutes:-0}))
+            proto_left[$protocol]=$((proto_left[$protocol] + ${minutes:-0}))
+            proto_todo[$protocol]=$((proto_todo[$protocol] + 1))
         fi
         case "$state" in stored | finished) done_n=$((done_n + 1)) ;; *) todo_n=$((todo_n + 1)) ;; esac
         printf '%-40s %s\n' "$name" "$state"
     done < <(part_lines)
-    echo "$done_n parts finished, $todo_n not: ≈ $((left / 60)) h $((left % 60)) min of one core expected for them"
+    for protocol in "${order[@]}"; do
+        m=${proto_left[$protocol]}
+        [ "${proto_todo[$protocol]}" -gt 0 ] && printf '  %s: %s parts not finished, ≈ %s h %s min of one core\n' \
+            "$protocol" "${proto_todo[$protocol]}" $((m / 60)) $((m % 60))
+    done
+    lanes=${LANES:-2}
+    wall=$(((left + lanes - 1) / lanes))
+    echo "$done_n parts finished, $todo_n not: ≈ $((left / 60)) h $((left % 60)) min of one core expected for them (≈ $((wall / 60)) h $((wall % 60)) min on $lanes lanes)"
     exit 0
 fi
 [ -x "$BENCH" ] || { echo "run-parts: $BENCH is not an executable (set BENCH)" >&2; exit 1; }

@@ -92,7 +92,14 @@ fn run_parts_stores_finished_parts_that_merge_into_the_whole_run() {
     let st = String::from_utf8_lossy(&st.stdout);
     assert!(st.lines().any(|l| l.starts_with("t-s1-finetune") && l.ends_with("stored")), "{st}");
     assert!(st.lines().any(|l| l.starts_with("t-never") && l.ends_with("to do")), "{st}");
-    assert!(st.contains("3 parts finished, 1 not: ≈ 1666 h 40 min"), "{st}");
+    // Per protocol, then in all: 100 000 minutes of one core, 50 000 on the default 2 lanes.
+    assert!(st.contains(&format!("  {pp}: 1 parts not finished, ≈ 1666 h 40 min of one core\n")), "{st}");
+    assert!(
+        st.contains(
+            "3 parts finished, 1 not: ≈ 1666 h 40 min of one core expected for them (≈ 833 h 20 min on 2 lanes)"
+        ),
+        "{st}"
+    );
 
     // A second pass finds every part done and runs nothing.
     let again = lane(&parts, &work, &store, "+30 minutes");
