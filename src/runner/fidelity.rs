@@ -109,9 +109,7 @@ pub fn measure(
             row("real_wr", "domain", domain, mean(real));
         }
     }
-    let mut domains: Vec<&str> = trajectories.iter().map(|t| t.0).collect();
-    domains.dedup();
-    for domain in domains {
+    for domain in first_seen(trajectories.iter().map(|t| t.0)) {
         let decoded: Vec<&[f32]> = probe.iter().filter(|f| f.meta.domain == domain).map(|f| &f.data[..]).collect();
         if let Some(v) = mean_pairwise_l2(&decoded) {
             row("decoded_l2", "domain", domain, v);
@@ -132,9 +130,28 @@ pub fn measure(
     Ok(rows)
 }
 
+/// The distinct items in order of first appearance (the dynamic memory's traces can
+/// interleave domains: lidar, day, lidar is two domains, not three).
+fn first_seen<'a>(items: impl Iterator<Item = &'a str>) -> Vec<&'a str> {
+    let mut out: Vec<&str> = Vec::new();
+    for i in items {
+        if !out.contains(&i) {
+            out.push(i);
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn domains_are_listed_once_in_first_seen_order() {
+        let got = first_seen(["lidar", "day", "lidar", "night", "day"].into_iter());
+        assert_eq!(got, ["lidar", "day", "night"]);
+        assert!(first_seen(std::iter::empty()).is_empty());
+    }
 
     /// Three points on a line at 0, 3 and 4: pairwise 3, 4, 1, mean 8/3; identical images
     /// (a collapsed decoder's) have none.

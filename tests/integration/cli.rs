@@ -252,6 +252,16 @@ fn smoke_protocol_is_byte_identical_across_runs_and_after_resume() {
         assert!(x == std::fs::read(b.join(f)).unwrap(), "{f}: two runs differ");
         assert!(x == std::fs::read(c.join(f)).unwrap(), "{f}: the resumed run differs");
     }
+    // memory.csv holds one row per (cell, epoch, segment, stage, quantity, group): the
+    // replay fidelity of a dynamic memory whose traces interleave domains once repeated a
+    // domain's diversity rows.
+    let mem = std::fs::read_to_string(a.join("memory.csv")).unwrap();
+    let mut keys = std::collections::BTreeSet::new();
+    for l in mem.lines().skip(1) {
+        let key: Vec<&str> = l.split(',').take(9).collect();
+        assert!(keys.insert(key.join(",")), "memory.csv repeats {}", key.join(","));
+    }
+    assert!(keys.iter().any(|k| k.contains(",decoded_l2,domain,")), "bioslam's fidelity rows are there");
     // queries.csv agrees with the curves: the share of scored queries whose top-1 is
     // correct is r@1, for every (method, seed, evaluation) recorded.
     let q = std::fs::read_to_string(a.join("queries.csv")).unwrap();
