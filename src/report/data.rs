@@ -107,6 +107,41 @@ pub(super) const CSVS: &[&str] = &[
     "resources.csv",
 ];
 
+/// A run of two segments and seed 0 holding one CSV table (`header` and comma-separated
+/// `rows`), for the report's unit tests: `domains`, `epochs_per_segment`, the (key, kind)
+/// of its methods.
+#[cfg(test)]
+pub(super) fn test_run<S: AsRef<str>>(
+    domains: &[&str],
+    epochs_per_segment: u64,
+    methods: &[(&str, &str)],
+    table: &'static str,
+    header: &str,
+    rows: &[S],
+) -> RunData {
+    let csv = Csv {
+        header: header.split(',').map(String::from).collect(),
+        rows: rows.iter().map(|r| r.as_ref().split(',').map(String::from).collect()).collect(),
+    };
+    RunData {
+        dir: PathBuf::from("."),
+        name: "t".into(),
+        dataset: "d".into(),
+        dataset_kind: "synthetic".into(),
+        dataset_miniature: false,
+        domains: domains.iter().map(|d| d.to_string()).collect(),
+        segments: 2,
+        epochs_per_segment,
+        methods: methods.iter().map(|(k, m)| (k.to_string(), m.to_string())).collect(),
+        seeds: vec![0],
+        revisions: Vec::new(),
+        seed_independent: (Vec::new(), None),
+        not_run: Vec::new(),
+        aggregate_of: 0,
+        tables: BTreeMap::from([(table, csv)]),
+    }
+}
+
 impl RunData {
     pub fn load(dir: &Path) -> Result<RunData> {
         let rec = crate::rundir::RunRecord::load(dir)?;

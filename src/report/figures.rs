@@ -636,33 +636,30 @@ pub(super) fn confidence_figure(data: &RunData, key: &str, seed: i64, tag: &str)
     if values.is_empty() {
         return None;
     }
-    let (lo, hi) = robust_range(values.clone());
     // Queries along one line (a railway's places, e.g. Nordland's): a top-down map is a
-    // line of dots, so each panel plots the cosine against the position along the line.
+    // line of dots, so each panel plots the cosine against the position along the line,
+    // every panel on one (padded) cosine scale, so that panels compare.
     let along = route_direction(maps.iter().flat_map(|m| m.1.iter().map(|p| (p.0, p.1))));
-    // Every panel of a route on one cosine scale, so that panels compare.
-    let (vmin, vmax) = values.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
-    let pad = ((vmax - vmin) * 0.05).max(1e-3);
-    let route_y = (vmin - pad, vmax + pad);
+    let route_y = chart::bounds(values.iter().map(|&v| (v, v))).1;
+    let (lo, hi) = robust_range(values);
     let panels = maps
         .into_iter()
-        .map(|(title, points)| match along {
-            Some((ux, uy)) => Panel {
+        .map(|(title, points)| {
+            let (x_label, y_label, points, y_range) = match along {
+                Some((ux, uy)) => (
+                    "position along the route (m)",
+                    "cosine to the nearest reference",
+                    points.iter().map(|&(x, y, v)| (x * ux + y * uy, v, v)).collect(),
+                    Some(route_y),
+                ),
+                None => ("x (m)", "y (m)", points, None),
+            };
+            Panel {
                 title,
-                x_label: "position along the route (m)".into(),
-                y_label: "cosine to the nearest reference".into(),
-                kind: PanelKind::ValueMap {
-                    points: points.iter().map(|&(x, y, v)| (x * ux + y * uy, v, v)).collect(),
-                    value_range: (lo, hi),
-                    y_range: Some(route_y),
-                },
-            },
-            None => Panel {
-                title,
-                x_label: "x (m)".into(),
-                y_label: "y (m)".into(),
-                kind: PanelKind::ValueMap { points, value_range: (lo, hi), y_range: None },
-            },
+                x_label: x_label.into(),
+                y_label: y_label.into(),
+                kind: PanelKind::ValueMap { points, value_range: (lo, hi), y_range },
+            }
         })
         .collect();
     Some(Chart {
@@ -1254,27 +1251,7 @@ mod tests {
         }
         // An unscored query is not drawn.
         rows.push("finetune,default,0,a,a,500,0,0,0.1".into());
-        let csv = crate::rundir::Csv {
-            header: header.split(',').map(String::from).collect(),
-            rows: rows.iter().map(|r| r.split(',').map(String::from).collect()).collect(),
-        };
-        RunData {
-            dir: std::path::PathBuf::from("."),
-            name: "t".into(),
-            dataset: "d".into(),
-            dataset_kind: "synthetic".into(),
-            dataset_miniature: false,
-            domains: vec!["a".into(), "b".into()],
-            segments: 2,
-            epochs_per_segment: 1,
-            methods: vec![("finetune".into(), "finetune".into())],
-            seeds: vec![0],
-            revisions: Vec::new(),
-            seed_independent: (Vec::new(), None),
-            not_run: Vec::new(),
-            aggregate_of: 0,
-            tables: BTreeMap::from([("queries.csv", csv)]),
-        }
+        super::super::data::test_run(&["a", "b"], 1, &[("finetune", "finetune")], "queries.csv", header, &rows)
     }
 
     /// Queries along one line are drawn as cosine against position, every panel on the

@@ -389,8 +389,6 @@ mod tests {
     use super::chart::PanelKind;
     use super::data::RunData;
     use super::figures::*;
-    use super::*;
-    use crate::rundir::Csv;
     use std::collections::BTreeMap;
 
     #[test]
@@ -449,27 +447,7 @@ mod tests {
 
     fn run_with_memory(rows: &[&str]) -> RunData {
         let header = "method,variant,seed,epoch,segment,stage,quantity,group_kind,group,value";
-        let csv = Csv {
-            header: header.split(',').map(String::from).collect(),
-            rows: rows.iter().map(|r| r.split(',').map(String::from).collect()).collect(),
-        };
-        RunData {
-            dir: PathBuf::from("."),
-            name: "t".into(),
-            dataset: "d".into(),
-            dataset_kind: "synthetic".into(),
-            dataset_miniature: false,
-            domains: vec!["a".into()],
-            segments: 2,
-            epochs_per_segment: 2,
-            methods: vec![("bioslam".into(), "bioslam".into())],
-            seeds: vec![0],
-            revisions: Vec::new(),
-            seed_independent: (Vec::new(), None),
-            not_run: Vec::new(),
-            aggregate_of: 0,
-            tables: BTreeMap::from([("memory.csv", csv)]),
-        }
+        super::data::test_run(&["a"], 2, &[("bioslam", "bioslam")], "memory.csv", header, rows)
     }
 
     /// The state after a segment's consolidation is drawn half an epoch after its last
