@@ -61,13 +61,7 @@ pub fn measure(
         rows.push((quantity.into(), kind.into(), group.into(), value));
     };
     // Trajectories in first-seen order.
-    let mut trajectories: Vec<(&str, &str)> = Vec::new();
-    for f in &probe {
-        let key = (f.meta.domain.as_str(), f.meta.trajectory.as_str());
-        if !trajectories.contains(&key) {
-            trajectories.push(key);
-        }
-    }
+    let trajectories = first_seen(probe.iter().map(|f| (f.meta.domain.as_str(), f.meta.trajectory.as_str())));
     // Per domain, the means over its trajectories of both WRs.
     let mut per_domain: Vec<(String, Vec<f64>, Vec<f64>)> = Vec::new();
     for (domain, traj) in &trajectories {
@@ -132,8 +126,8 @@ pub fn measure(
 
 /// The distinct items in order of first appearance (the dynamic memory's traces can
 /// interleave domains: lidar, day, lidar is two domains, not three).
-fn first_seen<'a>(items: impl Iterator<Item = &'a str>) -> Vec<&'a str> {
-    let mut out: Vec<&str> = Vec::new();
+fn first_seen<T: PartialEq>(items: impl Iterator<Item = T>) -> Vec<T> {
+    let mut out = Vec::new();
     for i in items {
         if !out.contains(&i) {
             out.push(i);
@@ -150,7 +144,7 @@ mod tests {
     fn domains_are_listed_once_in_first_seen_order() {
         let got = first_seen(["lidar", "day", "lidar", "night", "day"].into_iter());
         assert_eq!(got, ["lidar", "day", "night"]);
-        assert!(first_seen(std::iter::empty()).is_empty());
+        assert!(first_seen(std::iter::empty::<&str>()).is_empty());
     }
 
     /// Three points on a line at 0, 3 and 4: pairwise 3, 4, 1, mean 8/3; identical images

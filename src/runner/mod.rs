@@ -92,16 +92,15 @@ impl std::fmt::Display for Shard {
     }
 }
 
-/// Every cell of the protocol in order (methods as listed, each variant, then seeds), or
-/// only those of `shard`.
-pub fn protocol_cells(p: &Protocol, shard: Option<Shard>) -> Vec<CellId> {
+/// Every cell of the protocol in order (methods as listed, each variant, then seeds).
+pub fn protocol_cells(p: &Protocol) -> Vec<CellId> {
     let methods: Vec<(String, String)> = p.methods.iter().map(|m| (m.label.clone(), m.variant.clone())).collect();
-    cells_of(&methods, &p.seeds, shard)
+    cells_of(&methods, &p.seeds)
 }
 
-/// The cells of (label, variant) method variants in order × `seeds`, or only those of
-/// `shard` (the order `--shard` and `bench status` count in).
-pub fn cells_of(methods: &[(String, String)], seeds: &[u64], shard: Option<Shard>) -> Vec<CellId> {
+/// The cells of (label, variant) method variants in order × `seeds` (the order `--shard`
+/// and `bench status` count in).
+pub fn cells_of(methods: &[(String, String)], seeds: &[u64]) -> Vec<CellId> {
     methods
         .iter()
         .enumerate()
@@ -113,9 +112,6 @@ pub fn cells_of(methods: &[(String, String)], seeds: &[u64], shard: Option<Shard
                 seed: s,
             })
         })
-        .enumerate()
-        .filter(|(k, _)| shard.is_none_or(|sh| sh.holds(*k)))
-        .map(|(_, c)| c)
         .collect()
 }
 
@@ -141,43 +137,44 @@ pub fn balance(costs: &[f64], count: usize) -> Vec<usize> {
     owner
 }
 
-/// The units of work `--shard` deals out: each cell that runs, with the copies of a
-/// seed-independent method variant's first-seed cell going with it. Returns, per cell of
-/// `cells` (the whole protocol), the index of its unit's running cell.
-fn unit_heads(ctx: &RunCtx, cells: &[CellId]) -> Vec<usize> {
-    (0..cells.len()).map(|i| copy_source(ctx, cells, &cells[i]).unwrap_or(i)).collect()
-}
-
-/// The cells of `shard` (all of the protocol's without one) in protocol order: the units of
-/// work ([`unit_heads`]) are dealt out by [`balance`] on their expected cost (the cost
-/// priors of `bench validate`), so the shards of a job array take about the same time. The
-/// partition depends only on the protocol, the dataset and the build's priors: every task
-/// of an array computes the same one.
-pub fn shard_cells(ctx: &RunCtx, cache: &EvalCache, shard: Option<Shard>) -> Vec<CellId> {
-    let all = protocol_cells(&ctx.protocol, None);
-    let Some(sh) = shard.filter(|s| s.count > 1) else { return all };
-    let head = unit_heads(ctx, &all);
+/// The shard (0-based) of every cell of `all` (the whole protocol, in order) over `count`
+/// shards: the cells that run are dealt out by [`balance`] on their expected cost (the
+/// cost priors of `bench validate`), and the copies of a seed-independent method
+/// variant's first-seed cell go with it. The partition depends only on the protocol, the
+/// dataset and the build's priors: every task of an array computes the same one.
+fn shard_of_cells(ctx: &RunCtx, cache: &EvalCache, all: &[CellId], count: usize) -> Vec<usize> {
+    let head: Vec<usize> = (0..all.len()).map(|i| copy_source(ctx, all, &all[i]).unwrap_or(i)).collect();
     let heads: Vec<usize> = (0..all.len()).filter(|&i| head[i] == i).collect();
-    let costs: Vec<f64> = cell_plans(ctx, &all, &heads, cache).iter().map(|c| c.total()).collect();
-    let owner = balance(&costs, sh.count);
-    let mut shard_of = vec![usize::MAX; all.len()];
+    let costs: Vec<f64> = cell_plans(ctx, all, &heads, cache).iter().map(|c| c.total()).collect();
+    let owner = balance(&costs, count);
+    let mut shard_of = vec![0; all.len()];
     for (u, &i) in heads.iter().enumerate() {
         shard_of[i] = owner[u];
     }
-    all.into_iter().enumerate().filter(|(i, _)| shard_of[head[*i]] + 1 == sh.index).map(|(_, c)| c).collect()
+    head.iter().map(|&h| shard_of[h]).collect()
 }
 
-/// The cells a resumed run holds: those its `run.toml` lists in `shard_cells`, or, for a
-/// sharded run recorded before that list, the round-robin shard's.
-fn recorded_cells(p: &Protocol, run_toml: &str, shard: Option<Shard>) -> Option<Vec<CellId>> {
-    let doc: toml::Table = run_toml.parse().ok()?;
-    let all = protocol_cells(p, None);
-    match doc.get("run").and_then(|r| r.get("shard_cells")).and_then(|v| v.as_array()) {
+/// The cells of `shard` (all of the protocol's without one) in protocol order, by
+/// [`shard_of_cells`], so that the shards of a job array take about the same time.
+pub fn shard_cells(ctx: &RunCtx, cache: &EvalCache, shard: Option<Shard>) -> Vec<CellId> {
+    let all = protocol_cells(&ctx.protocol);
+    let Some(sh) = shard.filter(|s| s.count > 1) else { return all };
+    let owner = shard_of_cells(ctx, cache, &all, sh.count);
+    all.into_iter().zip(owner).filter(|(_, o)| o + 1 == sh.index).map(|(c, _)| c).collect()
+}
+
+/// The cells a recorded run holds of `all` (its protocol's, in order): those its
+/// `[run]` table lists in `shard_cells`; for a sharded run recorded before that list, the
+/// round-robin shard's; else all (what `--resume` and `bench status` read).
+pub fn recorded_cells(all: Vec<CellId>, run: Option<&toml::Table>, shard: Option<Shard>) -> Vec<CellId> {
+    match run.and_then(|r| r.get("shard_cells")).and_then(|v| v.as_array()) {
         Some(names) => {
             let names: Vec<&str> = names.iter().filter_map(|v| v.as_str()).collect();
-            Some(all.into_iter().filter(|c| names.contains(&c.name().as_str())).collect())
+            all.into_iter().filter(|c| names.contains(&c.name().as_str())).collect()
         }
-        None => shard.filter(|s| s.count > 1).map(|_| protocol_cells(p, shard)),
+        None => {
+            all.into_iter().enumerate().filter(|(k, _)| shard.is_none_or(|sh| sh.holds(*k))).map(|(_, c)| c).collect()
+        }
     }
 }
 
@@ -430,23 +427,18 @@ pub struct ExpectedCost {
     pub variants: Vec<(String, f64, usize)>,
     /// Core-minutes of the whole protocol.
     pub total: f64,
-    /// Core-minutes of each shard of `--shard i/n` (empty without shards): a shard runs
-    /// the first seed's cell of a seed-independent method it holds a copy of, if that cell
-    /// is another shard's.
+    /// Core-minutes of each shard of `--shard i/n` (empty without shards): the cells
+    /// [`shard_cells`] deals to it.
     pub shards: Vec<f64>,
 }
 
 /// The [`ExpectedCost`] of `ctx`'s protocol, split into `shards` shards (0: none).
 pub fn expected_cost(ctx: &RunCtx, shards: usize) -> ExpectedCost {
     let cache = EvalCache::new(ctx);
-    let minutes_of = |shard: Option<Shard>| {
-        let cells = shard_cells(ctx, &cache, shard);
-        let work: Vec<usize> = (0..cells.len()).filter(|&i| copy_source(ctx, &cells, &cells[i]).is_none()).collect();
-        let plans = cell_plans(ctx, &cells, &work, &cache);
-        let keys: Vec<String> = work.iter().map(|&i| ctx.protocol.methods[cells[i].method_index].key()).collect();
-        (keys, plans.iter().map(|c| c.total() / 60.0).collect::<Vec<f64>>())
-    };
-    let (keys, minutes) = minutes_of(None);
+    let all = protocol_cells(&ctx.protocol);
+    let work: Vec<usize> = (0..all.len()).filter(|&i| copy_source(ctx, &all, &all[i]).is_none()).collect();
+    let minutes: Vec<f64> = cell_plans(ctx, &all, &work, &cache).iter().map(|c| c.total() / 60.0).collect();
+    let keys: Vec<String> = work.iter().map(|&i| ctx.protocol.methods[all[i].method_index].key()).collect();
     let variants = ctx
         .protocol
         .methods
@@ -457,11 +449,15 @@ pub fn expected_cost(ctx: &RunCtx, shards: usize) -> ExpectedCost {
             (!mine.is_empty()).then(|| (key, mine[0], mine.len()))
         })
         .collect();
-    // (+ 0.0: an empty shard's sum is −0.0.)
-    let shards = (1..=shards)
-        .map(|index| minutes_of(Some(Shard { index, count: shards })).1.iter().sum::<f64>() + 0.0)
-        .collect();
-    ExpectedCost { variants, total: minutes.iter().sum(), shards }
+    // Each shard runs the cells dealt to it (a copy goes with its source).
+    let mut per_shard = vec![0.0; shards];
+    if shards > 0 {
+        let owner = shard_of_cells(ctx, &cache, &all, shards);
+        for (&i, m) in work.iter().zip(&minutes) {
+            per_shard[owner[i]] += m;
+        }
+    }
+    ExpectedCost { variants, total: minutes.iter().sum(), shards: per_shard }
 }
 
 /// Runs every cell of the protocol and writes the run directory.
@@ -495,7 +491,9 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
             .into());
         }
         // A resumed shard keeps the cells it started with, whatever this build's priors.
-        recorded = recorded_cells(p, &text, ctx.options.shard);
+        let doc: Option<toml::Table> = text.parse().ok();
+        let run = doc.as_ref().and_then(|d| d.get("run")).and_then(|r| r.as_table());
+        recorded = Some(recorded_cells(protocol_cells(p), run, ctx.options.shard));
     } else if dir.join("run.toml").exists() {
         return Err(Error::Run {
             path: dir.clone(),
@@ -506,8 +504,8 @@ pub fn run(ctx: RunCtx) -> std::result::Result<RunSummary, RunStop> {
     let cache = EvalCache::new(&ctx);
     let cells = recorded.unwrap_or_else(|| shard_cells(&ctx, &cache, ctx.options.shard));
     if cells.is_empty() {
-        let all = protocol_cells(p, None);
-        let units = unit_heads(&ctx, &all).iter().enumerate().filter(|(i, h)| i == *h).count();
+        let all = protocol_cells(p);
+        let units = all.iter().filter(|c| copy_source(&ctx, &all, c).is_none()).count();
         return Err(Error::Run {
             path: dir.clone(),
             message: format!(

@@ -3,7 +3,7 @@
 //! the directory's lock (`.lock`, taken by the runner); it never opens the dataset or
 //! starts anything. For the shards of a cluster run, one line per shard's cell.
 use super::cell::CellId;
-use super::{cells_of, utc_civil, Shard};
+use super::{cells_of, recorded_cells, utc_civil, Shard};
 use crate::error::{Error, Result};
 use crate::rundir::RunRecord;
 use serde::Deserialize;
@@ -93,19 +93,7 @@ pub fn status(dir: &Path) -> Result<RunStatus> {
         rec.run.get("seed_independent_source").and_then(|v| v.as_integer()).and_then(|s| u64::try_from(s).ok());
     let mut cells = Vec::new();
     if aggregate_of == 0 {
-        // The cells the run recorded for its shard; a sharded run recorded before that
-        // list held the round-robin shard's.
-        let recorded: Option<Vec<&str>> = rec
-            .run
-            .get("shard_cells")
-            .and_then(|v| v.as_array())
-            .map(|a| a.iter().filter_map(|v| v.as_str()).collect());
-        let ids: Vec<CellId> = match &recorded {
-            Some(names) => {
-                cells_of(&methods, &seeds, None).into_iter().filter(|c| names.contains(&c.name().as_str())).collect()
-            }
-            None => cells_of(&methods, &seeds, shard),
-        };
+        let ids = recorded_cells(cells_of(&methods, &seeds), Some(&rec.run), shard);
         // As the runner decides: a copy when this run (shard) holds the source seed's cell.
         let copy_of = |id: &CellId| {
             let key = if id.variant == "default" { id.label.clone() } else { format!("{}/{}", id.label, id.variant) };

@@ -446,6 +446,12 @@ fn a_declared_revision_evaluates_each_set_once_with_the_same_results() {
     }
 }
 
+/// The cells a run directory holds, `method/variant/seed`, as its resources.csv rows them.
+fn resource_cells(dir: &Path) -> Vec<String> {
+    let res = std::fs::read_to_string(dir.join("resources.csv")).unwrap();
+    res.lines().skip(1).map(|l| l.split(',').take(3).collect::<Vec<_>>().join("/")).collect()
+}
+
 fn run_shard(protocol: &Path, out: &Path, shard: &str) {
     let opts = RunOptions {
         out_dir: Some(out.to_path_buf()),
@@ -472,9 +478,7 @@ fn shards_aggregate_to_the_unsharded_run() {
         run_shard(&p, s, &format!("{}/4", i + 1));
         let text = std::fs::read_to_string(s.join("run.toml")).unwrap();
         assert!(text.contains(&format!("shard = \"{}/4\"", i + 1)), "{text}");
-        let res = std::fs::read_to_string(s.join("resources.csv")).unwrap();
-        let cells: Vec<String> =
-            res.lines().skip(1).map(|l| l.split(',').take(3).collect::<Vec<_>>().join("/")).collect();
+        let cells = resource_cells(s);
         // run.toml names the cells its shard holds, as resources.csv rows them.
         let named: Vec<String> = cells
             .iter()
@@ -587,9 +591,7 @@ fn a_shard_recorded_round_robin_resumes_with_its_own_cells() {
     std::fs::write(&toml_path, text.replace(&format!("{line}\n"), "")).unwrap();
     runner::run(runner::prepare(&p, registry(), opts(true, None)).unwrap()).unwrap();
     // Round-robin shard 1 of 4 holds cells 0 and 4: mean-sub seed 3, row-fft seed 3.
-    let res = std::fs::read_to_string(out.join("resources.csv")).unwrap();
-    let cells: Vec<String> = res.lines().skip(1).map(|l| l.split(',').take(3).collect::<Vec<_>>().join("/")).collect();
-    assert_eq!(cells, ["mean-sub/default/3", "row-fft/default/3"]);
+    assert_eq!(resource_cells(&out), ["mean-sub/default/3", "row-fft/default/3"]);
     let text = std::fs::read_to_string(&toml_path).unwrap();
     assert!(text.contains("shard_cells = [\"mean-sub seed 3\", \"row-fft seed 3\"]"), "{text}");
 }
