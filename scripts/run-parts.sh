@@ -7,6 +7,7 @@
 #   nohup nice scripts/run-parts.sh scripts/example-parts.txt /tmp/parts 1 reports/examples/recompute &
 #   nohup nice scripts/run-parts.sh scripts/example-parts.txt /tmp/parts 2 reports/examples/recompute &
 #   scripts/run-parts.sh scripts/example-parts.txt /tmp/parts status reports/examples/recompute
+#   scripts/run-parts.sh scripts/example-parts.txt /tmp/parts land reports/examples/recompute protocols/campus.toml reports/examples/campus
 #
 # Each line of parts.txt is `<protocol.toml> <seeds> <methods> <name> [minutes]` (seeds
 # and methods comma-separated, as `bench run --seeds/--methods` take them; minutes, the
@@ -23,9 +24,9 @@
 # A finished part (its run.toml says `status = "complete"`) is copied to [store-dir]/<name>
 # as `store_part` below says: what the aggregate and the example report read, seed 0's
 # per-query rows and similarity matrices only, large CSVs compressed (both read .csv.gz).
-# When every part is in: bench aggregate <store-dir>/<protocol name>-* --out <run>. Once
-# merged, remove the parts from [store-dir] and comment out their lines in parts.txt: a
-# lane stores every finished part of <work-dir> that the list names and [store-dir] lacks.
+# When every part of a protocol is in, `land` (below) merges them into an example report,
+# removes them from [store-dir] and comments out their lines in parts.txt (a lane stores
+# every finished part of <work-dir> that the list names and [store-dir] lacks).
 #
 # Locks of lanes that died are stale: remove <work-dir>/.lock-* before starting lanes.
 # BENCH (default target/release/bench) is the binary; every part of one recompute must be
@@ -83,6 +84,40 @@ if [ "$LANE" = status ]; then
     exit 0
 fi
 [ -x "$BENCH" ] || { echo "run-parts: $BENCH is not an executable (set BENCH)" >&2; exit 1; }
+
+# `land` in place of the lane, once every part of one protocol is stored:
+#   scripts/run-parts.sh <parts.txt> <work-dir> land <store-dir> <protocol.toml> <example-dir>
+# merges that protocol's stored parts (`bench aggregate`, which draws the report), copies
+# the merge into <example-dir> with scripts/example-report.sh, then removes those parts
+# from <store-dir> and comments out their lines in parts.txt (rewritten whole, by rename).
+# It refuses, changing nothing, while a part of the protocol is not stored.
+if [ "$LANE" = land ]; then
+    PROTO=${5:?usage: run-parts.sh <parts.txt> <work-dir> land <store-dir> <protocol.toml> <example-dir>}
+    DEST=${6:?usage: run-parts.sh <parts.txt> <work-dir> land <store-dir> <protocol.toml> <example-dir>}
+    [ -n "$STORE" ] || { echo "run-parts: land needs the store dir" >&2; exit 1; }
+    names=() missing=()
+    while read -r protocol seeds methods name minutes rest; do
+        [ "$protocol" = "$PROTO" ] || continue
+        names+=("$name")
+        finished "$STORE/$name" || missing+=("$name")
+    done < <(part_lines)
+    [ "${#names[@]}" -gt 0 ] || { echo "run-parts: $PARTS names no part of $PROTO" >&2; exit 1; }
+    if [ "${#missing[@]}" -gt 0 ]; then
+        echo "run-parts: ${#missing[@]} of the ${#names[@]} parts of $PROTO are not stored in $STORE: ${missing[*]}" >&2
+        exit 1
+    fi
+    merged=$(mktemp -d "${TMPDIR:-/tmp}/land-XXXXXX")
+    trap 'rm -rf "$merged"' EXIT
+    paths=()
+    for name in "${names[@]}"; do paths+=("$STORE/$name"); done
+    "$BENCH" aggregate "${paths[@]}" --out "$merged/run"
+    "$(dirname "$0")/example-report.sh" "$merged/run" "$DEST"
+    for name in "${names[@]}"; do rm -rf "${STORE:?}/$name"; done
+    awk -v p="$PROTO" '$0 !~ /^[[:space:]]*(#|$)/ && $1 == p { print "# " $0; next } { print }' "$PARTS" > "$PARTS.land-tmp"
+    mv "$PARTS.land-tmp" "$PARTS"
+    echo "landed ${#names[@]} parts of $PROTO into $DEST; removed them from $STORE and commented out their lines in $PARTS"
+    exit 0
+fi
 
 # store_part <run-dir> <dest>: what `bench aggregate` and the example report read of a
 # finished part: run.toml and its CSVs (over 64 KiB gzip-compressed), of the per-query

@@ -1,6 +1,7 @@
 //! `scripts/run-parts.sh` with the built `bench`: parts run once, stored without their
 //! checkpoints, skipped when they cannot end before DEADLINE, and the stored parts merge
-//! into the files of the whole run (seed 0's per-query rows and similarity matrices only).
+//! into the files of the whole run (seed 0's per-query rows and similarity matrices only);
+//! `land` makes them an example report once every part of the protocol is stored.
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -127,4 +128,42 @@ fn run_parts_stores_finished_parts_that_merge_into_the_whole_run() {
         let (x, y) = (std::fs::read(agg.join(csv)).unwrap(), std::fs::read(whole.join(csv)).unwrap());
         assert!(x == y, "{csv} of the merged parts differs from the whole run's");
     }
+
+    // `land` refuses while a part of the protocol is not stored, and changes nothing.
+    let land = |parts: &Path| {
+        Command::new("bash")
+            .arg(repo().join("scripts/run-parts.sh"))
+            .args([parts, work.as_path()])
+            .arg("land")
+            .arg(&store)
+            .arg(&p)
+            .arg(dir.path().join("example"))
+            .env("BENCH", bench)
+            .output()
+            .unwrap()
+    };
+    let before = std::fs::read_to_string(&parts).unwrap();
+    let refused = land(&parts);
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success() && err.contains("1 of the 4 parts") && err.contains("t-never"), "{err}");
+    assert!(store.join("t-free/run.toml").is_file() && !dir.path().join("example").exists());
+    assert_eq!(std::fs::read_to_string(&parts).unwrap(), before);
+    // Without the part that never ran, it merges the stored parts into an example report,
+    // removes them from the store and comments out their lines.
+    std::fs::write(&parts, before.replace(&format!("{pp} 1 finetune t-never 100000\n"), "")).unwrap();
+    let landed = land(&parts);
+    assert!(landed.status.success(), "{}", String::from_utf8_lossy(&landed.stderr));
+    let example = dir.path().join("example");
+    assert!(example.join("report.md").is_file() && example.join("run.toml").is_file());
+    assert!(
+        std::fs::read(example.join("curves.csv")).unwrap() == std::fs::read(whole.join("curves.csv")).unwrap(),
+        "the landed example's curves.csv differs from the whole run's"
+    );
+    for name in ["t-free", "t-s0-finetune", "t-s1-finetune"] {
+        assert!(!store.join(name).exists(), "{name} is still stored");
+    }
+    assert_eq!(
+        std::fs::read_to_string(&parts).unwrap(),
+        format!("# comment\n# {pp} 0,1 raw t-free 1\n# {pp} 0 finetune t-s0-finetune 1\n\n# {pp} 1 finetune t-s1-finetune 1\n")
+    );
 }
