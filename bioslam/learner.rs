@@ -210,6 +210,7 @@ impl Method for Bioslam {
         let (mut netcfg, train) = params.net.configs(true);
         netcfg.generative = true;
         netcfg.decoder_output = params.decoder_output;
+        netcfg.decoder_mean_init = params.decoder_mean_init;
         let net = Gpl::new(&netcfg, ctx.shape, ctx.seed)
             .map_err(|e| Error::Method { method: Self::NAME.into(), message: e.to_string() })?;
         let rate = |r: f32| if r > 0.0 { r } else { train.lr };

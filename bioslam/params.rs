@@ -89,6 +89,7 @@ pub struct BioslamParams {
     pub lr_generator: f32,
     pub lr_discriminator: f32,
     pub decoder_output: DecoderOutput,
+    pub decoder_mean_init: bool,
 }
 
 impl Default for BioslamParams {
@@ -119,6 +120,7 @@ impl Default for BioslamParams {
             lr_generator: 0.0,
             lr_discriminator: 0.0,
             decoder_output: DecoderOutput::Sigmoid,
+            decoder_mean_init: false,
         }
     }
 }
@@ -164,6 +166,7 @@ impl MethodParams for BioslamParams {
         ("lr_generator", "Adam learning rate of G (0: `lr`)"),
         ("lr_discriminator", "Adam learning rate of D (0: `lr`)"),
         lifelong_core::gpl::params::DECODER_OUTPUT_DOC,
+        ("decoder_mean_init", "start G's output at the first segment's mean pixel per channel (its last bias set to the logit of that mean, with the NetVLAD centroids); false: the bias starts at 0 (the sigmoid at 0.5), from which G's output saturates at 0 on frames that are mostly dark, every decoding one black image (docs/experiments/bioslam-deviations.md)"),
     );
 
     fn check(&self) -> std::result::Result<(), String> {

@@ -182,6 +182,32 @@ fn autoencoder_reconstruction_improves_with_adam() {
     assert!(last < 0.7 * first, "L1 reconstruction {first} → {last}");
 }
 
+/// Per channel, G's last bias starts at the value whose output is the channel's mean pixel
+/// (clamped to [0.01, 0.99]): the logit for the sigmoid, the mean itself for `clip`.
+#[test]
+fn decoder_output_starts_at_the_mean_pixel() {
+    let plane = SHAPE.height * SHAPE.width;
+    // Channel 0: 0.1 and 0.3 (mean 0.2); channel 1: 0.5; channel 2: black (0 → 0.01).
+    let frame = |a: f32| -> Vec<f32> { [vec![a; plane], vec![0.5; plane], vec![0.0; plane]].concat() };
+    let data = [frame(0.1), frame(0.3)];
+    let refs: Vec<&[f32]> = data.iter().map(|v| v.as_slice()).collect();
+    let logit = |m: f64| (m / (1.0 - m)).ln() as f32;
+    for (out, want) in
+        [(DecoderOutput::Sigmoid, [logit(0.2), 0.0, logit(0.01)]), (DecoderOutput::Clip, [0.2, 0.5, 0.01])]
+    {
+        let cfg = GplConfig { generative: true, clusters: 4, decoder_output: out, ..GplConfig::default() };
+        let mut net = Gpl::new(&cfg, SHAPE, 3).unwrap();
+        net.init_decoder_output(&refs);
+        let b = net.store.value(net.decoder.as_ref().unwrap().convs[2].b);
+        for (got, want) in b.data.iter().zip(want) {
+            assert!((got - want).abs() < 1e-5, "{out:?}: bias {:?}, want {want:?}", b.data);
+        }
+    }
+    // Without a decoder nothing happens (and nothing panics).
+    let mut plain = Gpl::new(&GplConfig::default(), SHAPE, 3).unwrap();
+    plain.init_decoder_output(&refs);
+}
+
 fn segment(data: Vec<Vec<f32>>) -> Segment {
     segment_at(data, 3, "a", "t", 0.0)
 }

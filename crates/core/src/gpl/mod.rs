@@ -84,6 +84,10 @@ pub struct GplConfig {
     pub output_relu: bool,
     /// The decoder's last layer.
     pub decoder_output: DecoderOutput,
+    /// Start G's output at the data (see [`Gpl::init_decoder_output`]), with the NetVLAD
+    /// centroids on the first segment (false: the last bias starts at 0, a sigmoid's
+    /// output at 0.5).
+    pub decoder_mean_init: bool,
 }
 
 impl Default for GplConfig {
@@ -98,6 +102,7 @@ impl Default for GplConfig {
             context_convs: 0,
             output_relu: true,
             decoder_output: DecoderOutput::Sigmoid,
+            decoder_mean_init: false,
         }
     }
 }
@@ -367,5 +372,32 @@ impl Gpl {
         let km = crate::nn::kmeans::kmeans(&sample, d, self.config.clusters, 30, &mut rng);
         let cents = km.centroids_padded_to(self.config.clusters);
         self.vlad.set_centroids(&mut self.store, &cents);
+    }
+
+    /// Sets the bias of G's last convolution so that, per channel, its output starts at
+    /// the channel's mean pixel m over `frames` (clamped to [0.01, 0.99]): logit(m) for
+    /// the sigmoid, m for the other last layers. A sigmoid started at 0.5 on frames whose
+    /// pixels are mostly near 0 (a range image's sky, a night panorama) is pushed down by
+    /// every pixel at once; Adam's steps, the same size however small the gradient, carry
+    /// it into saturation, where the L1 gradient vanishes and G outputs one black image
+    /// for good. No-op without a decoder or frames.
+    pub fn init_decoder_output(&mut self, frames: &[&[f32]]) {
+        let Some(dec) = self.decoder.as_ref() else { return };
+        let (c, plane) = (self.shape.channels, self.shape.height * self.shape.width);
+        if frames.is_empty() || plane == 0 {
+            return;
+        }
+        let id = dec.convs[2].b;
+        let output = self.config.decoder_output;
+        let bias = self.store.value_mut(id);
+        for (ch, b) in bias.data.iter_mut().enumerate().take(c) {
+            let sum: f64 =
+                frames.iter().map(|f| f[ch * plane..(ch + 1) * plane].iter().map(|&v| v as f64).sum::<f64>()).sum();
+            let m = (sum / (frames.len() * plane) as f64).clamp(0.01, 0.99);
+            *b = match output {
+                DecoderOutput::Sigmoid => (m / (1.0 - m)).ln() as f32,
+                DecoderOutput::Linear | DecoderOutput::Clip => m as f32,
+            };
+        }
     }
 }

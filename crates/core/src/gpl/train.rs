@@ -312,7 +312,7 @@ pub struct SegmentState {
 
 impl SegmentState {
     /// Start of an epoch: k-means initialization of the centroids on the first segment
-    /// (once, timed as `init`), positive lists when the segment changed. Returns true for
+    /// (once, timed as `init`; with `decoder_mean_init`, G's output bias too), positive lists when the segment changed. Returns true for
     /// a segment not seen before.
     pub fn prepare(
         &mut self,
@@ -325,6 +325,9 @@ impl SegmentState {
         if !self.initialized {
             let refs: Vec<&[f32]> = segment.frames.iter().map(|f| f.data.as_slice()).collect();
             ctx.time("init", |_| net.init_centroids(&refs, train.kmeans_features, seed));
+            if net.config.decoder_mean_init {
+                net.init_decoder_output(&refs);
+            }
             self.initialized = true;
         }
         if self.current.as_ref().map(|c| c.0) == Some(segment.index) {
