@@ -206,6 +206,23 @@ fn decoder_output_starts_at_the_mean_pixel() {
     // Without a decoder nothing happens (and nothing panics).
     let mut plain = Gpl::new(&GplConfig::default(), SHAPE, 3).unwrap();
     plain.init_decoder_output(&refs);
+    // The first segment's preparation applies it with `decoder_mean_init`, and only then.
+    for on in [true, false] {
+        let cfg = GplConfig { generative: true, clusters: 4, decoder_mean_init: on, ..GplConfig::default() };
+        let mut net = Gpl::new(&cfg, SHAPE, 3).unwrap();
+        let id = net.decoder.as_ref().unwrap().convs[2].b;
+        let before = net.store.value(id).data.clone();
+        let mut state = lifelong_bench::gpl::train::SegmentState::default();
+        let seg = segment(data.to_vec());
+        let train = lifelong_bench::gpl::train::TrainConfig::default();
+        state.prepare(&mut net, &train, 3, &seg, &mut TrainCtx::new(0, 3, 1, 1, 3.0, 10.0));
+        let after = &net.store.value(id).data;
+        if on {
+            assert!((after[0] - logit(0.2)).abs() < 1e-5 && (after[2] - logit(0.01)).abs() < 1e-5, "{after:?}");
+        } else {
+            assert_eq!(after, &before);
+        }
+    }
 }
 
 fn segment(data: Vec<Vec<f32>>) -> Segment {
