@@ -312,8 +312,8 @@ pub struct SegmentState {
 
 impl SegmentState {
     /// Start of an epoch: k-means initialization of the centroids on the first segment
-    /// (once, timed as `init`; with `decoder_mean_init`, G's output bias too), positive lists when the segment changed. Returns true for
-    /// a segment not seen before.
+    /// (once, timed as `init`; with `decoder_mean_init`, G's output bias too), positive
+    /// lists when the segment changed. Returns true for a segment not seen before.
     pub fn prepare(
         &mut self,
         net: &mut Gpl,
