@@ -95,27 +95,25 @@ if [ "$LANE" = land ]; then
     PROTO=${5:?usage: run-parts.sh <parts.txt> <work-dir> land <store-dir> <protocol.toml> <example-dir>}
     DEST=${6:?usage: run-parts.sh <parts.txt> <work-dir> land <store-dir> <protocol.toml> <example-dir>}
     [ -n "$STORE" ] || { echo "run-parts: land needs the store dir" >&2; exit 1; }
-    names=() missing=()
+    paths=() missing=()
     while read -r protocol seeds methods name minutes rest; do
         [ "$protocol" = "$PROTO" ] || continue
-        names+=("$name")
+        paths+=("$STORE/$name")
         finished "$STORE/$name" || missing+=("$name")
     done < <(part_lines)
-    [ "${#names[@]}" -gt 0 ] || { echo "run-parts: $PARTS names no part of $PROTO" >&2; exit 1; }
+    [ "${#paths[@]}" -gt 0 ] || { echo "run-parts: $PARTS names no part of $PROTO" >&2; exit 1; }
     if [ "${#missing[@]}" -gt 0 ]; then
-        echo "run-parts: ${#missing[@]} of the ${#names[@]} parts of $PROTO are not stored in $STORE: ${missing[*]}" >&2
+        echo "run-parts: ${#missing[@]} of the ${#paths[@]} parts of $PROTO are not stored in $STORE: ${missing[*]}" >&2
         exit 1
     fi
     merged=$(mktemp -d "${TMPDIR:-/tmp}/land-XXXXXX")
     trap 'rm -rf "$merged"' EXIT
-    paths=()
-    for name in "${names[@]}"; do paths+=("$STORE/$name"); done
     "$BENCH" aggregate "${paths[@]}" --out "$merged/run"
     "$(dirname "$0")/example-report.sh" "$merged/run" "$DEST"
-    for name in "${names[@]}"; do rm -rf "${STORE:?}/$name"; done
+    rm -rf "${paths[@]}"
     awk -v p="$PROTO" '$0 !~ /^[[:space:]]*(#|$)/ && $1 == p { print "# " $0; next } { print }' "$PARTS" > "$PARTS.land-tmp"
     mv "$PARTS.land-tmp" "$PARTS"
-    echo "landed ${#names[@]} parts of $PROTO into $DEST; removed them from $STORE and commented out their lines in $PARTS"
+    echo "landed ${#paths[@]} parts of $PROTO into $DEST; removed them from $STORE and commented out their lines in $PARTS"
     exit 0
 fi
 

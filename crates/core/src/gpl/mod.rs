@@ -391,8 +391,7 @@ impl Gpl {
         let output = self.config.decoder_output;
         let bias = self.store.value_mut(id);
         for (ch, b) in bias.data.iter_mut().enumerate().take(c) {
-            let sum: f64 =
-                frames.iter().map(|f| f[ch * plane..(ch + 1) * plane].iter().map(|&v| v as f64).sum::<f64>()).sum();
+            let sum: f64 = frames.iter().flat_map(|f| &f[ch * plane..(ch + 1) * plane]).map(|&v| v as f64).sum();
             let m = (sum / (frames.len() * plane) as f64).clamp(0.01, 0.99);
             *b = match output {
                 DecoderOutput::Sigmoid => (m / (1.0 - m)).ln() as f32,

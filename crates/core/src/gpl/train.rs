@@ -324,10 +324,12 @@ impl SegmentState {
     ) -> bool {
         if !self.initialized {
             let refs: Vec<&[f32]> = segment.frames.iter().map(|f| f.data.as_slice()).collect();
-            ctx.time("init", |_| net.init_centroids(&refs, train.kmeans_features, seed));
-            if net.config.decoder_mean_init {
-                net.init_decoder_output(&refs);
-            }
+            ctx.time("init", |_| {
+                net.init_centroids(&refs, train.kmeans_features, seed);
+                if net.config.decoder_mean_init {
+                    net.init_decoder_output(&refs);
+                }
+            });
             self.initialized = true;
         }
         if self.current.as_ref().map(|c| c.0) == Some(segment.index) {
