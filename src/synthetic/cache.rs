@@ -173,6 +173,15 @@ pub fn ensure(ds: &mut SyntheticDataset, quiet: bool) -> Result<GenReport> {
     if !todo.is_empty() {
         let frames: usize = todo.iter().map(|t| t.1.len()).sum();
         let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(frames as u64) };
+        // The bar draws on a terminal only; in a log (nohup, a batch job, a pipe) a line
+        // says why nothing else is printed for a while.
+        if !quiet && bar.is_hidden() {
+            eprintln!(
+                "rendering {}: {frames} frames into {} (once; later runs read the cache)",
+                ds.name(),
+                dir.display()
+            );
+        }
         bar.set_style(
             ProgressStyle::with_template("rendering {msg} [{bar:40}] {pos}/{len} frames, ETA {eta}")
                 .unwrap_or_else(|_| ProgressStyle::default_bar())

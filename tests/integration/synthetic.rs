@@ -192,6 +192,29 @@ fn a_corrupt_truncated_or_stale_cache_is_rendered_again_never_read() {
     assert_eq!(report.files_rendered, report.files_total);
 }
 
+/// Where the bar cannot draw (stderr a pipe: nohup, a batch job), `bench gen` and `bench
+/// run` say what they render, with the number of frames, and say nothing once it is cached.
+#[test]
+fn rendering_into_a_log_is_announced_with_its_frames_and_only_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = open(dir.path(), "tiny-city");
+    let frames: usize = ds.visit_files().iter().map(|(_, ids)| ids.len()).sum();
+    let gen = || {
+        std::process::Command::new(env!("CARGO_BIN_EXE_bench"))
+            .args(["gen", "tiny-city", "--datasets"])
+            .arg(dir.path().join("datasets.toml"))
+            .output()
+            .unwrap()
+    };
+    let first = gen();
+    let err = String::from_utf8_lossy(&first.stderr);
+    assert!(first.status.success(), "{err}");
+    assert!(err.contains(&format!("rendering tiny-city: {frames} frames into ")), "{frames} frames expected: {err}");
+    let second = gen();
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert!(second.status.success() && !err.contains("rendering"), "{err}");
+}
+
 #[test]
 fn processes_preparing_one_world_at_once_render_it_once() {
     let dir = tempfile::tempdir().unwrap();
