@@ -11,7 +11,8 @@
 //!
 //! The claims (paper §VII): BioSLAM forgets less than `finetune`, `si` and `gr` (test
 //! forgetting); it reaches the best final WR (test ACC against the best other method by
-//! mean ACC, `joint` left out: it keeps raw data, the paper has no such method); each
+//! mean ACC, the controls `joint` and `er` left out: they keep real frames, and the paper
+//! has no such method); each
 //! ablation (`no-*` variants of the reference) lowers the final WR (test ACC); the replay
 //! lowers forgetting (test forgetting of `no-replay`, the memory without its replay,
 //! against the reference's); and the
@@ -259,6 +260,10 @@ fn paired(m: &Metrics, claim: String, metric: &str, a: &str, b: &str, lower_is_b
     })
 }
 
+/// The controls that keep real frames (`joint` all of them, `er` a bounded buffer): not
+/// methods of the paper, so never its "best other method".
+const REAL_FRAME_CONTROLS: &[&str] = &["joint", "er"];
+
 /// The cells of a run as (key, kind) in protocol order: what [`judge`] picks cells from.
 pub type Cells<'a> = &'a [(String, String)];
 
@@ -280,7 +285,7 @@ pub fn judge(cells: Cells, m: &Metrics, reference: &str, correlations: &BTreeMap
     };
     let best = defaults
         .iter()
-        .filter(|(_, kind)| kind != "joint")
+        .filter(|(_, kind)| !REAL_FRAME_CONTROLS.contains(&kind.as_str()))
         .filter_map(|(k, _)| Some((k, mean_acc(k)?)))
         .max_by(|a, b| a.1.total_cmp(&b.1));
     if let Some((k, _)) = best {
@@ -426,7 +431,8 @@ mod tests {
 
     /// A hand-built run: bioslam forgets 0.1 where finetune forgets 0.4 (holds), SI is
     /// tied within noise (inconclusive), GR forgets less (does not hold); best other by
-    /// mean ACC is ewc (joint left out although higher); one ablation below, one above.
+    /// mean ACC is ewc (joint and er left out although higher); one ablation below, one
+    /// above.
     #[test]
     fn judge_builds_each_claim_from_hand_built_metrics() {
         let c = cells(&[
@@ -436,6 +442,7 @@ mod tests {
             ("gr", "gr"),
             ("ewc", "ewc"),
             ("joint", "joint"),
+            ("er", "er"),
             ("bioslam/no-rex", "bioslam"),
             ("bioslam/no-rin", "bioslam"),
             ("bioslam/no-replay", "bioslam"),
@@ -450,6 +457,7 @@ mod tests {
         with(&mut m, "finetune", "acc", &[0.50, 0.50, 0.50]);
         with(&mut m, "ewc", "acc", &[0.55, 0.56, 0.57]);
         with(&mut m, "joint", "acc", &[0.90, 0.90, 0.90]);
+        with(&mut m, "er", "acc", &[0.80, 0.80, 0.80]);
         with(&mut m, "bioslam/no-rex", "acc", &[0.50, 0.51, 0.52]);
         with(&mut m, "bioslam/no-rin", "acc", &[0.70, 0.71, 0.72]);
         with(&mut m, "bioslam/other", "acc", &[0.0, 0.0, 0.0]);

@@ -227,7 +227,9 @@ pub fn report(dir: &Path) -> Result<ReportSummary> {
             "The paper's claims judged by this run: per claim, the per-seed values of the two cells compared, \
              their per-seed difference (positive: what the claim says), its mean and 95 % Student t interval \
              over the shared seeds (paired by seed); holds when the interval lies above 0, does not hold when \
-             below, inconclusive when it contains 0 or fewer than 3 seeds are shared.",
+             below, inconclusive when it contains 0 or fewer than 3 seeds are shared. The best final WR is \
+             judged against the best other method by mean ACC, the controls `joint` and `er` (they keep real \
+             frames) left out.",
         )?;
     }
     if let Some(t) = controls_table(&data, tag) {
